@@ -1,0 +1,53 @@
+# Rig configuration: bus, loop, limits, watchdogs, simulated devices. SI units throughout.
+# Each section is read by the module named beside it; an unknown key is an error.
+
+bus:                        # rig/can/bus.py
+  bitrate: 1000000          # bit/s, classic CAN (SocketCAN sets it with `ip link`, not here)
+  fd: false
+  data_bitrate: 5000000     # bit/s, CAN FD data phase (used only with fd: true)
+  max_load_pct: 80          # a frame set over this worst-case load is refused at start
+  options: {}               # extra keyword arguments for python-can's Bus(), per interface
+
+loop:                       # rig/loop.py
+  dt: 0.001                 # s, fixed step of the real-time loop
+  spin_us: 200              # us, sleep until deadline - spin_us, then spin
+  sched_fifo_priority: 80   # 0 = do not ask for SCHED_FIFO
+  cpu: 1                    # CPU to pin the loop to; -1 = no pinning
+  mlockall: true
+  freeze_gc: true
+  stall_resync_ms: 5        # ms late: skip the missed cycles instead of catching up
+
+limits:                     # rig/safety: soft limits clamp and warn, hard limits stop
+  T_mp:    {soft: 3.5,  hard: 6.0}       # N m, primary servo torque (3.5 continuous)
+  T_ms:    {soft: 0.6,  hard: 0.9}       # N m, secondary servo torque (0.6 continuous)
+  T_d:     {soft: 250,  hard: 267}       # N m, driving motor torque
+  T_l:     {soft: 250,  hard: 267}       # N m, load motor torque
+  omega_p: {soft: 450,  hard: 500}       # rad/s, primary shaft speed
+  omega_s: {soft: 450,  hard: 500}       # rad/s, secondary shaft speed
+  omega_d: {soft: 500,  hard: 525}       # rad/s, driving motor speed
+  omega_l: {soft: 500,  hard: 525}       # rad/s, load motor speed
+  F_s:     {soft: 30000, hard: 33000}    # N, estimated secondary clamping force
+  nu:      {soft: 0.04, hard: 0.05}      # -, variator slip (when shafts turn)
+  r_g:     {min: 0.45, max: 2.3}         # -, ratio range a sequence may command
+  power:   {soft: 81000, hard: 90000}    # W, driving or load motor mechanical power
+
+watchdogs:                  # rig/safety
+  overrun_budget: 50        # loop overruns tolerated in any 1 s window
+  stall_ms: 50              # a single stall longer than this is a fault
+  heartbeat_period_ms: 10   # the controller heartbeat to the devices
+
+safe_stop:                  # rig/safety: ramp torques out, keep clamping, then release
+  torque_ramp_Nm_per_s: 400 # N m/s, load and drive torque ramp to zero
+  shaft_torque_zero_Nm: 5   # N m, below this the shafts are taken to carry no torque
+  hold_T_ms: 0.3            # N m, least secondary servo torque kept while torque flows
+  timeout_s: 5              # s, release anyway (and report a fault) after this
+
+sim:                        # rig/sim: the simulated devices
+  device_watchdog_ms: 20    # no valid command or heartbeat for this long: torque off
+  noise:                    # standard deviation of sensor noise, in the signal's unit
+    omega_p: 0.02
+    omega_s: 0.02
+    T_in: 0.2
+    T_ds: 0.3
+    T_lm: 0.3
+  seed: 1                   # noise seed: lockstep runs are reproducible

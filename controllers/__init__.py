@@ -1,0 +1,1 @@
+"""Pure control computation: no I/O, no clock, no imports from rig/."""

@@ -1,0 +1,1 @@
+"""One module per `rig` subcommand group; each defines ``register(subparsers)``."""

@@ -1,0 +1,39 @@
+"""`rig bench --json NAME...`: speed and memory figures, one JSON object of named figures.
+
+Benchmarks live here and never in timed tests: the machines are shared and noisy, so
+each figure is a median over repeats. Each NAME maps to a function returning a dict of
+figures; the functions live beside the code they measure.
+"""
+from __future__ import annotations
+
+import importlib
+import json
+import sys
+
+from rig.errors import UserError
+
+# NAME -> "module:function"; the function takes no argument and returns {figure: value}.
+BENCHES: dict[str, str] = {
+}
+
+
+def register(sub) -> None:
+    p = sub.add_parser("bench", help="speed figures as one JSON object")
+    p.add_argument("names", nargs="*", metavar="NAME",
+                   help=f"benchmarks to run (default: all); known: {', '.join(BENCHES) or 'none'}")
+    p.add_argument("--json", action="store_true", help="print one JSON object (the default form)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    names = args.names or list(BENCHES)
+    unknown = [n for n in names if n not in BENCHES]
+    if unknown:
+        raise UserError(f"unknown benchmark {unknown[0]!r}; known: {', '.join(BENCHES)}")
+    figures: dict = {}
+    for name in names:
+        module, func = BENCHES[name].split(":")
+        print(f"bench {name} ...", file=sys.stderr)
+        figures.update(getattr(importlib.import_module(module), func)())
+    print(json.dumps(figures, indent=None if args.json else 2, sort_keys=True))
+    return 0
