@@ -1,0 +1,205 @@
+"""Typed, validated plant parameters from configs/plant/empact.yaml.
+
+Why: every number of the model has one home (the YAML), one unit (SI) and a named
+provenance (paper, derived, estimate), so a reviewer can tell a paper figure from a guess,
+and a typo or a value in the wrong unit stops the program with FILE:LINE: KEY.
+
+Each parameter in the YAML is a mapping ``{value: X, unit: U, source: S, note: N}``; read it
+with :func:`param`, which checks that ``unit`` is the SI unit the code expects (so
+``unit: mm`` is refused rather than silently off by 1000), ``source`` is one of
+paper|derived|estimate, ``value`` is in range, and nothing else is in the mapping.
+Modules that own a section (plant/traction.py, plant/variator.py, plant/friction.py)
+provide ``XParams.from_section(sec)`` and use the same :func:`param`; :func:`load_params`
+calls them when their section is in the file.
+"""
+from __future__ import annotations
+
+import importlib
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from plant.config import ConfigError, Section, loads_yaml
+
+__all__ = ["SOURCES", "param", "Geometry", "Actuation", "Driveline", "PlantParams", "load_params", "default_path"]
+
+SOURCES = ("paper", "derived", "estimate")
+
+
+def default_path() -> Path:
+    """<repo>/configs/plant/empact.yaml, found relative to this package."""
+    return Path(__file__).resolve().parents[1] / "configs" / "plant" / "empact.yaml"
+
+
+def param(sec: Section, key: str, unit: str, *, min: float | None = None,
+          max: float | None = None, positive: bool = False,
+          choices: tuple | None = None) -> float:
+    """One parameter ``{value, unit, source, note}`` of section ``sec``, as a float [unit]."""
+    raw = sec.raw(key)
+    if not isinstance(raw, dict):
+        raise sec.error(key, "expected a mapping {value: ..., unit: ..., source: "
+                             "paper|derived|estimate, note: ...}")
+    entry = sec.section(key)
+    got_unit = entry.raw("unit")
+    if not isinstance(got_unit, str):
+        got_unit = str(got_unit)
+    if got_unit != unit:
+        raise entry.error("unit", f"expected unit '{unit}', got '{got_unit}'")
+    value = entry.number("value", unit=unit, min=min, max=max, positive=positive)
+    entry.string("source", choices=SOURCES)
+    entry.string("note", default="")
+    entry.done()
+    if choices is not None and value not in choices:
+        raise entry.error("value", f"must be one of {', '.join(f'{c:g}' for c in choices)}; "
+                                   f"got {value:g}")
+    return value
+
+
+def _read(cls, sec: Section, specs: dict) -> Any:
+    """Build dataclass ``cls`` from ``sec`` with specs {field: (unit, bounds dict)}."""
+    values = {name: param(sec, name, unit, **bounds) for name, (unit, bounds) in specs.items()}
+    sec.done()
+    return cls(**values)
+
+
+_POS = {"positive": True}
+_SIGN = {"choices": (-1.0, 1.0)}
+_NONNEG = {"min": 0.0}
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """Variator geometry of eqs 11-12 [m, rad]."""
+    a: float       # shaft distance [m]
+    R0: float      # running radius at r_g = 1 [m]
+    L0: float      # belt length, L0 = 2 a + 2 pi R0 [m]
+    beta: float    # pulley wedge angle [rad]
+
+    SPECS = {"a": ("m", {"min": 0.05, "max": 0.5}), "R0": ("m", {"min": 0.01, "max": 0.2}),
+             "L0": ("m", {"min": 0.1, "max": 2.0}), "beta": ("rad", {"min": 0.05, "max": 0.5})}
+
+    @classmethod
+    def from_section(cls, sec: Section) -> "Geometry":
+        g = _read(cls, sec, cls.SPECS)
+        L0 = 2 * g.a + 2 * math.pi * g.R0
+        if abs(g.L0 - L0) > 1e-4:
+            raise sec.error("L0", f"L0 = {g.L0:.6g} m but 2 a + 2 pi R0 = {L0:.6g} m "
+                                  "(paper, below eq 11); they must agree within 0.1 mm")
+        if 2 * g.R0 >= g.a:
+            raise sec.error("R0", "2 R0 must be smaller than the shaft distance a")
+        return g
+
+
+@dataclass(frozen=True)
+class Actuation:
+    """Empact actuation chain (eqs 1-10) [-, m/rad]."""
+    s: float                 # spindle pitch [m/rad]
+    z: float                 # annulus/sun radius ratio [-]
+    spindle_sign_p: float    # +1: primary spindle pitch +s (eq 9)
+    spindle_sign_s: float    # -1: secondary spindle pitch -s (eq 10)
+    axial_dir_s: float       # -1: secondary sheave closes in the negative global direction
+    worm_ratio: float        # M_p turns per ratio-ring turn [-]
+    planetary_ratio: float   # 16 [-]
+    chain_ratio: float       # 4 [-]
+
+    SPECS = {"s": ("m/rad", {"min": 1e-5, "max": 1e-2}), "z": ("1", {"min": 1.1, "max": 10.0}),
+             "spindle_sign_p": ("1", _SIGN), "spindle_sign_s": ("1", _SIGN),
+             "axial_dir_s": ("1", _SIGN), "worm_ratio": ("1", {"min": 1.0, "max": 200.0}),
+             "planetary_ratio": ("1", {"min": 1.0, "max": 200.0}),
+             "chain_ratio": ("1", {"min": 0.1, "max": 20.0})}
+
+    @property
+    def ms_ratio(self) -> float:
+        """M_s turns per secondary-annulus turn (1:16 then 1:4 = 64)."""
+        return self.planetary_ratio * self.chain_ratio
+
+    @classmethod
+    def from_section(cls, sec: Section) -> "Actuation":
+        return _read(cls, sec, cls.SPECS)
+
+
+@dataclass(frozen=True)
+class Driveline:
+    """Test set-up gears (Figure 2) [-]."""
+    final_drive_ratio: float   # secondary shaft turns per driveshaft turn
+    fixed_gear_ratio: float    # load motor turns per driveshaft turn
+
+    SPECS = {"final_drive_ratio": ("1", {"min": 0.1, "max": 20.0}),
+             "fixed_gear_ratio": ("1", {"min": 0.1, "max": 20.0})}
+
+    @property
+    def load_ratio(self) -> float:
+        """theta_l per theta_s when the driveshaft is rigid: fixed_gear / final_drive."""
+        return self.fixed_gear_ratio / self.final_drive_ratio
+
+    @classmethod
+    def from_section(cls, sec: Section) -> "Driveline":
+        return _read(cls, sec, cls.SPECS)
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """Everything the plant needs; ``source_text`` is the YAML as read (for logs)."""
+    geometry: Geometry
+    actuation: Actuation
+    driveline: Driveline
+    inertia: Any = None
+    stiffness: Any = None
+    damping: Any = None
+    traction: Any = None
+    variator: Any = None
+    friction: Any = None
+    source_text: str = field(default="", repr=False, compare=False)
+    path: str = ""
+
+
+# Sections owned by other modules: YAML key -> (module, class with from_section).
+_OWNED = {"traction": ("plant.traction", "TractionParams"),
+          "variator": ("plant.variator", "VariatorParams"),
+          "friction": ("plant.friction", "FrictionParams")}
+
+# Sections read here but added to the YAML in a later step may be absent (None).
+_OWN_OPTIONAL: dict = {}
+
+
+def _owned_section(root: Section, key: str) -> Any:
+    if not root.has(key):
+        return None
+    module, cls_name = _OWNED[key]
+    try:
+        mod = importlib.import_module(module)
+    except ModuleNotFoundError as exc:
+        if exc.name != module:
+            raise
+        raise root.error(key, f"section '{key}' needs {module.replace('.', '/')}.py, "
+                              "which is not installed") from None
+    return getattr(mod, cls_name).from_section(root.section(key))
+
+
+def load_params(path: str | Path | None = None, text: str | None = None) -> PlantParams:
+    """Read and validate the plant parameters (default: configs/plant/empact.yaml).
+
+    ``text`` replaces the file content (tests, logs replayed with their embedded YAML);
+    ``path`` then only names it in messages. Raises ConfigError naming FILE:LINE: KEY.
+    """
+    path = Path(path) if path is not None else default_path()
+    if text is None:
+        try:
+            text = path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            raise ConfigError("file not found", str(path)) from None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ConfigError(f"cannot read: {exc}", str(path)) from None
+    root = Section(loads_yaml(text, str(path)), str(path))
+    parts: dict = {
+        "geometry": Geometry.from_section(root.section("geometry")),
+        "actuation": Actuation.from_section(root.section("actuation")),
+        "driveline": Driveline.from_section(root.section("driveline")),
+    }
+    for key, cls in _OWN_OPTIONAL.items():
+        parts[key] = cls.from_section(root.section(key)) if root.has(key) else None
+    for key in _OWNED:
+        parts[key] = _owned_section(root, key)
+    root.done()
+    return PlantParams(**parts, source_text=text, path=str(path))
