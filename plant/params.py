@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from plant.config import ConfigError, Section, loads_yaml
+from plant.config import Section, load_yaml, loads_yaml
 
 __all__ = ["SOURCES", "param", "Geometry", "Actuation", "Driveline", "PlantParams", "load_params", "default_path"]
 
@@ -185,13 +185,11 @@ def load_params(path: str | Path | None = None, text: str | None = None) -> Plan
     """
     path = Path(path) if path is not None else default_path()
     if text is None:
-        try:
-            text = path.read_text(encoding="utf-8")
-        except FileNotFoundError:
-            raise ConfigError("file not found", str(path)) from None
-        except (OSError, UnicodeDecodeError) as exc:
-            raise ConfigError(f"cannot read: {exc}", str(path)) from None
-    root = Section(loads_yaml(text, str(path)), str(path))
+        data = load_yaml(path)                 # file errors become ConfigError there
+        text = path.read_text(encoding="utf-8")
+    else:
+        data = loads_yaml(text, str(path))
+    root = Section(data, str(path))
     parts: dict = {
         "geometry": Geometry.from_section(root.section("geometry")),
         "actuation": Actuation.from_section(root.section("actuation")),
