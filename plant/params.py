@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import importlib
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -83,9 +83,10 @@ class Geometry:
     def from_section(cls, sec: Section) -> "Geometry":
         g = _read(cls, sec, cls.SPECS)
         L0 = 2 * g.a + 2 * math.pi * g.R0
-        if abs(g.L0 - L0) > 1e-4:
-            raise sec.error("L0", f"L0 = {g.L0:.6g} m but 2 a + 2 pi R0 = {L0:.6g} m "
-                                  "(paper, below eq 11); they must agree within 0.1 mm")
+        if abs(g.L0 - L0) > 1e-6:
+            raise sec.error("L0", f"L0 = {g.L0:.9g} m but 2 a + 2 pi R0 = {L0:.9g} m "
+                                  "(paper, below eq 11); they must agree within 1 um")
+        g = replace(g, L0=L0)       # exactly, so that x_p = x_s = 0 is r_g = 1
         if 2 * g.R0 >= g.a:
             raise sec.error("R0", "2 R0 must be smaller than the shaft distance a")
         return g

@@ -17,7 +17,7 @@
 geometry:                      # variator geometry, eqs 11-12
   a:    {value: 0.155, unit: m, source: estimate, note: "shaft distance, VDT-type belt (model-reference.md)"}
   R0:   {value: 0.05589, unit: m, source: estimate, note: "running radius at r_g = 1 (model-reference.md)"}
-  L0:   {value: 0.66117, unit: m, source: derived, note: "L0 = 2a + 2 pi R0 (paper, below eq 11); checked against a and R0"}
+  L0:   {value: 0.6611672268182671, unit: m, source: derived, note: "L0 = 2a + 2 pi R0 (paper, below eq 11); checked against a and R0 (1 um)"}
   beta: {value: 0.19198621771937624, unit: rad, source: estimate, note: "pulley wedge angle 11 deg"}
 
 actuation:                     # Empact actuation chain, eqs 1-10
