@@ -1,0 +1,132 @@
+"""The safe stop that protects the belt: torques out first, clamping last.
+
+Gross slip destroys a pushbelt, and slip needs transmitted torque while the clamping force
+is too low. So the stop (1) ramps the drive and load torque references T_d, T_l to zero at
+torque_ramp_Nm_per_s, starting from the last commands sent (no step); (2) keeps the
+secondary servo torque T_ms at max(hold_T_ms, last T_ms), open loop (the amplifier needs
+no feedback), and holds the ratio (the ratio controller keeps running with the r_g of the
+stop's start, or T_mp is frozen when the primary servo feedback is gone); (3) once the
+ramp is done and the shafts carry no torque (|T_in| and |T_ds| below shaft_torque_zero_Nm
+for debounce_s; with the torque sensors stale: settle_s after the ramp), ramps T_ms down at
+release_Nm_per_s, going back to the hold if torque returns; (4) then it is done and the
+amplifiers are disabled. After timeout_s the release happens anyway (a fault).
+
+Never, except after that timeout, is there a cycle where T_ms decreases while a fresh
+|T_in| or |T_ds| exceeds shaft_torque_zero_Nm.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from rig.safety.settings import SafeStopConfig
+
+
+def toward(x: float, target: float, step: float) -> float:
+    """Move x toward target by at most step (>= 0)."""
+    if x > target:
+        return max(x - step, target)
+    return min(x + step, target)
+
+
+@dataclass
+class SafeStop:
+    """One stop in progress; ``step`` once per cycle, read the commands after it."""
+    cfg: SafeStopConfig
+    t0: float
+    reason: str
+    T_d: float
+    T_l: float
+    T_ms: float
+    T_mp: float | None          # None: the ratio controller holds r_g_hold
+    r_g_hold: float | None
+    T_ms_hold: float = 0.0
+    phase: str = "ramp"         # ramp -> hold -> release -> done
+    forced: bool = False
+    t_ramp_done: float | None = None
+    t_below: float | None = None
+    events: list = field(default_factory=list)   # (level, text) produced by the last step
+
+    @classmethod
+    def start(cls, cfg: SafeStopConfig, t: float, reason: str, last: dict,
+              torque_flows: bool, r_g: float | None, ratio_feedback: bool) -> "SafeStop":
+        """Begin from the last commands sent. The hold torque is max(hold_T_ms, last T_ms)
+        when torque may flow; when nothing is transmitted (armed, at rest) the last T_ms."""
+        T_ms = float(last.get("T_ms") or 0.0)
+        hold = max(cfg.hold_T_ms, T_ms) if torque_flows else T_ms
+        T_mp = None if ratio_feedback and r_g is not None else float(last.get("T_mp") or 0.0)
+        s = cls(cfg, t, reason, float(last.get("T_d") or 0.0), float(last.get("T_l") or 0.0),
+                hold, T_mp, r_g, T_ms_hold=hold)
+        ratio = (f"ratio held at r_g = {r_g:.4g}" if T_mp is None
+                 else f"ratio servo frozen at T_mp = {s.T_mp:.4g} N m (no primary feedback)")
+        s.events.append(("info", f"safe stop ({reason}): ramping T_d {s.T_d:.4g} and T_l "
+                                 f"{s.T_l:.4g} N m to zero at {cfg.torque_ramp_Nm_per_s:g} N m/s; "
+                                 f"T_ms held at {hold:.4g} N m; {ratio}"))
+        return s
+
+    def freeze_ratio(self, T_mp: float) -> None:
+        """The primary servo feedback is gone: hold T_mp open loop from now on."""
+        if self.T_mp is None:
+            self.T_mp = float(T_mp)
+            self.events.append(("info", f"safe stop: primary feedback lost, T_mp frozen at {T_mp:.4g} N m"))
+
+    @property
+    def done(self) -> bool:
+        return self.phase == "done"
+
+    def step(self, t: float, span: float, T_in: float | None, T_ds: float | None) -> None:
+        """Advance by one cycle of ``span`` seconds. T_in, T_ds: fresh shaft torques [N m],
+        or None when their sensors are stale."""
+        cfg = self.cfg
+        self.events = []
+        if self.done:
+            return
+        fresh = T_in is not None and T_ds is not None
+        thr = cfg.shaft_torque_zero_Nm
+        flowing = fresh and (abs(T_in) > thr or abs(T_ds) > thr)
+        if not self.forced and t - self.t0 >= cfg.timeout_s and self.phase in ("ramp", "hold"):
+            self.forced = True
+            self.T_d = self.T_l = 0.0
+            self.phase = "release"
+            tq = f"T_in = {T_in:.4g}, T_ds = {T_ds:.4g} N m" if fresh else "shaft torques unknown"
+            self.events.append(("fault", f"fault: safe stop timeout after {cfg.timeout_s:g} s "
+                                         f"({tq}): releasing clamping anyway"))
+        step = cfg.torque_ramp_Nm_per_s * span
+        self.T_d = toward(self.T_d, 0.0, step)
+        self.T_l = toward(self.T_l, 0.0, step)
+        if self.phase == "ramp" and self.T_d == 0.0 and self.T_l == 0.0:
+            self.phase, self.t_ramp_done = "hold", t
+        if self.phase == "hold":
+            if flowing:
+                self.t_below = None
+                ok = False
+            elif fresh:
+                if self.t_below is None:
+                    self.t_below = t
+                ok = t - self.t_below >= cfg.debounce_s - 1e-12
+            else:
+                ok = t - self.t_ramp_done >= cfg.settle_s - 1e-12
+            if ok:
+                self.phase = "release"
+                why = (f"T_in = {T_in:.3g}, T_ds = {T_ds:.3g} N m" if fresh
+                       else f"torque sensors stale, {cfg.settle_s:g} s after the ramp")
+                self.events.append(("info", f"safe stop: shafts carry no torque ({why}); "
+                                            f"releasing clamping"))
+                return  # the release starts next cycle: T_ms unchanged in this one
+        if self.phase == "release":
+            if flowing and not self.forced:
+                self.phase, self.t_below = "hold", None
+                self.T_ms = max(self.T_ms, self.T_ms_hold)
+                self.events.append(("warning", f"safe stop: torque returned (T_in = {T_in:.3g}, "
+                                               f"T_ds = {T_ds:.3g} N m): clamping held again"))
+                return
+            self.T_ms = toward(self.T_ms, 0.0, cfg.release_Nm_per_s * span)
+            if self.T_ms == 0.0:
+                self.phase = "done"
+                self.events.append(("info", f"safe stop done after {t - self.t0:.3f} s: "
+                                            f"clamping released, amplifiers disabled"))
+
+    def command(self) -> dict:
+        """The overriding commands [N m]; T_mp None = the ratio controller's (holding r_g)."""
+        if self.done:
+            return {"T_mp": 0.0, "T_ms": 0.0, "T_d": 0.0, "T_l": 0.0}
+        return {"T_mp": self.T_mp, "T_ms": self.T_ms, "T_d": self.T_d, "T_l": self.T_l}

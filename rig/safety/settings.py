@@ -1,0 +1,90 @@
+"""Readers of configs/rig.yaml ``watchdogs:`` and ``safe_stop:`` (the keys in the file are
+required; the optional keys below have defaults, so the file stays short).
+
+watchdogs (optional keys): window_s (1 s: the window of overrun_budget and bus errors),
+bus_error_budget (20 per window), reject_burst (5 rejected frames within reject_window_ms
+= 100 ms is a fault; fewer are tolerated and counted), arm_timeout_ms (500: devices must
+answer and amplifiers report enabled within this after start), plausibility_tol_rad_s
+(5) / plausibility_frac (0.1) / plausibility_ms (100: a shaft speed disagreeing with its
+motor encoder longer than this is a stuck sensor), tracking_ms (200: an amplifier's torque
+not following its command longer than this is a fault; 0 disables), tracking_frac (0.2).
+
+safe_stop (optional keys): debounce_s (0.05 s the shaft torques must stay below
+shaft_torque_zero_Nm before release), settle_s (0.5 s after the torque ramp when the
+torque sensors are stale: release by time), release_Nm_per_s (2 N m/s, T_ms ramp down).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from plant.config import Section
+
+
+@dataclass(frozen=True)
+class WatchdogConfig:
+    overrun_budget: int
+    stall_ms: float
+    heartbeat_period_ms: float
+    window_s: float = 1.0
+    bus_error_budget: int = 20
+    reject_burst: int = 5
+    reject_window_ms: float = 100.0
+    arm_timeout_ms: float = 500.0
+    plausibility_tol_rad_s: float = 5.0
+    plausibility_frac: float = 0.1
+    plausibility_ms: float = 100.0
+    tracking_ms: float = 200.0
+    tracking_frac: float = 0.2
+
+    @classmethod
+    def from_section(cls, sec: Section) -> "WatchdogConfig":
+        d = cls.__dataclass_fields__
+        cfg = cls(
+            overrun_budget=sec.integer("overrun_budget", min=0),
+            stall_ms=sec.number("stall_ms", unit="ms", positive=True),
+            heartbeat_period_ms=sec.number("heartbeat_period_ms", unit="ms", positive=True, max=1000),
+            window_s=sec.number("window_s", unit="s", positive=True, default=d["window_s"].default),
+            bus_error_budget=sec.integer("bus_error_budget", min=0, default=d["bus_error_budget"].default),
+            reject_burst=sec.integer("reject_burst", min=2, default=d["reject_burst"].default),
+            reject_window_ms=sec.number("reject_window_ms", unit="ms", positive=True,
+                                        default=d["reject_window_ms"].default),
+            arm_timeout_ms=sec.number("arm_timeout_ms", unit="ms", positive=True,
+                                      default=d["arm_timeout_ms"].default),
+            plausibility_tol_rad_s=sec.number("plausibility_tol_rad_s", unit="rad/s", positive=True,
+                                              default=d["plausibility_tol_rad_s"].default),
+            plausibility_frac=sec.number("plausibility_frac", min=0, max=1,
+                                         default=d["plausibility_frac"].default),
+            plausibility_ms=sec.number("plausibility_ms", unit="ms", positive=True,
+                                       default=d["plausibility_ms"].default),
+            tracking_ms=sec.number("tracking_ms", unit="ms", min=0, default=d["tracking_ms"].default),
+            tracking_frac=sec.number("tracking_frac", min=0, max=1, default=d["tracking_frac"].default),
+        )
+        sec.done()
+        return cfg
+
+
+@dataclass(frozen=True)
+class SafeStopConfig:
+    torque_ramp_Nm_per_s: float
+    shaft_torque_zero_Nm: float
+    hold_T_ms: float
+    timeout_s: float
+    debounce_s: float = 0.05
+    settle_s: float = 0.5
+    release_Nm_per_s: float = 2.0
+
+    @classmethod
+    def from_section(cls, sec: Section) -> "SafeStopConfig":
+        d = cls.__dataclass_fields__
+        cfg = cls(
+            torque_ramp_Nm_per_s=sec.number("torque_ramp_Nm_per_s", unit="N m/s", positive=True),
+            shaft_torque_zero_Nm=sec.number("shaft_torque_zero_Nm", unit="N m", positive=True),
+            hold_T_ms=sec.number("hold_T_ms", unit="N m", min=0),
+            timeout_s=sec.number("timeout_s", unit="s", positive=True),
+            debounce_s=sec.number("debounce_s", unit="s", min=0, default=d["debounce_s"].default),
+            settle_s=sec.number("settle_s", unit="s", min=0, default=d["settle_s"].default),
+            release_Nm_per_s=sec.number("release_Nm_per_s", unit="N m/s", positive=True,
+                                        default=d["release_Nm_per_s"].default),
+        )
+        sec.done()
+        return cfg

@@ -1,0 +1,225 @@
+"""Watchdogs: stale frames, amplifier status, implausible and untracked signals, loop
+overruns and stalls, bus errors, bus-off and bursts of rejected frames.
+
+Pure and deterministic: fed once per cycle with the time and the device layer's figures,
+it returns findings (fault or warning, each with a stable key and a one-line text); the
+supervisor decides what a finding does in its current state.
+
+Inputs (all SI; counters are cumulative since start, the watchdog takes differences):
+  ages    {frame_name: (age_s, limit_s)}  a frame older than its limit is stale
+  health  {"rejected": {reason: n} or n, "unknown_ids": n, "bus_errors": n,
+           "bus_off": bool, "overruns": n, "stall_s": duration of the last stall [s]}
+  meas    the shared measurement keys; <x>_status bits per AMP_STATUS_BITS
+"""
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+from typing import Iterable
+
+from rig.safety.limits import Limits
+from rig.safety.settings import WatchdogConfig
+
+AMPS = ("mp", "ms", "d", "l")
+# Bits of <x>_status (mp_status, ms_status, d_status, l_status) as the devices report them.
+AMP_STATUS_BITS = {"enabled": 0x01, "fault": 0x02, "watchdog": 0x04}
+_TORQUE = {"mp": "T_mp", "ms": "T_ms", "d": "T_d", "l": "T_l"}
+
+
+@dataclass(frozen=True)
+class Finding:
+    """One watchdog result: key (stable, for once-only events), level, text."""
+    key: str
+    level: str  # "fault" | "warning"
+    text: str
+
+
+class _Window:
+    """Sum of counts over a sliding time window."""
+
+    def __init__(self, width_s: float):
+        self.width = width_s
+        self.items: deque = deque()
+        self.total = 0
+
+    def add(self, t: float, n: int) -> int:
+        if n > 0:
+            self.items.append((t, n))
+            self.total += n
+        while self.items and self.items[0][0] <= t - self.width:
+            self.total -= self.items.popleft()[1]
+        return self.total
+
+
+def _count(x) -> int:
+    if isinstance(x, dict):
+        return int(sum(x.values()))
+    return int(x or 0)
+
+
+class Watchdogs:
+    def __init__(self, cfg: WatchdogConfig, limits: Limits,
+                 frame_signals: dict[str, Iterable[str]] | None = None,
+                 plausibility: list[tuple[str, str, float]] | None = None,
+                 status_bits: dict[str, int] | None = None):
+        """frame_signals: which measurement keys each frame carries (to tell which signals
+        a stale frame takes away); plausibility: (shaft key, encoder key, encoder turns per
+        shaft turn) pairs; status_bits: overrides AMP_STATUS_BITS."""
+        self.cfg, self.limits = cfg, limits
+        self.frame_signals = {k: frozenset(v) for k, v in (frame_signals or {}).items()}
+        self.plausibility = list(plausibility or [])
+        self.bits = dict(AMP_STATUS_BITS, **(status_bits or {}))
+        self._overruns = _Window(cfg.window_s)
+        self._bus_errors = _Window(cfg.window_s)
+        self._rejects = _Window(cfg.reject_window_ms / 1000.0)
+        self._prev: dict[str, int] = {}
+        self._prev_reasons: dict = {}
+        self._last_stall = 0.0
+        self._since: dict[str, float] = {}
+        self.stale_frames: set[str] = set()
+        self.counts = {"rejected": 0, "unknown_ids": 0, "bus_errors": 0, "overruns": 0,
+                       "stalls": 0}
+
+    # -- helpers -----------------------------------------------------------------------
+    def _delta(self, key: str, health: dict) -> int:
+        now = _count(health.get(key))
+        d = now - self._prev.get(key, 0)
+        self._prev[key] = now
+        return max(d, 0)
+
+    def _persist(self, key: str, bad: bool, t: float, hold_s: float) -> bool:
+        """True once ``bad`` has held for hold_s (continuously)."""
+        if not bad:
+            self._since.pop(key, None)
+            return False
+        t0 = self._since.setdefault(key, t)
+        return t - t0 >= hold_s
+
+    def stale_signals(self, meas: dict) -> set[str]:
+        """The measurement keys carried by frames that are stale now."""
+        out: set[str] = set()
+        for f in self.stale_frames:
+            out |= self.frame_signals.get(f, frozenset())
+        return out
+
+    def signal_ok(self, meas: dict, *keys: str) -> bool:
+        stale = self.stale_signals(meas)
+        return all(meas.get(k) is not None and k not in stale for k in keys)
+
+    # -- the checks --------------------------------------------------------------------
+    def check(self, t: float, meas: dict, ages: dict, health: dict, last_cmd: dict,
+              enabled: dict[str, bool], active: bool) -> list[Finding]:
+        """All findings of this cycle. ``active``: devices should be answering and the
+        amplifiers enabled (ARMED, RUNNING, a stop in progress); otherwise only bus-off
+        and counters are judged (a stall while idle harms nothing)."""
+        cfg = self.cfg
+        out: list[Finding] = []
+        # bus and counters: always counted, judged when active (bus-off always)
+        if health.get("bus_off"):
+            out.append(Finding("bus_off", "fault", "CAN bus-off reported by the interface"))
+        for key, window, budget, what in (
+                ("bus_errors", self._bus_errors, cfg.bus_error_budget, "bus errors"),
+                ("overruns", self._overruns, cfg.overrun_budget, "loop overruns")):
+            n = self._delta(key, health)
+            self.counts[key] += n
+            if window.add(t, n) > budget and active:
+                out.append(Finding(key, "fault", f"{window.total} {what} in {cfg.window_s:g} s "
+                                                 f"(budget {budget})"))
+        stall = float(health.get("stall_s") or 0.0)
+        if stall > 0 and stall != self._last_stall:
+            self.counts["stalls"] += 1
+            if stall * 1000.0 > cfg.stall_ms and active:
+                out.append(Finding("stall", "fault", f"loop stalled {stall * 1000:.1f} ms "
+                                                     f"(limit {cfg.stall_ms:g} ms)"))
+            else:
+                out.append(Finding("stall_short", "warning",
+                                   f"loop stalled {stall * 1000:.1f} ms, tolerated "
+                                   f"(limit {cfg.stall_ms:g} ms)"))
+        self._last_stall = stall
+        rej = health.get("rejected")
+        n = self._delta("rejected", health)
+        self.counts["rejected"] += n
+        if n:
+            reasons = self._reasons(rej)
+            if self._rejects.add(t, n) >= cfg.reject_burst and active:
+                out.append(Finding("reject_burst", "fault",
+                                   f"burst of {self._rejects.total} rejected frames within "
+                                   f"{cfg.reject_window_ms:g} ms ({reasons})"))
+            else:
+                out.append(Finding("rejected", "warning",
+                                   f"rejected frame tolerated ({reasons}); "
+                                   f"{self.counts['rejected']} so far"))
+        else:
+            self._rejects.add(t, 0)
+        n = self._delta("unknown_ids", health)
+        if n:
+            self.counts["unknown_ids"] += n
+            out.append(Finding("unknown_ids", "warning",
+                               f"frames with unknown ids ignored; {self.counts['unknown_ids']} so far"))
+        # staleness: which frames are stale now (kept up to date in every state)
+        self.stale_frames = set()
+        for name, (age, limit) in ages.items():
+            if age is None or not age <= limit:
+                self.stale_frames.add(name)
+                if active:
+                    age_txt = "never received" if age is None or age == float("inf") else f"age {age * 1000:.1f} ms"
+                    out.append(Finding(f"stale:{name}", "fault",
+                                       f"frame {name} stale ({age_txt} > limit {limit * 1000:.1f} ms)"))
+        if not active:
+            self._since.clear()
+            return out
+        out += self._amplifiers(t, meas, last_cmd, enabled)
+        out += self._plausible(t, meas)
+        return out
+
+    @staticmethod
+    def _reasons(rej) -> str:
+        if isinstance(rej, dict):
+            return ", ".join(f"{k}: {v}" for k, v in sorted(rej.items()) if v) or "no reason given"
+        return "no reason given"
+
+    def _amplifiers(self, t: float, meas: dict, last_cmd: dict, enabled: dict) -> list[Finding]:
+        out = []
+        cfg, b = self.cfg, self.bits
+        for amp in AMPS:
+            st = meas.get(f"{amp}_status")
+            if st is None or not self.signal_ok(meas, f"{amp}_status"):
+                continue
+            st = int(st)
+            if st & b["fault"]:
+                out.append(Finding(f"amp:{amp}", "fault", f"amplifier {amp} tripped (status 0x{st:x})"))
+            elif st & b["watchdog"]:
+                out.append(Finding(f"amp:{amp}", "fault",
+                                   f"amplifier {amp} dropped torque: device watchdog (status 0x{st:x})"))
+            elif enabled.get(amp) and not st & b["enabled"]:
+                if self._persist(f"en:{amp}", True, t, cfg.arm_timeout_ms / 1000.0):
+                    out.append(Finding(f"amp:{amp}", "fault",
+                                       f"amplifier {amp} not enabled (status 0x{st:x})"))
+                continue
+            self._persist(f"en:{amp}", False, t, 0)
+            # torque feedback follows the command
+            tk = _TORQUE[amp]
+            act, cmd = meas.get(f"{tk}_act"), last_cmd.get(tk)
+            if cfg.tracking_ms <= 0 or act is None or cmd is None or not enabled.get(amp):
+                continue
+            tol = 0.1 * self.limits.bands[tk].soft + cfg.tracking_frac * abs(cmd)
+            if self._persist(f"track:{amp}", abs(act - cmd) > tol, t, cfg.tracking_ms / 1000.0):
+                out.append(Finding(f"track:{amp}", "fault",
+                                   f"{tk}_act = {act:.4g} N m does not follow the command "
+                                   f"{cmd:.4g} N m"))
+        return out
+
+    def _plausible(self, t: float, meas: dict) -> list[Finding]:
+        out = []
+        cfg = self.cfg
+        for shaft, enc, ratio in self.plausibility:
+            if not self.signal_ok(meas, shaft, enc):
+                self._persist(f"plaus:{shaft}", False, t, 0)
+                continue
+            a, e = float(meas[shaft]), float(meas[enc]) / ratio
+            tol = cfg.plausibility_tol_rad_s + cfg.plausibility_frac * max(abs(a), abs(e))
+            if self._persist(f"plaus:{shaft}", abs(a - e) > tol, t, cfg.plausibility_ms / 1000.0):
+                out.append(Finding(f"plaus:{shaft}", "fault",
+                                   f"{shaft} = {a:.4g} rad/s implausible: {enc} says "
+                                   f"{e:.4g} rad/s at the shaft (stuck sensor?)"))
+        return out
