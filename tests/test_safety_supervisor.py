@@ -6,7 +6,7 @@ from plant.config import ConfigError, Section
 from rig.safety.settings import SafeStopConfig, WatchdogConfig
 from rig.safety.supervisor import State
 
-from safety_synth import DT, LIMIT_S, Synth, make
+from test_safety_synth import DT, LIMIT_S, Synth, make
 
 THR = 5.0  # safe_stop.shaft_torque_zero_Nm in configs/rig.yaml
 
