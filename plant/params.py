@@ -22,7 +22,8 @@ from typing import Any
 
 from plant.config import Section, load_yaml, loads_yaml
 
-__all__ = ["SOURCES", "param", "Geometry", "Actuation", "Driveline", "PlantParams", "load_params", "default_path"]
+__all__ = ["SOURCES", "param", "Geometry", "Actuation", "Driveline", "Inertia", "Stiffness",
+           "Damping", "PlantParams", "load_params", "default_path"]
 
 SOURCES = ("paper", "derived", "estimate")
 
@@ -46,6 +47,12 @@ def param(sec: Section, key: str, unit: str, *, min: float | None = None,
         got_unit = str(got_unit)
     if got_unit != unit:
         raise entry.error("unit", f"expected unit '{unit}', got '{got_unit}'")
+    raw_value = entry.data.get("value")
+    if isinstance(raw_value, str):                 # PyYAML reads 6.0e6 (no sign) as text
+        try:
+            entry.data["value"] = float(raw_value)
+        except ValueError:
+            pass
     value = entry.number("value", unit=unit, min=min, max=max, positive=positive)
     entry.string("source", choices=SOURCES)
     entry.string("note", default="")
@@ -139,15 +146,114 @@ class Driveline:
         return _read(cls, sec, cls.SPECS)
 
 
+_J = "kg m^2"
+
+
+@dataclass(frozen=True)
+class Inertia:
+    """Rigid-body inertias of section 3.2 [kg m^2, kg]; every set has equal dimensions."""
+    J_d: float          # driving motor rotor + torque converter pump side
+    J_p: float          # primary shaft, both sheaves, turbine side, sun lp excluded
+    J_s: float          # secondary shaft, both sheaves, final drive pinion
+    J_l: float          # load motor rotor + fixed gear, at the load motor
+    J_mp: float         # primary servo rotor (3.5 Nm brushed DC)
+    J_ms: float         # secondary servo rotor (0.6 Nm brushless)
+    J_planetary: float  # 1:16 planetary reduction, at its input (the servo)
+    J_sprocket: float   # small sprocket and chain, at the planetary output
+    J_worm: float       # worm shaft
+    J_ring_p: float     # ratio ring: annulus rp with the worm gear
+    J_ring_s: float     # secondary clamping ring: annulus rs with the large sprocket
+    J_annulus: float    # annulus ls (meshes with the ratio ring)
+    J_sun: float        # one sun gear
+    J_spindle: float    # rotating spindle part on suns rp and ls
+    J_planet: float     # one planet, about its own axis
+    m_planet: float     # one planet [kg] (orbital motion)
+    n_planets: float    # planets per set [-]
+    r_sun: float        # sun pitch radius [m]; planet orbit r_sun (z + 1)/2
+    J_carrier: float    # one combined carrier (two sets) per shaft
+    m_sheave_p: float   # primary movable sheave [kg]
+    m_sheave_s: float   # secondary movable sheave [kg]
+    m_nut: float        # spindle nut with thrust bearing ring [kg]
+    J_bend_p: float     # primary pulley bending (tilt) inertia
+    J_bend_s: float     # secondary pulley bending (tilt) inertia
+
+    SPECS = {**{k: (_J, {"min": 1e-8, "max": 10.0}) for k in (
+        "J_d", "J_p", "J_s", "J_l", "J_mp", "J_ms", "J_planetary", "J_sprocket", "J_worm",
+        "J_ring_p", "J_ring_s", "J_annulus", "J_sun", "J_spindle", "J_planet", "J_carrier",
+        "J_bend_p", "J_bend_s")},
+             "m_planet": ("kg", {"min": 0.0, "max": 10.0}),
+             "n_planets": ("1", {"min": 1.0, "max": 12.0}),
+             "r_sun": ("m", {"min": 0.005, "max": 0.2}),
+             "m_sheave_p": ("kg", {"min": 0.05, "max": 20.0}),
+             "m_sheave_s": ("kg", {"min": 0.05, "max": 20.0}),
+             "m_nut": ("kg", {"min": 0.0, "max": 20.0})}
+
+    @classmethod
+    def from_section(cls, sec: Section) -> "Inertia":
+        return _read(cls, sec, cls.SPECS)
+
+
+@dataclass(frozen=True)
+class Stiffness:
+    """The nine springs of section 3.2 [N m/rad, N/m, N]."""
+    k_worm: float       # worm and bearings, between M_p and the worm, at the servo [N m/rad]
+    k_chain: float      # chain, at the secondary annulus [N m/rad]
+    belt_EA: float      # belt bands EA [N]; spring EA/L0 on the elongation dL (eqs 11, 24)
+    k_bearing_p: float  # primary thrust bearing, on x_np [N/m]
+    k_bearing_s: float  # secondary thrust bearing, on x_ns [N/m]
+    k_bend_p: float     # primary pulley bending [N m/rad]
+    k_bend_s: float     # secondary pulley bending [N m/rad]
+    k_tc: float         # torque converter in lock-up [N m/rad]
+    k_ds: float         # driveshaft, on the driveshaft angle [N m/rad]
+
+    SPECS = {"k_worm": ("N m/rad", _POS), "k_chain": ("N m/rad", _POS),
+             "belt_EA": ("N", {"min": 1e5, "max": 1e8}),
+             "k_bearing_p": ("N/m", _POS), "k_bearing_s": ("N/m", _POS),
+             "k_bend_p": ("N m/rad", _POS), "k_bend_s": ("N m/rad", _POS),
+             "k_tc": ("N m/rad", _POS), "k_ds": ("N m/rad", _POS)}
+
+    @classmethod
+    def from_section(cls, sec: Section) -> "Stiffness":
+        return _read(cls, sec, cls.SPECS)
+
+
+@dataclass(frozen=True)
+class Damping:
+    """Viscous losses of eq 15: spring dampers c = tau k, and body/bearing viscosity."""
+    tau_worm: float     # [s] each spring's damper is tau times its stiffness
+    tau_chain: float
+    tau_belt: float
+    tau_bearing: float  # both thrust bearings
+    tau_bend: float     # both pulleys
+    tau_tc: float
+    tau_ds: float
+    b_d: float          # driving motor bearings [N m s/rad]
+    b_l: float          # load motor bearings and fixed gear
+    b_p: float          # primary shaft bearings
+    b_s: float          # secondary shaft bearings and final drive
+    b_mp: float         # primary servo rotor
+    b_ms: float         # secondary servo rotor
+    b_spindle: float    # each spindle, on the sun-to-shaft rotation
+
+    SPECS = {**{k: ("s", {"min": 0.0, "max": 0.1}) for k in (
+        "tau_worm", "tau_chain", "tau_belt", "tau_bearing", "tau_bend", "tau_tc", "tau_ds")},
+             **{k: ("N m s/rad", _NONNEG) for k in (
+        "b_d", "b_l", "b_p", "b_s", "b_mp", "b_ms", "b_spindle")}}
+
+    @classmethod
+    def from_section(cls, sec: Section) -> "Damping":
+        return _read(cls, sec, cls.SPECS)
+
+
 @dataclass(frozen=True)
 class PlantParams:
     """Everything the plant needs; ``source_text`` is the YAML as read (for logs)."""
     geometry: Geometry
     actuation: Actuation
     driveline: Driveline
-    inertia: Any = None
-    stiffness: Any = None
-    damping: Any = None
+    inertia: Inertia
+    stiffness: Stiffness
+    damping: Damping
     traction: Any = None
     variator: Any = None
     friction: Any = None
@@ -159,9 +265,6 @@ class PlantParams:
 _OWNED = {"traction": ("plant.traction", "TractionParams"),
           "variator": ("plant.variator", "VariatorParams"),
           "friction": ("plant.friction", "FrictionParams")}
-
-# Sections read here but added to the YAML in a later step may be absent (None).
-_OWN_OPTIONAL: dict = {}
 
 
 def _owned_section(root: Section, key: str) -> Any:
@@ -195,9 +298,10 @@ def load_params(path: str | Path | None = None, text: str | None = None) -> Plan
         "geometry": Geometry.from_section(root.section("geometry")),
         "actuation": Actuation.from_section(root.section("actuation")),
         "driveline": Driveline.from_section(root.section("driveline")),
+        "inertia": Inertia.from_section(root.section("inertia")),
+        "stiffness": Stiffness.from_section(root.section("stiffness")),
+        "damping": Damping.from_section(root.section("damping")),
     }
-    for key, cls in _OWN_OPTIONAL.items():
-        parts[key] = cls.from_section(root.section(key)) if root.has(key) else None
     for key in _OWNED:
         parts[key] = _owned_section(root, key)
     root.done()
