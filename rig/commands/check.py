@@ -1,0 +1,56 @@
+"""`rig check SEQUENCE [--config PATH]`: validate a sequence without running it.
+
+Loads the sequence exactly as `rig run` does (syntax, keys, conditions, the limits of the
+rig configuration), then lists the steps with their durations and the total: what an
+operator reads before starting a test. A refusal is one line and exit status 2.
+"""
+from __future__ import annotations
+
+from plant.config import Section
+from rig.safety.limits import Limits
+from rig.sequence import load_sequence
+
+DEFAULT_CONFIG = "configs/rig.yaml"
+
+
+def register(sub) -> None:
+    p = sub.add_parser("check", help="validate a sequence against the rig limits, without running it")
+    p.add_argument("sequence", metavar="SEQUENCE", help="sequence file (configs/sequences/*.yaml)")
+    p.add_argument("--config", default=DEFAULT_CONFIG, metavar="PATH",
+                   help=f"rig configuration with the limits (default {DEFAULT_CONFIG})")
+    p.add_argument("--plant", default=None, metavar="PATH",
+                   help="plant parameters (default configs/plant/empact.yaml)")
+    p.set_defaults(func=run)
+
+
+def load_limits(config: str) -> Limits:
+    """The limits section of the rig configuration, through its one reader."""
+    return Limits.from_section(Section.load(config).section("limits"))
+
+
+def run(args) -> int:
+    from plant.params import load_params
+    params = load_params(args.plant)
+    seq = load_sequence(args.sequence, load_limits(args.config), params)
+    for line in report(seq):
+        print(line)
+    print("OK")
+    return 0
+
+
+def report(seq) -> list[str]:
+    """The step table and totals that `rig check` prints."""
+    lines = [f"sequence '{seq.name}' ({seq.file}): {len(seq.steps)} steps"]
+    if seq.description:
+        lines.append("  " + " ".join(seq.description.split()))
+    for rule in seq.aborts:
+        lines.append(f"  abort when {rule.condition.text}: {rule.reason}")
+    width = min(40, max((len(s.name) for s in seq.steps), default=4))
+    t = 0.0
+    for s in seq.steps:
+        dur = f"<= {s.timeout:.2f} s" if s.kind == "wait" else f"{s.duration:.2f} s"
+        lines.append(f"  {s.index + 1:>4}  t={t:8.2f}  {s.name:<{width}}  {dur:>10}  {s.describe()}")
+        t += s.estimate
+    lines.append(f"total about {seq.total:.2f} s (waits at their timeouts; "
+                 f"at most {seq.longest:.2f} s if every shift takes its timeout)")
+    return lines

@@ -1,0 +1,204 @@
+"""Run a loaded Sequence, one loop cycle at a time: pure and deterministic.
+
+Why no clock: the rig's loop owns time (simulated in lockstep, monotonic on the real
+rig) and passes it in; the same t and signals always give the same setpoints, so two
+lockstep runs log the same messages and tests need no sleeping.
+
+Time-bound steps (set, ramp, hold) end exactly at start + duration and the next step
+starts there, even inside a cycle, so the schedule does not drift with dt. Condition-
+bound steps (wait, shift) end at the cycle that sees the condition. Abort rules are
+evaluated at every cycle before the steps advance. After the end (done or aborted) the
+setpoints stay where they were: stopping the rig is the safety supervisor's job.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+from rig.sequence.model import Sequence, Step
+
+__all__ = ["SequenceRunner", "Status"]
+
+
+class Status(NamedTuple):
+    """Where the sequence is. Times in s from the first update."""
+    index: int              # 0-based step index (== count when completed)
+    count: int              # number of steps (repeat unrolled)
+    name: str               # current step's name ('' when completed)
+    elapsed: float          # since the sequence started
+    step_elapsed: float     # since the current step started
+    total: float            # estimated total duration (refined as steps finish)
+    done: bool              # completed or aborted
+    abort_reason: str | None  # why it aborted; None while running or when completed
+
+    @property
+    def completed(self) -> bool:
+        return self.done and self.abort_reason is None
+
+    @property
+    def progress(self) -> float:
+        """Fraction 0..1 for a progress bar."""
+        if self.done:
+            return 1.0
+        return min(1.0, self.elapsed / self.total) if self.total > 0 else 0.0
+
+
+class SequenceRunner:
+    """``update(t, signals) -> (setpoints, events, status)`` once per loop cycle.
+
+    ``signals``: measurements and estimates by COMMON name (omega_p, nu, r_g, ...).
+    ``setpoints``: a fresh dict of every setpoint (SETPOINTS names) for the controllers.
+    ``events``: lines for /rig/events (empty on most cycles).
+    ``dt`` [s] is the loop period: time comparisons allow dt/1000 of rounding, so a step
+    of 5 s ends on cycle 5000 even when t is summed from float steps.
+    """
+
+    def __init__(self, seq: Sequence, dt: float):
+        if not dt > 0:
+            raise ValueError(f"dt must be > 0 s, got {dt!r}")
+        self.seq = seq
+        self.dt = float(dt)
+        self._eps = self.dt * 1e-3
+        self._steps = seq.steps
+        self._n = len(seq.steps)
+        self._aborts = tuple((r.condition.test, r.reason, r.condition.text) for r in seq.aborts)
+        # estimate of what remains after step i (for the refined total)
+        rest, after = 0.0, [0.0] * self._n
+        for i in range(self._n - 1, -1, -1):
+            after[i] = rest
+            rest += seq.steps[i].estimate
+        self._after = after
+        self._sp = dict(seq.initial)
+        self._t0: float | None = None
+        self._t = 0.0
+        self._i = 0
+        self._start = 0.0            # absolute start time of the current step
+        self._started = False        # current step's start actions done
+        self._ramp: tuple = ()       # (key, start, target, lo, hi) of the current ramp
+        self._done = False
+        self._reason: str | None = None
+        self._status: Status | None = None
+
+    # -- the cycle ----------------------------------------------------------------------
+    def update(self, t: float, signals: dict) -> tuple[dict, list[str], Status]:
+        events: list[str] = []
+        if self._t0 is None:
+            self._t0 = self._start = t
+            events.append(f"sequence '{self.seq.name}' started: {self._n} steps, about "
+                          f"{self.seq.total:.1f} s")
+        if t < self._t:
+            t = self._t              # time never runs backwards here
+        self._t = t
+        if self._done:
+            return dict(self._sp), events, self._make_status(t)
+        sp = self._sp
+        for test, reason, text in self._aborts:
+            try:
+                fired = test(signals, sp)
+            except (TypeError, ValueError):
+                fired = False        # a non-numeric signal: not judged (watchdogs are)
+            if fired:
+                self._abort(events, f"{reason} ({text})")
+                return dict(sp), events, self._make_status(t)
+        while not self._done:
+            if not self._advance(t, signals, events):
+                break
+        return dict(sp), events, self._make_status(t)
+
+    @property
+    def status(self) -> Status | None:
+        """The status of the last update (None before the first)."""
+        return self._status
+
+    @property
+    def setpoints(self) -> dict:
+        return dict(self._sp)
+
+    # -- steps --------------------------------------------------------------------------
+    def _label(self, step: Step) -> str:
+        return f"step {step.index + 1}/{self._n} '{step.name}'"
+
+    def _begin(self, step: Step, events: list[str]) -> None:
+        self._started = True
+        events.append(f"{self._label(step)} started")
+        sp = self._sp
+        if step.kind in ("set", "shift"):
+            sp.update(step.targets)
+        elif step.kind == "ramp":
+            self._ramp = tuple((k, float(step.start[k]), float(v),
+                                min(step.start[k], v), max(step.start[k], v))
+                               for k, v in step.targets.items())
+
+    def _finish(self, step: Step, end: float, events: list[str], note: str = "") -> None:
+        if step.kind == "ramp":
+            self._sp.update(step.targets)          # exactly the target
+        if note:
+            events.append(f"{self._label(step)} {note}")
+        else:
+            events.append(f"{self._label(step)} completed after {end - self._start:.3f} s")
+        self._i += 1
+        self._start = end
+        self._started = False
+        if self._i >= self._n:
+            self._done = True
+            events.append(f"sequence '{self.seq.name}' completed in {end - self._t0:.3f} s")
+
+    def _abort(self, events: list[str], reason: str) -> None:
+        self._done = True
+        self._reason = reason
+        where = self._label(self._steps[self._i]) if self._i < self._n else "the end"
+        events.append(f"sequence '{self.seq.name}' aborted in {where}: {reason}")
+
+    def _advance(self, t: float, signals: dict, events: list[str]) -> bool:
+        """Run the current step at time t; True when it ended and the next may start."""
+        step = self._steps[self._i]
+        if not self._started:
+            self._begin(step, events)
+        elapsed = t - self._start
+        kind = step.kind
+        if kind == "set":
+            self._finish(step, self._start, events)
+            return True
+        if kind in ("ramp", "hold"):
+            if elapsed + self._eps >= step.duration:
+                self._finish(step, self._start + step.duration, events)
+                return True
+            if kind == "ramp":
+                frac = elapsed / step.duration if elapsed > 0 else 0.0
+                sp = self._sp
+                for key, a, b, lo, hi in self._ramp:
+                    v = a + (b - a) * frac
+                    sp[key] = lo if v < lo else hi if v > hi else v
+            return False
+        # wait, shift: a condition with a timeout
+        try:
+            ok = step.until.test(signals, self._sp)
+        except (TypeError, ValueError):
+            ok = False
+        if ok:
+            self._finish(step, t, events)
+            return True
+        if elapsed + self._eps >= step.timeout:
+            what = (f"waiting for '{step.until.text}'" if kind == "wait"
+                    else f"shifting to r_g {step.targets['r_g']:g} ({step.until.text})")
+            if step.on_timeout == "continue":
+                self._finish(step, t, events, f"timed out after {step.timeout:g} s {what}; continuing")
+                return True
+            self._abort(events, f"{self._label(step)} timed out after {step.timeout:g} s {what}")
+            return False
+        return False
+
+    def _make_status(self, t: float) -> Status:
+        elapsed = t - self._t0
+        if self._done:
+            i = self._i
+            st = Status(i, self._n, self._steps[i].name if i < self._n else "", elapsed,
+                        max(0.0, t - self._start), elapsed, True, self._reason)
+        else:
+            i = self._i
+            step = self._steps[i]
+            step_el = max(0.0, t - self._start)
+            est = step.estimate if step.estimate > step_el else step_el
+            st = Status(i, self._n, step.name, elapsed, step_el,
+                        (self._start - self._t0) + est + self._after[i], False, None)
+        self._status = st
+        return st

@@ -1,0 +1,407 @@
+"""Read a sequence file (YAML through plant/config.py) into a checked, flat Sequence.
+
+Why so strict: a sequence drives a machine with 267 N m motors. Every key is known or
+refused, every condition compiles, every setpoint state the sequence passes through is
+checked against configs/rig.yaml limits (rig/sequence/bounds.py), all before the rig
+sends a frame. Messages read ``FILE:LINE: steps[3] 'shift up': what is wrong`` (step
+indices count from 0, as the list in the file).
+
+The file format is described in README.md, section "Sequences".
+"""
+from __future__ import annotations
+
+import difflib
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from plant.config import ConfigError, Section, loads_yaml
+from rig.sequence.bounds import Bounds
+from rig.sequence.conditions import arrived, compile_condition
+from rig.sequence.model import KINDS, AbortRule, Sequence, Step
+from rig.sequence.setpoints import SETPOINTS, defaults
+
+__all__ = ["load_sequence", "parse_sequence", "MAX_STEPS", "MAX_TIME",
+           "SHIFT_TOLERANCE", "shift_timeout"]
+
+MAX_STEPS = 100_000        # steps after unrolling `repeat`
+MAX_TIME = 7 * 24 * 3600.0  # s, longest duration or timeout of one step
+SHIFT_TOLERANCE = 0.01     # |r_g - target| at which a shift counts as arrived [-]
+
+
+def shift_timeout(expected: float) -> float:
+    """Default timeout of a shift [s]: the kinematic time with 50 % margin plus 5 s."""
+    return 1.5 * expected + 5.0
+
+
+_TOP = ("name", "description", "initial", "abort", "steps")
+# parameters each kind takes besides setpoints (for the "belongs inside" hint)
+_PARAMS = {"set": (), "ramp": ("rate", "duration"), "hold": ("duration",),
+           "wait": ("until", "timeout", "on_timeout"),
+           "shift": ("r_g", "rate", "tolerance", "timeout", "on_timeout"),
+           "repeat": ("count", "steps")}
+
+
+def load_sequence(path: str | Path, limits, params=None, text: str | None = None) -> Sequence:
+    """Load, check and flatten the sequence at ``path``.
+
+    ``limits``: rig.safety.limits.Limits of the rig (configs/rig.yaml ``limits:``);
+    ``params``: plant.params.PlantParams (default configs/plant/empact.yaml) for the
+    driveline ratio, the clamping gain and the shift kinematics. ``text`` replaces the
+    file content (a log replayed with its embedded sequence). Raises ConfigError.
+    """
+    path = str(path)
+    if text is None:
+        try:
+            text = Path(path).read_text(encoding="utf-8")
+        except FileNotFoundError:
+            raise ConfigError("file not found", path) from None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ConfigError(f"cannot read: {exc}", path) from None
+    return parse_sequence(text, path, limits, params)
+
+
+def parse_sequence(text: str, file: str, limits, params=None) -> Sequence:
+    if params is None:
+        from plant.params import load_params
+        params = load_params()
+    from plant.kinematics import Kinematics
+    return _Reader(file, Bounds.for_plant(limits, params), Kinematics(params)).read(text)
+
+
+@contextmanager
+def _within(label: str):
+    """Re-key a ConfigError from a Section read inside a step to the step's label."""
+    try:
+        yield
+    except ConfigError as e:
+        if e.key is None or e.key == label or e.key.startswith(label):
+            raise
+        msg = e.message if e.key in e.message else f"{e.key}: {e.message}"
+        raise ConfigError(msg, e.file, e.line, label) from None
+
+
+def _hint(word: str, known) -> str:
+    close = difflib.get_close_matches(str(word), list(known), n=1)
+    return f" (did you mean '{close[0]}'?)" if close else ""
+
+
+class _Spec:
+    """A step as written (before `repeat` is unrolled)."""
+
+    def __init__(self, kind: str, name: str, label: str, line: int):
+        self.kind, self.name, self.label, self.line = kind, name, label, line
+        self.targets: dict[str, tuple[Any, int]] = {}   # setpoint -> (value, line)
+        self.rate: float | None = None
+        self.duration: float | None = None
+        self.until = None
+        self.timeout: float | None = None
+        self.on_timeout = "abort"
+        self.tolerance = SHIFT_TOLERANCE
+        self.count = 0
+        self.children: list[_Spec] = []
+
+
+class _Reader:
+    def __init__(self, file: str, bounds: Bounds, kin):
+        self.file, self.bounds, self.kin = file, bounds, kin
+
+    def err(self, line: int | None, label: str | None, msg: str) -> ConfigError:
+        return ConfigError(msg, self.file, line, label)
+
+    # -- top level ----------------------------------------------------------------------
+    def read(self, text: str) -> Sequence:
+        root = Section(loads_yaml(text, self.file), self.file)
+        for key in root.keys():
+            if key not in _TOP:
+                raise self.err(root.line_of(key), None, f"unknown key '{key}'{_hint(key, _TOP)}; "
+                                                        f"a sequence has {', '.join(_TOP)}")
+        name = root.string("name")
+        if not name.strip():
+            raise root.error("name", "must not be empty")
+        description = root.string("description", default="")
+        state = defaults()
+        init = root.section("initial", default_empty=True)
+        given = self.setpoint_map(init, "initial", "initial")
+        state.update({k: v for k, (v, _) in given.items()})
+        self.check_state(state, {k: l for k, (_, l) in given.items()}, "initial", init.line)
+        aborts = tuple(self.abort_rule(i, v, line) for i, v, line in
+                       root.items("abort", default_empty=True))
+        items = root.items("steps")
+        if not items:
+            raise root.error("steps", "a sequence needs at least one step")
+        specs = [self.step(v, line, f"steps[{i}]") for i, v, line in items]
+        root.done()
+        steps: list[Step] = []
+        start = dict(state)
+        self.expand(specs, state, steps, "")
+        return Sequence(name, description, self.file, start, aborts, tuple(steps), text)
+
+    def abort_rule(self, i: int, value: Any, line: int) -> AbortRule:
+        label = f"abort[{i}]"
+        sec = Section(value, self.file, label, line) if isinstance(value, dict) else None
+        if sec is None:
+            raise self.err(line, label, "an abort rule is {when: CONDITION, reason: TEXT}")
+        with _within(label):
+            when = sec.raw("when")
+            reason = sec.string("reason")
+            sec.done()
+        cond = compile_condition(when, self.file, sec.line_of("when"), label)
+        if not reason.strip():
+            raise self.err(sec.line_of("reason"), label, "reason must not be empty")
+        return AbortRule(cond, reason.strip(), line)
+
+    # -- one step as written --------------------------------------------------------------
+    def step(self, value: Any, line: int, path: str) -> _Spec:
+        if not isinstance(value, dict):
+            raise self.err(line, path, "a step is a mapping: a name and one of "
+                                       f"{', '.join(KINDS)}")
+        sec = Section(value, self.file, "", line)
+        name = None
+        if sec.has("name"):
+            name = sec.raw("name")
+            if not isinstance(name, str) or not name.strip():
+                raise self.err(sec.line_of("name"), path, "name must be non-empty text")
+            name = name.strip()
+        label = f"{path} '{name}'" if name else path
+        kinds = [k for k in sec.keys() if k in KINDS]
+        others = [k for k in sec.keys() if k not in KINDS and k != "name"]
+        if len(kinds) > 1:
+            raise self.err(sec.line_of(kinds[1]), label,
+                           f"a step has one kind, got both '{kinds[0]}' and '{kinds[1]}'")
+        if not kinds:
+            if others:
+                raise self.err(sec.line_of(others[0]), label,
+                               f"unknown step kind '{others[0]}'{_hint(others[0], KINDS)}; "
+                               f"kinds: {', '.join(KINDS)}")
+            raise self.err(line, label, f"a step needs one of {', '.join(KINDS)}")
+        kind = kinds[0]
+        if others:
+            extra = others[0]
+            where = (f"; '{extra}' belongs inside '{kind}: {{...}}'"
+                     if extra in _PARAMS[kind] or extra in SETPOINTS else "")
+            raise self.err(sec.line_of(extra), label,
+                           f"unknown key '{extra}' (a step has 'name' and one kind){where}")
+        spec = _Spec(kind, name or "", label, line)
+        body_line = sec.line_of(kind)
+        body = sec.raw(kind)
+        getattr(self, "read_" + kind)(spec, body, body_line)
+        if not spec.name:
+            spec.name = self.auto_name(spec)
+        return spec
+
+    def auto_name(self, spec: _Spec) -> str:
+        if spec.kind in ("set", "ramp"):
+            return f"{spec.kind} {', '.join(spec.targets)}"
+        if spec.kind == "shift":
+            return f"shift to {spec.targets['r_g'][0]:g}"
+        return spec.kind
+
+    def body(self, spec: _Spec, body: Any, line: int, form: str) -> Section:
+        if not isinstance(body, dict):
+            raise self.err(line, spec.label, f"{spec.kind} needs a mapping: {form}")
+        return Section(body, self.file, spec.kind, line)
+
+    def setpoint_map(self, sec: Section, label: str, what: str,
+                     params: tuple = ()) -> dict[str, tuple[Any, int]]:
+        """Read the setpoint keys of ``sec`` (others must be in ``params``)."""
+        out: dict[str, tuple[Any, int]] = {}
+        for key in sec.keys():
+            if key in params:
+                continue
+            if key not in SETPOINTS:
+                known = list(SETPOINTS) + list(params)
+                raise self.err(sec.line_of(key), label,
+                               f"unknown setpoint '{key}' in {what}{_hint(key, known)}; "
+                               f"setpoints: {', '.join(SETPOINTS)}")
+            row = SETPOINTS[key]
+            with _within(label):
+                if row.numeric:
+                    value = sec.number(key, unit=row.unit)
+                else:
+                    value = sec.string(key, choices=row.choices)
+            out[key] = (value, sec.line_of(key))
+        return out
+
+    def read_set(self, spec: _Spec, body: Any, line: int) -> None:
+        sec = self.body(spec, body, line, "{SETPOINT: VALUE, ...}")
+        spec.targets = self.setpoint_map(sec, spec.label, "set")
+        if not spec.targets:
+            raise self.err(line, spec.label, "set needs at least one setpoint")
+
+    def read_ramp(self, spec: _Spec, body: Any, line: int) -> None:
+        sec = self.body(spec, body, line, "{SETPOINT: TARGET, rate: PER_S} or "
+                                          "{SETPOINT: TARGET, ..., duration: S}")
+        spec.targets = self.setpoint_map(sec, spec.label, "ramp", ("rate", "duration"))
+        if not spec.targets:
+            raise self.err(line, spec.label, "ramp needs a setpoint and its target")
+        for key, (_, kline) in spec.targets.items():
+            row = SETPOINTS[key]
+            if not row.rampable:
+                how = "use 'shift: {r_g: ..., rate: ...}'" if key in ("r_g", "shift_rate") else "use 'set'"
+                raise self.err(kline, spec.label, f"{key} cannot be ramped; {how}")
+        has_rate, has_dur = sec.has("rate"), sec.has("duration")
+        if has_rate == has_dur:
+            raise self.err(line, spec.label, "ramp needs 'rate' or 'duration'" if not has_rate
+                           else "ramp takes 'rate' or 'duration', not both")
+        with _within(spec.label):
+            if has_dur:
+                spec.duration = sec.number("duration", unit="s", min=0, max=MAX_TIME)
+            else:
+                if len(spec.targets) > 1:
+                    raise self.err(sec.line_of("rate"), spec.label,
+                                   "a ramp by 'rate' takes one setpoint (units differ); "
+                                   "use 'duration' to ramp several together")
+                key = next(iter(spec.targets))
+                row = SETPOINTS[key]
+                unit = row.rate_unit
+                spec.rate = sec.number("rate", unit=unit, positive=True)
+                if row.max_rate is not None and spec.rate > row.max_rate:
+                    raise self.err(sec.line_of("rate"), spec.label,
+                                   f"ramp rate {spec.rate:g} {unit} of {key} exceeds its "
+                                   f"maximum {row.max_rate:g} {unit} (use 'set' for a step)")
+            sec.done()
+
+    def read_hold(self, spec: _Spec, body: Any, line: int) -> None:
+        if isinstance(body, (int, float)) and not isinstance(body, bool):
+            body = {"duration": body}
+            body = Section(body, self.file, "hold", line)
+        else:
+            body = self.body(spec, body, line, "SECONDS or {duration: SECONDS}")
+        with _within(spec.label):
+            spec.duration = body.number("duration", unit="s", min=0, max=MAX_TIME)
+            body.done()
+
+    def read_timeout(self, spec: _Spec, sec: Section, required: bool) -> None:
+        with _within(spec.label):
+            if required or sec.has("timeout"):
+                if not sec.has("timeout"):
+                    raise self.err(sec.line, spec.label, f"{spec.kind} needs a 'timeout' [s]")
+                spec.timeout = sec.number("timeout", unit="s", positive=True, max=MAX_TIME)
+            spec.on_timeout = sec.string("on_timeout", choices=("abort", "continue"),
+                                         default="abort")
+
+    def read_wait(self, spec: _Spec, body: Any, line: int) -> None:
+        sec = self.body(spec, body, line, "{until: CONDITION, timeout: S, on_timeout: abort|continue}")
+        if not sec.has("until"):
+            raise self.err(line, spec.label, "wait needs 'until: CONDITION'")
+        spec.until = compile_condition(sec.raw("until"), self.file, sec.line_of("until"), spec.label)
+        self.read_timeout(spec, sec, required=True)
+        with _within(spec.label):
+            sec.done()
+
+    def read_shift(self, spec: _Spec, body: Any, line: int) -> None:
+        sec = self.body(spec, body, line, "{r_g: TARGET, rate: M_PER_S}")
+        if not sec.has("r_g"):
+            raise self.err(line, spec.label, "shift needs 'r_g: TARGET'")
+        with _within(spec.label):
+            spec.targets["r_g"] = (sec.number("r_g", unit="-"), sec.line_of("r_g"))
+            if sec.has("rate"):
+                spec.rate = sec.number("rate", unit="m/s", positive=True)
+                spec.targets["shift_rate"] = (spec.rate, sec.line_of("rate"))
+            spec.tolerance = sec.number("tolerance", unit="-", positive=True, max=0.5,
+                                        default=SHIFT_TOLERANCE)
+        self.read_timeout(spec, sec, required=False)
+        with _within(spec.label):
+            sec.done()
+
+    def read_repeat(self, spec: _Spec, body: Any, line: int) -> None:
+        sec = self.body(spec, body, line, "{count: N, steps: [...]}")
+        with _within(spec.label):
+            spec.count = sec.integer("count", min=1, max=MAX_STEPS)
+            items = sec.items("steps")
+            sec.done()
+        if not items:
+            raise self.err(sec.line_of("steps"), spec.label, "repeat needs at least one step")
+        base = spec.label.split(" '")[0]
+        spec.children = [self.step(v, l, f"{base}.repeat.steps[{i}]") for i, v, l in items]
+
+    # -- unrolling and the static trace ---------------------------------------------------
+    def expand(self, specs: list[_Spec], state: dict, out: list[Step], prefix: str) -> None:
+        for spec in specs:
+            if spec.kind == "repeat":
+                for k in range(1, spec.count + 1):
+                    self.expand(spec.children, state, out, f"{prefix}{spec.name} {k}/{spec.count}: ")
+                continue
+            if len(out) >= MAX_STEPS:
+                raise self.err(spec.line, spec.label, f"more than {MAX_STEPS} steps after "
+                                                      "unrolling repeat")
+            out.append(self.flat(spec, state, len(out), prefix + spec.name))
+
+    def flat(self, spec: _Spec, state: dict, index: int, name: str) -> Step:
+        start = dict(state)
+        targets = {k: v for k, (v, _) in spec.targets.items()}
+        lines = {k: l for k, (_, l) in spec.targets.items()}
+        kw: dict = {}
+        if spec.kind == "ramp":
+            if spec.duration is not None:
+                kw["duration"] = spec.duration
+                self.check_rate(spec, start, targets, lines)
+            else:
+                (key, target), = targets.items()
+                kw["duration"] = abs(float(target) - float(start[key])) / spec.rate
+        elif spec.kind == "hold":
+            kw["duration"] = spec.duration
+        elif spec.kind == "wait":
+            kw.update(until=spec.until, timeout=spec.timeout, on_timeout=spec.on_timeout)
+        elif spec.kind == "shift":
+            targets.setdefault("shift_rate", start["shift_rate"])
+            expected = self.shift_time(spec, start["r_g"], targets)
+            kw.update(duration=expected, until=arrived(targets["r_g"], spec.tolerance),
+                      tolerance=spec.tolerance,
+                      timeout=spec.timeout if spec.timeout is not None else shift_timeout(expected),
+                      on_timeout=spec.on_timeout)
+        step = Step(index, name, spec.kind, spec.label, spec.line, start, targets, **kw)
+        state.update(targets)
+        self.check_step(spec, step, lines)
+        return step
+
+    def check_rate(self, spec: _Spec, start: dict, targets: dict, lines: dict) -> None:
+        """A ramp by duration must not be faster than its setpoint's max_rate either."""
+        for key, target in targets.items():
+            row = SETPOINTS[key]
+            delta = abs(float(target) - float(start[key]))
+            if row.max_rate is None or delta == 0:
+                continue
+            unit = row.rate_unit
+            if spec.duration == 0 or delta / spec.duration > row.max_rate * (1 + 1e-12):
+                rate = delta / spec.duration if spec.duration else float("inf")
+                raise self.err(lines[key], spec.label,
+                               f"ramp of {key} from {start[key]:g} to {target:g} in "
+                               f"{spec.duration:g} s is {rate:g} {unit}, over its maximum "
+                               f"{row.max_rate:g} {unit} (use 'set' for a step)")
+
+    def shift_time(self, spec: _Spec, r_from: float, targets: dict) -> float:
+        """|x_p(target) - x_p(start)| / shift_rate [s] (plant kinematics, eqs 11-12)."""
+        rate = targets["shift_rate"]
+        lim = self.bounds.limits
+        for r in (r_from, targets["r_g"]):
+            if not lim.r_g_min <= r <= lim.r_g_max:
+                return 0.0      # the limit check names it
+        if not rate > 0:
+            return 0.0
+        x_from = self.kin.sheaves_for_ratio(r_from)[0]
+        x_to = self.kin.sheaves_for_ratio(targets["r_g"])[0]
+        return abs(x_to - x_from) / rate
+
+    # -- limits ------------------------------------------------------------------------
+    def check_state(self, sp: dict, lines: dict, label: str, line: int, suffix: str = "") -> None:
+        problems = self.bounds.problems(sp)
+        if problems:
+            p = next((q for q in problems if q.key in lines), problems[0])
+            raise self.err(lines.get(p.key, line), label, p.text + suffix)
+
+    def check_step(self, spec: _Spec, step: Step, lines: dict) -> None:
+        """The end state, and for a ramp of several setpoints the states in between
+        (a product such as r_g omega_p may peak inside the ramp)."""
+        suffix = ""
+        if " " in step.name and step.name != spec.name:
+            suffix = f" (in '{step.name}')"
+        if spec.kind == "ramp" and len(step.targets) > 1:
+            for k in range(1, 16):
+                f = k / 16
+                mid = dict(step.start)
+                for key, target in step.targets.items():
+                    mid[key] = step.start[key] + (target - step.start[key]) * f
+                self.check_state(mid, lines, spec.label, spec.line, suffix + " during the ramp")
+        self.check_state(step.end, lines, spec.label, spec.line, suffix)
