@@ -14,6 +14,7 @@ from rig.errors import UserError
 
 # NAME -> "module:function"; the function takes no argument and returns {figure: value}.
 BENCHES: dict[str, str] = {
+    "sequence": "rig.sequence.bench:run",
 }
 
 
