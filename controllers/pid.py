@@ -212,16 +212,17 @@ class PID:
     def track(self, u_applied: float) -> None:
         """The value actually applied downstream (after limits this PID does not know).
 
-        Conditional mode: the integrator is moved so that the output continues from
-        ``u_applied`` (no windup against the external limit). Back-calculation: the
-        integrator moves towards it at the tracking rate kt.
+        Conditional mode: the integrator is set so that p + i + d + ff = u_applied, the
+        output continues from there (no windup against the external limit).
+        Back-calculation: i += kt dt (u_applied - (p + i + d + ff)).
         """
-        if u_applied == self.u:
+        total = self.p + self.i + self.d + self.ff
+        if u_applied == total:
             return
         if self.g.anti_windup == "back_calculation":
-            self.i += self._kt * self.dt * (u_applied - self.u)
+            self.i += self._kt * self.dt * (u_applied - total)
         else:
-            self.i += u_applied - self.u
+            self.i = u_applied - (self.p + self.d + self.ff)
         self.u = u_applied
         self.saturated = True
 

@@ -1,0 +1,70 @@
+# Controller gains of the Empact rig (paper section 5.1, plus slip control). SI units.
+# Read by controllers/gains.py; an unknown key or a value out of range is an error.
+# First tuning from the paper's numbers and plant/kinematics.py (see each comment);
+# to be retuned on the closed-loop simulated rig.
+
+ratio:                       # controllers/ratio.py: PID theta_mp -> T_mp (paper 5.1)
+  kp: 0.5                    # N m/rad: 3.5 Nm at 7 rad of M_p = 0.45 mm of primary sheave
+  ki: 2.5                    # N m/(rad s): integral zero at 5 1/s (below the loop's 30 rad/s)
+  kd: 0.025                  # N m s/rad on omega_mp_ref - omega_mp (measured rate, no noise
+                             # amplification); PD with J_mp ~ 5e-4 kg m^2: about 5 Hz, zeta 0.8,
+                             # well below the 21 Hz worm mode
+  tau_d: 0.002               # s, derivative filter (acts on the measured rate)
+  T_mp_max: 3.5              # N m, continuous rating of M_p (paper section 2)
+  T_mp_rate: 200             # N m/s: full torque in 17 ms
+  ff_viscous: 0.0            # N m s/rad, times omega_mp_ref (none identified yet)
+  ff_coulomb: 0.0            # N m, worm friction ff (none identified yet; the integrator
+                             # carries it)
+  ff_eps: 2.0                # rad/s, Coulomb ff ramps in over |omega_mp_ref| < ff_eps
+  shift_rate_max: 0.01       # m/s, cap on the setpoint shift_rate (paper uses 0.002)
+
+clamping:                    # controllers/clamping.py (paper 5.1)
+  K_v: 0.003                 # N m s/rad on omega_ms_ref - omega_ms: 10 rad/s lag -> 0.03 Nm
+                             # (1.5 kN); damps the 6.9 Hz mode (J ~ 7e-5 kg m^2 at M_s:
+                             # zeta ~ K_v / (2 J w) = 0.5), keeps M_s from sticking
+  T_fric: 0.04               # N m: paper 5.2, 0.4 Nm gives 18 kN not 20 kN -> 2 kN of
+                             # friction / 50 kN/Nm
+  fric_eps: 2.0              # rad/s, friction ff ramps in over |omega_ms_ref| < fric_eps
+                             # (the reference runs at up to about 35 rad/s while shifting)
+  T_ms_min: 0.0              # N m, least secondary servo command
+  T_ms_max: 0.6              # N m, continuous rating of M_s (paper section 2): ~30 kN
+  rise: 20.0                 # N m/s: open-loop steps (0.2 -> 0.4 Nm) in 10 ms
+  fall: 2.0                  # N m/s: the clamping force falls slower than it rises
+
+slip:                        # controllers/slip.py: clamp_mode "slip" (conclusions, 3.4)
+  # T_ms = T_base (1 + u) with T_base the feed-forward and u a PI on e = nu - nu_ref.
+  # Loop gain: d nu / d u = -mu/mu' (T_s held by the load), about -nu (0.02-0.04) below
+  # the traction maximum. ki = 150 -> crossover about 150 * 0.03 = 4.5 rad/s = 0.7 Hz,
+  # 10x below the 6.9 Hz actuation resonance; kp * 0.03 = 0.15 keeps the loop gain small
+  # at high frequency. The notch takes out what is left at 6.9 Hz.
+  kp: 5.0                    # 1/slip: 1 %-point of slip error -> 5 % more clamping
+  ki: 150.0                  # 1/(slip s): 1 %-point for 1 s -> 150 % more clamping
+  u_min: -0.6                # -, the loop may lower T_ms to 40 % of the feed-forward
+  u_max: 1.0                 # -, and raise it to 200 %
+  fall: 0.5                  # N m/s, slowest release: 0.2 Nm (10 kN) in 0.4 s at most
+  safety_factor: 1.3         # -, the feed-forward alone keeps mu at mu_max/1.3 (stable side)
+  torque_source: max         # sensor | setpoint | max: T_s estimate from T_ds (sensor),
+                             # the T_load setpoint, or the larger of the two
+  tau_T: 0.01                # s, low-pass of the torque estimate (sensor noise)
+  tau_nu: 0.005              # s, low-pass of nu (32 Hz: little phase at 0.7 Hz)
+  notch_hz: 6.9              # Hz, lowest actuation resonance (paper 3.3); 0 = off
+  notch_q: 0.7               # -, wide: the resonance moves with ratio and friction
+  F_s_min: 3000              # N, clamping force floor in slip mode (0.06 Nm)
+  nu_ref_max: 0.03           # -, slip references above this are clamped
+  nu_gross: 0.035            # -, gross-slip guard: T_ms jumps to the open-loop value
+  nu_release: 0.02           # -, the guard lets go once nu < 2 % ...
+  hold_time: 0.5             # s, ... for 0.5 s (then the PI lowers T_ms again, bumpless)
+  omega_p_min: 30.0          # rad/s, below this slip control hands back to open loop
+  omega_p_hyst: 10.0         # rad/s, and takes over again above 40 rad/s
+
+speed:                       # controllers/speed.py: PI omega_p -> T_d (paper 5.1)
+  kp: 6.0                    # N m s/rad: J_p ~ 0.25 kg m^2 -> about 4 Hz, below 24.9 Hz mode
+  ki: 30.0                   # N m/rad: integral zero at 5 rad/s
+  T_d_max: 267               # N m, driving motor maximum (paper section 2)
+  T_d_rate: 5000             # N m/s
+  omega_p_rate: 50           # rad/s^2, ramp of the speed setpoint (0 -> 150 rad/s in 3 s)
+  load_ff: 1.0               # -, T_d += load_ff * r_g * T_load_ramped (eq 17, lossless)
+
+load:                        # controllers/speed.py: T_load -> load motor torque T_l
+  T_load_rate: 200           # N m/s at the secondary shaft (20 -> 90 Nm in 0.35 s)
+  T_l_max: 267               # N m, load motor maximum (paper section 2)

@@ -1,0 +1,107 @@
+"""All of the rig's controllers in one step: Measurements + Setpoints -> Commands.
+
+``RigControllers(gains, params, dt).update(meas, sp)`` runs, in this order: the estimates
+(controllers/estimate.py), the rate-limited ratio reference, ratio control (T_mp),
+clamping / slip control (T_ms), the load ramp (T_l) and primary speed control (T_d).
+Keys are those of COMMON.md. The enable flags are the safety supervisor's business.
+
+Deterministic (the same inputs give the same outputs bit for bit), no clock (dt fixed at
+construction), no I/O; plain floats so a step stays in the loop's budget (`rig bench
+--json controllers`). ``reset(meas)`` makes the start bumpless: every loop continues from
+the actuators' present torques and the ratio reference starts at the present ratio. The
+first ``update`` resets by itself if ``reset`` was not called.
+"""
+from __future__ import annotations
+
+from plant.kinematics import Kinematics
+
+from controllers.clamping import ClampingController
+from controllers.estimate import Estimator
+from controllers.gains import Gains
+from controllers.ratio import RatioController, RatioReference
+from controllers.speed import LoadController, SpeedController
+
+__all__ = ["RigControllers", "COMMAND_KEYS", "INTERNAL_KEYS"]
+
+COMMAND_KEYS = ("T_mp", "T_ms", "T_d", "T_l")
+
+
+class RigControllers:
+    def __init__(self, gains: Gains, params, dt: float):
+        if not dt > 0:
+            raise ValueError(f"dt must be > 0, got {dt}")
+        self.gains, self.params, self.dt = gains, params, float(dt)
+        self.kin = kin = Kinematics(params)
+        self.est = Estimator(kin, params)
+        self.ref = RatioReference(kin, dt, gains.ratio.shift_rate_max)
+        self.ratio = RatioController(gains.ratio, dt)
+        self.clamp = ClampingController(gains.clamping, gains.slip, kin, params, dt)
+        self.speed = SpeedController(gains.speed, dt)
+        self.load = LoadController(gains.load, params.driveline.load_ratio, dt)
+        self._started = False
+
+    def reset(self, meas: dict) -> None:
+        """Bumpless start from the present state of the rig (a Measurements dict)."""
+        est = self.est.update(meas)
+        self.ref.reset(est.r_g)
+        self.ratio.reset(meas["T_mp_act"], meas["theta_mp"], self.ref.theta_mp_ref)
+        self.clamp.reset(meas["T_ms_act"], est.nu, est.T_s)
+        self.load.reset(meas["T_l_act"])
+        self.speed.reset(meas["T_d_act"], meas["omega_p"], self.ref.r_g_ref, self.load.T_load)
+        self._started = True
+
+    def update(self, meas: dict, sp: dict) -> tuple[dict, dict]:
+        """One control step -> (commands {T_mp, T_ms, T_d, T_l} [N m], internals)."""
+        if not self._started:
+            self.reset(meas)
+        est = self.est.update(meas)
+        ref = self.ref
+        ref.update(sp["r_g"], sp["shift_rate"])
+        ratio = self.ratio
+        T_mp = ratio.update(ref.theta_mp_ref, ref.omega_mp_ref, meas["theta_mp"],
+                            meas["omega_mp"])
+        load = self.load
+        T_load_sp = sp["T_load"]
+        T_l = load.update(T_load_sp)
+        T_load = load.ref.y
+        clamp = self.clamp
+        T_ms = clamp.update(sp["T_ms"], sp.get("clamp_mode", "open_loop"), sp.get("nu", 0.0),
+                            ref.omega_ms_ref, meas["omega_ms"], est.nu, meas["omega_p"],
+                            ref.r_g_ref, est.T_s,
+                            T_load_sp if abs(T_load_sp) > abs(T_load) else T_load)
+        speed = self.speed
+        T_d = speed.update(sp["omega_p"], meas["omega_p"], ref.r_g_ref, T_load)
+        rp, sl, sp_pid = ratio.pid, clamp.slip, speed.pid
+        slp = sl.pid
+        internals = {
+            "r_g_est": est.r_g, "nu_est": est.nu, "F_s_est": est.F_s,
+            "T_s_est": est.T_s, "est_valid": 1.0 if est.valid else 0.0,
+            "r_g_ref": ref.r_g_ref, "r_g_dot_ref": ref.r_g_dot_ref,
+            "x_p_dot_ref": ref.x_p_dot_ref,
+            "theta_mp_ref": ref.theta_mp_ref, "omega_mp_ref": ref.omega_mp_ref,
+            "omega_ms_ref": ref.omega_ms_ref,
+            "ratio_e": rp.e, "ratio_p": rp.p, "ratio_i": rp.i, "ratio_d": rp.d,
+            "ratio_ff": ratio.T_ff, "ratio_sat": 1.0 if rp.saturated else 0.0,
+            "clamp_mode": float(clamp.mode), "T_ms_ol": clamp.T_ol,
+            "clamp_base": clamp.base.y, "clamp_fb": clamp.fb, "clamp_fric": clamp.fric,
+            "clamp_sat": 1.0 if clamp.saturated else 0.0,
+            "nu_ref": clamp.nu_ref, "nu_f": sl.nu_f, "slip_e": slp.e, "slip_p": slp.p,
+            "slip_i": slp.i, "slip_u": sl.u_n, "slip_sat": 1.0 if slp.saturated else 0.0,
+            "slip_T_ff": sl.T_ff, "slip_T_base": sl.T_base, "slip_T_s": sl.T_s_est,
+            "slip_hold": clamp.hold,
+            "omega_p_ref": speed.ref.y, "speed_e": sp_pid.e, "speed_p": sp_pid.p,
+            "speed_i": sp_pid.i, "speed_ff": speed.T_ff,
+            "speed_sat": 1.0 if sp_pid.saturated else 0.0,
+            "T_load_ref": T_load, "load_sat": 1.0 if load.saturated else 0.0,
+        }
+        return {"T_mp": T_mp, "T_ms": T_ms, "T_d": T_d, "T_l": T_l}, internals
+
+
+INTERNAL_KEYS = ("r_g_est", "nu_est", "F_s_est", "T_s_est", "est_valid", "r_g_ref",
+                 "r_g_dot_ref", "x_p_dot_ref", "theta_mp_ref", "omega_mp_ref",
+                 "omega_ms_ref", "ratio_e", "ratio_p", "ratio_i", "ratio_d", "ratio_ff",
+                 "ratio_sat", "clamp_mode", "T_ms_ol", "clamp_base", "clamp_fb",
+                 "clamp_fric", "clamp_sat", "nu_ref", "nu_f", "slip_e", "slip_p", "slip_i",
+                 "slip_u", "slip_sat", "slip_T_ff", "slip_T_base", "slip_T_s", "slip_hold",
+                 "omega_p_ref", "speed_e", "speed_p", "speed_i", "speed_ff", "speed_sat",
+                 "T_load_ref", "load_sat")

@@ -1,0 +1,117 @@
+"""Slip control (beyond the paper; conclusions and section 3.4): regulate the variator slip
+nu to a reference near the traction maximum by LOWERING the clamping force.
+
+Law (relative correction around a torque feed-forward)::
+
+    T_ff   = sf * F_s(T_s_est) / clamp_gain,  F_s = |T_s| cos(beta) / (2 mu_max R_s)  (eq 16)
+    T_base = max(T_ff, F_s_min / clamp_gain)                           (clamping floor)
+    u      = PI(e = nu - nu_ref), limited to [u_min, u_max]
+    T_ms   = T_base * (1 + notch(u)), limited to [floor, T_ms_max]
+
+Why multiplicative: with the load holding T_s, mu F_s is constant, so
+d nu = -(mu/mu') dF_s/F_s; the loop gain in u is -mu/mu' (about -nu below the maximum),
+independent of the load. A load step is taken by the feed-forward at once and the
+integrator keeps its meaning. More slip than wanted (e > 0) raises u, hence T_ms.
+
+Bandwidth: ki = 150/s gives a crossover near 0.7 Hz, a decade below the 6.9 Hz
+actuation resonance (paper 3.3, conclusions); the notch at 6.9 Hz removes what is left
+there. Past the traction maximum the slope mu' turns negative (paper 3.4: c_br < 0, RHP
+poles) and no loop this slow can hold it: the gross-slip guard in controllers/clamping.py
+clamps up at once above nu_gross.
+
+mu_max(r_g) is plant.traction.mu_peak, R_s(r_g) plant.kinematics.Kinematics.radii_for_ratio
+(taken at the ratio reference, which is constant and cached when not shifting).
+"""
+from __future__ import annotations
+
+from plant import traction
+from plant.kinematics import Kinematics
+
+from controllers.estimate import clamp_for_torque
+from controllers.filters import LowPass, Notch
+from controllers.gains import SlipGains
+from controllers.pid import PID
+
+__all__ = ["SlipLoop"]
+
+
+class SlipLoop:
+    """The slip PI and its feed-forward; ``clamping.ClampingController`` runs the modes."""
+
+    __slots__ = ("g", "kin", "traction", "beta", "clamp_gain", "T_floor", "pid", "lp_nu",
+                 "lp_T", "notch", "T_ff", "T_base", "u_n", "nu_f", "T_s_est", "_r", "_Rs",
+                 "_mu")
+
+    def __init__(self, gains: SlipGains, kin: Kinematics, params, dt: float):
+        if params.traction is None:
+            raise ValueError("slip control needs the traction section of the plant "
+                             "parameters (mu_max for the feed-forward)")
+        self.g = gains
+        self.kin = kin
+        self.traction = params.traction
+        self.beta = params.geometry.beta
+        self.clamp_gain = kin.clamp_gain
+        self.T_floor = gains.F_s_min / self.clamp_gain
+        self.pid = PID(gains.pid(), dt)
+        self.lp_nu = LowPass(gains.tau_nu, dt)
+        self.lp_T = LowPass(gains.tau_T, dt)
+        self.notch = Notch(gains.notch_hz, gains.notch_q, dt)
+        self.T_ff = self.T_base = self.u_n = self.nu_f = self.T_s_est = 0.0
+        self._r = None
+        self._Rs = self._mu = 0.0
+
+    def torque_estimate(self, T_s_sensor: float, T_load_sp: float) -> float:
+        """|T_s| [N m] from the configured source, low-passed (runs every cycle)."""
+        src = self.g.torque_source
+        a, b = abs(T_s_sensor), abs(T_load_sp)
+        x = a if src == "sensor" else (b if src == "setpoint" else (a if a > b else b))
+        self.T_s_est = self.lp_T.update(x)
+        return self.T_s_est
+
+    def filter_slip(self, nu: float) -> float:
+        self.nu_f = self.lp_nu.update(nu)
+        return self.nu_f
+
+    def feed_forward(self, r_g: float) -> float:
+        """T_base [N m] for the current torque estimate at ratio r_g (floor included)."""
+        if r_g != self._r:
+            self._Rs = self.kin.radii_for_ratio(r_g)[1]
+            self._mu = traction.mu_peak(r_g, self.traction)
+            self._r = r_g
+        F = self.g.safety_factor * clamp_for_torque(self.T_s_est, self._mu, self._Rs,
+                                                    self.beta)
+        self.T_ff = F / self.clamp_gain
+        self.T_base = self.T_ff if self.T_ff > self.T_floor else self.T_floor
+        return self.T_base
+
+    def start(self, T_ms_now: float, nu_ref: float) -> None:
+        """Bumpless entry: the correction starts at what the current T_ms means."""
+        g = self.g
+        u0 = T_ms_now / self.T_base - 1.0
+        u0 = g.u_max if u0 > g.u_max else (g.u_min if u0 < g.u_min else u0)
+        self.pid.reset(u0=u0, y=-self.nu_f, r=-nu_ref)
+        self.notch.reset(u0)
+        self.u_n = u0
+
+    def target(self, nu_ref: float, T_ms_max: float) -> float:
+        """One PI step; the T_ms [N m] the loop asks for (before the rate limit)."""
+        # e = r - y = nu - nu_ref: more slip than wanted -> more clamping
+        u = self.pid.update(-nu_ref, -self.nu_f)
+        self.u_n = un = self.notch.update(u)
+        T = self.T_base * (1.0 + un)
+        lo = self.T_floor
+        return lo if T < lo else (T_ms_max if T > T_ms_max else T)
+
+    def track(self, T_applied: float) -> None:
+        """Anti-windup against the floor, T_ms_max and the fall-rate limit."""
+        u_app = T_applied / self.T_base - 1.0
+        if abs(u_app - self.u_n) > 1e-12:
+            self.pid.track(u_app)
+
+    def guard_torque(self, T_open_loop: float, T_now: float) -> float:
+        """T_ms [N m] the gross-slip guard jumps to: at least the open-loop value, the top
+        of the slip loop's authority and the present command."""
+        T = self.T_base * (1.0 + self.g.u_max)
+        if T_open_loop > T:
+            T = T_open_loop
+        return T if T > T_now else T_now

@@ -1,0 +1,79 @@
+"""Driveline loops: primary shaft speed with the driving motor, load torque with the load
+motor (paper 5.1: "the primary shaft velocity is controlled using a PI controller").
+
+Speed: the setpoint omega_p is ramped (omega_p_rate), a PI with conditional anti-windup
+gives T_d within +-T_d_max, plus a feed-forward load_ff * r_g * T_load (eq 17, the primary
+torque that holds the speed against the ramped load, lossless) so that a load step hardly
+moves the speed.
+
+Load: the setpoint T_load is the load torque at the SECONDARY shaft (the paper's T_sec),
+ramped at T_load_rate. The load motor sits behind the final drive and the fixed gear:
+theta_l = load_ratio * theta_s with load_ratio = fixed_gear / final_drive
+(plant.params.Driveline), so by virtue of power T_l = -T_load / load_ratio; the minus sign
+because a positive load brakes the driving sense of rotation (plant.kinematics sign
+conventions: theta_l positive in the driving sense).
+"""
+from __future__ import annotations
+
+from controllers.filters import RateLimiter
+from controllers.gains import LoadGains, SpeedGains
+from controllers.pid import PID
+
+__all__ = ["SpeedController", "LoadController"]
+
+
+class SpeedController:
+    __slots__ = ("g", "pid", "ref", "T_ff")
+
+    def __init__(self, gains: SpeedGains, dt: float):
+        self.g = gains
+        self.pid = PID(gains.pid(), dt)
+        self.ref = RateLimiter(gains.omega_p_rate, None, dt)
+        self.T_ff = 0.0
+
+    def feed_forward(self, r_g: float, T_load: float) -> float:
+        return self.g.load_ff * r_g * T_load
+
+    def reset(self, T_d_act: float, omega_p: float, r_g: float, T_load: float) -> None:
+        self.ref.reset(omega_p)
+        self.T_ff = ff = self.feed_forward(r_g, T_load)
+        self.pid.reset(u0=T_d_act, y=omega_p, r=omega_p, ff=ff)
+
+    def update(self, omega_p_sp: float, omega_p: float, r_g: float, T_load: float) -> float:
+        """omega_p_sp, omega_p [rad/s], r_g [-], T_load [N m, ramped] -> T_d [N m]."""
+        if omega_p_sp == omega_p_sp:                 # a NaN setpoint holds the ramp
+            self.ref.update(omega_p_sp)
+        self.T_ff = ff = self.feed_forward(r_g, T_load)
+        return self.pid.update(self.ref.y, omega_p, ff=ff)
+
+
+class LoadController:
+    __slots__ = ("g", "ratio", "ref", "T_l", "saturated")
+
+    def __init__(self, gains: LoadGains, load_ratio: float, dt: float):
+        if not load_ratio > 0:
+            raise ValueError(f"load_ratio must be > 0, got {load_ratio}")
+        self.g = gains
+        self.ratio = float(load_ratio)
+        self.ref = RateLimiter(gains.T_load_rate, None, dt)
+        self.T_l = 0.0
+        self.saturated = False
+
+    @property
+    def T_load(self) -> float:
+        """The ramped load torque reference at the secondary shaft [N m]."""
+        return self.ref.y
+
+    def reset(self, T_l_act: float) -> None:
+        self.ref.reset(-T_l_act * self.ratio)
+        self.T_l = float(T_l_act)
+
+    def update(self, T_load_sp: float) -> float:
+        """T_load setpoint [N m at the secondary shaft] -> T_l [N m at the load motor]."""
+        if T_load_sp == T_load_sp:
+            self.ref.update(T_load_sp)
+        T = -self.ref.y / self.ratio
+        m = self.g.T_l_max
+        self.T_l = T_out = m if T > m else (-m if T < -m else T)
+        self.saturated = T_out != T
+        return T_out
