@@ -1,12 +1,30 @@
 # Rig configuration: bus, loop, limits, watchdogs, simulated devices. SI units throughout.
 # Each section is read by the module named beside it; an unknown key is an error.
 
-bus:                        # rig/can/bus.py
+bus:                        # rig/can/config.py (BusConfig), used by rig/can/bus.py
   bitrate: 1000000          # bit/s, classic CAN (SocketCAN sets it with `ip link`, not here)
   fd: false
   data_bitrate: 5000000     # bit/s, CAN FD data phase (used only with fd: true)
   max_load_pct: 80          # a frame set over this worst-case load is refused at start
-  options: {}               # extra keyword arguments for python-can's Bus(), per interface
+  dbc: empact.dbc           # the CAN database, relative to this file
+  options: {}               # extra keyword arguments for python-can's Bus(), per interface,
+                            # e.g. {udp_multicast: {port: 43114}}
+
+frames:                     # rig/can/config.py: per-frame rate [Hz] (default: the DBC's
+                            # GenMsgCycleTime) and staleness limit [ms] (default 4 periods;
+                            # 0 = not checked); optional phase [cycles]. `rig bus-load` shows
+                            # the worst-case load (58.95 % of 1 Mbit/s with these rates).
+  SERVO_CMD:     {rate_hz: 1000, stale_ms: 5}   # RIG -> both servo amplifiers
+  AMP_P_FB:      {rate_hz: 1000, stale_ms: 5}   # primary servo feedback
+  AMP_S_FB:      {rate_hz: 1000, stale_ms: 5}   # secondary servo feedback
+  SHAFT_SPEED:   {rate_hz: 1000, stale_ms: 5}   # omega_p, omega_s
+  INV_CMD:       {rate_hz: 200,  stale_ms: 20}  # RIG -> both inverters (5 ms inverter cycle)
+  INV_D_FB:      {rate_hz: 200,  stale_ms: 20}  # driving motor inverter + encoder
+  INV_L_FB:      {rate_hz: 200,  stale_ms: 20}  # load motor inverter + encoder
+  TORQUE:        {rate_hz: 100,  stale_ms: 40}  # T_in, T_ds, T_lm
+  RIG_HEARTBEAT: {rate_hz: 100,  stale_ms: 20}  # = watchdogs.heartbeat_period_ms; devices
+                                                # time out after sim.device_watchdog_ms
+  ESTOP:         {rate_hz: 20,   stale_ms: 0}   # sent while pressed (IfActive), not aged
 
 loop:                       # rig/loop.py
   dt: 0.001                 # s, fixed step of the real-time loop

@@ -15,6 +15,7 @@ from rig.errors import ConfigError, UserError
 # Modules that add subcommands, in the order `rig --help` lists them.
 COMMAND_MODULES = [
     "rig.commands.bench",
+    "rig.commands.busload",
     "rig.commands.check",
 ]
 

@@ -14,6 +14,8 @@ from rig.errors import UserError
 
 # NAME -> "module:function"; the function takes no argument and returns {figure: value}.
 BENCHES: dict[str, str] = {
+    "bus-load": "rig.can.busload:bench",
+    "can-codec": "rig.can.bench:codec",
     "sequence": "rig.sequence.bench:run",
 }
 

@@ -1,0 +1,185 @@
+"""`--bus SPEC`: open the CAN transport, drain it without blocking, count what goes wrong.
+
+SPEC is one of
+  sim                    python-can ``virtual`` bus on a channel unique to this run (parallel
+                         tests never cross-talk); the simulator node opens its own Bus on
+                         the same BusSpec
+  socketcan:can0         the rig's hardware (also socketcan:vcan0 for a virtual kernel bus)
+  INTERFACE:CHANNEL      any interface in python-can's registry, for example
+                         udp_multicast:239.74.163.2 (cross-process without kernel CAN)
+Bitrate, FD and per-interface keyword options come from rig.yaml ``bus:`` (BusConfig).
+
+Frames whose ID this node transmits are never taken for device frames: udp_multicast
+(and socketcan with receive_own_messages) hand a sender its own frames back. Each DBC frame
+has one sender, so the node's TX ID set identifies them; python-can's ``is_rx = False``
+does too where the interface sets it. Error frames, bus-off and can.CanOperationError
+are counted events, never an exception out of ``recv_all`` or ``send``.
+"""
+from __future__ import annotations
+
+import errno
+import itertools
+import os
+from collections import deque
+from dataclasses import dataclass
+
+import can
+
+from rig.can.config import BusConfig
+from rig.errors import UserError
+
+__all__ = ["BusSpec", "parse_bus_spec", "open_bus", "CanBus", "MAX_DRAIN"]
+
+MAX_DRAIN = 256          # frames taken per recv_all() call at most (2+ cycles of traffic)
+CAN_ERR_BUSOFF = 0x040   # SocketCAN error class bit in an error frame's ID (linux/can/error.h)
+_sim_ids = itertools.count(1)
+
+
+@dataclass(frozen=True)
+class BusSpec:
+    """A parsed ``--bus`` value: the text given, python-can interface and channel."""
+    text: str
+    interface: str
+    channel: str
+
+    @property
+    def is_sim(self) -> bool:
+        return self.text == "sim"
+
+
+def parse_bus_spec(text: str) -> BusSpec:
+    """``sim`` | ``INTERFACE:CHANNEL``; a bad spec is a UserError saying what is accepted."""
+    text = (text or "").strip()
+    if text == "sim":
+        channel = f"empact-sim-{os.getpid()}-{next(_sim_ids)}-{os.urandom(3).hex()}"
+        return BusSpec("sim", "virtual", channel)
+    interface, sep, channel = text.partition(":")
+    if not sep or not interface or not channel:
+        raise UserError(f"--bus {text!r}: expected 'sim' or INTERFACE:CHANNEL "
+                        "(socketcan:can0, udp_multicast:239.74.163.2)")
+    if interface not in can.interfaces.VALID_INTERFACES:
+        raise UserError(f"--bus {text!r}: unknown python-can interface '{interface}' (known: "
+                        f"{', '.join(sorted(can.interfaces.VALID_INTERFACES))})")
+    return BusSpec(text, interface, channel)
+
+
+def _bus_kwargs(spec: BusSpec, config: BusConfig) -> dict:
+    kw: dict = {"bitrate": config.bitrate, "fd": config.fd}
+    if config.fd:
+        kw["data_bitrate"] = config.data_bitrate
+    if spec.interface == "virtual":
+        kw.pop("fd")
+        kw["protocol"] = can.CanProtocol.CAN_FD if config.fd else can.CanProtocol.CAN_20
+    kw.update(config.options.get(spec.interface, {}))
+    return kw
+
+
+def open_bus(spec: BusSpec | str, config: BusConfig | None = None, own_ids=(),
+             max_drain: int = MAX_DRAIN) -> "CanBus":
+    """Open ``spec`` for a node transmitting ``own_ids``; a failure is one UserError line."""
+    if isinstance(spec, str):
+        spec = parse_bus_spec(spec)
+    config = config or BusConfig()
+    try:
+        bus = can.Bus(interface=spec.interface, channel=spec.channel, **_bus_kwargs(spec, config))
+    except Exception as exc:  # every interface fails its own way: one line for the operator
+        raise UserError(f"--bus {spec.text}: cannot open {spec.interface} channel "
+                        f"{spec.channel!r}: {_reason(exc, spec)}") from None
+    return CanBus(bus, spec, own_ids, max_drain)
+
+
+def _reason(exc: BaseException, spec: BusSpec) -> str:
+    err = getattr(exc, "errno", None)
+    text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    if err == errno.EAFNOSUPPORT or "Address family not supported" in text:
+        return (f"{text} (this kernel has no SocketCAN/AF_CAN; use --bus sim or "
+                "udp_multicast:239.74.163.2)")
+    if err == errno.ENODEV or "No such device" in text:
+        return f"{text} (no interface {spec.channel}; `ip link` lists them)"
+    return text
+
+
+class CanBus:
+    """One node's view of a bus: send, drain without blocking, count errors and echoes."""
+
+    def __init__(self, bus: can.BusABC, spec: BusSpec, own_ids=(), max_drain: int = MAX_DRAIN):
+        self.bus = bus
+        self.spec = spec
+        self.own_ids = frozenset(own_ids)
+        self.max_drain = max_drain
+        self.counts = {"rx": 0, "tx": 0, "echo": 0, "tx_errors": 0, "rx_errors": 0,
+                       "error_frames": 0, "bus_off": 0}
+        self._events: deque = deque(maxlen=64)   # (kind, detail), formatted on read
+
+    def __enter__(self) -> "CanBus":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"CanBus({self.spec.text!r})"
+
+    def send(self, msg: can.Message) -> bool:
+        """Send one frame; a refusal (queue full, bus-off, closed) is counted, not raised."""
+        try:
+            self.bus.send(msg, timeout=0)
+        except Exception as exc:
+            self.counts["tx_errors"] += 1
+            self._events.append(("tx", f"0x{msg.arbitration_id:03X}: {exc}"))
+            return False
+        self.counts["tx"] += 1
+        return True
+
+    def send_all(self, msgs) -> int:
+        """Send each frame of ``msgs``; returns how many went out."""
+        sent = 0
+        for msg in msgs:
+            sent += self.send(msg)
+        return sent
+
+    def recv_all(self, limit: int | None = None) -> list[can.Message]:
+        """Frames waiting now (at most ``limit`` or ``max_drain``), own echoes and error
+        frames removed; never blocks, never raises."""
+        out: list[can.Message] = []
+        own = self.own_ids
+        counts = self.counts
+        recv = self.bus.recv
+        for _ in range(limit or self.max_drain):
+            try:
+                msg = recv(0.0)
+            except Exception as exc:  # can.CanOperationError, OSError, a garbled datagram
+                counts["rx_errors"] += 1
+                self._events.append(("rx", str(exc) or type(exc).__name__))
+                if isinstance(exc, can.CanOperationError):
+                    continue  # that datagram or frame is consumed: go on with the next
+                break
+            if msg is None:
+                break
+            if msg.is_error_frame:
+                counts["error_frames"] += 1
+                if msg.arbitration_id & CAN_ERR_BUSOFF:
+                    counts["bus_off"] += 1
+                    self._events.append(("bus_off", f"error frame 0x{msg.arbitration_id:X}"))
+                else:
+                    self._events.append(("error_frame", f"0x{msg.arbitration_id:X} "
+                                         f"{bytes(msg.data).hex()}"))
+                continue
+            if not msg.is_rx or (msg.arbitration_id in own and not msg.is_extended_id):
+                counts["echo"] += 1
+                continue
+            counts["rx"] += 1
+            out.append(msg)
+        return out
+
+    def events(self) -> list[str]:
+        """The bus events since the last call, one line each (for the log)."""
+        out = [f"bus {self.spec.text}: {kind}: {detail}" for kind, detail in self._events]
+        self._events.clear()
+        return out
+
+    def close(self) -> None:
+        try:
+            self.bus.shutdown()
+        except Exception:  # closing a broken interface must not hide the original problem
+            pass

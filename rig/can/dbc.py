@@ -1,0 +1,178 @@
+"""The CAN database: configs/empact.dbc read by cantools, checked, compiled per frame.
+
+Database-first: cantools parses the DBC and stays the reference (``Database.cantools``);
+every frame becomes a rig.can.codec.FrameCodec. A DBC that breaks the rig's conventions
+(one sender per frame, one 4-bit ``<FRAME>_alive`` and one byte-aligned ``<FRAME>_crc``
+per frame, Intel order, integer signals, standard IDs, classic length, value signal names
+unique across frames because they are the keys of the shared values dicts) is refused
+with a ConfigError naming the file and the frame.
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+import os
+from pathlib import Path
+
+import cantools
+
+from plant.config import ConfigError
+from rig.can.codec import FrameCodec, SignalSpec
+
+__all__ = ["Database", "load_dbc", "DEFAULT_DBC", "STATUS_ENABLED", "STATUS_FAULT",
+           "STATUS_TRIPPED", "STATUS_WATCHDOG", "RIG_STATES", "RIG_NODE", "DEVICE_NODES"]
+
+DEFAULT_DBC = Path(__file__).resolve().parents[2] / "configs" / "empact.dbc"
+
+# Bits of the *_status nibbles of the amplifier and inverter feedback frames.
+STATUS_ENABLED, STATUS_FAULT, STATUS_TRIPPED, STATUS_WATCHDOG = 1, 2, 4, 8
+# RIG_HEARTBEAT.rig_state values (VAL_ table of the DBC).
+RIG_STATES = {"INIT": 0, "IDLE": 1, "RUN": 2, "SAFE_STOP": 3, "FAULT": 4, "ESTOP": 5}
+RIG_NODE = "RIG"
+DEVICE_NODES = ("AMP_P", "AMP_S", "INV_D", "INV_L", "SPD", "TQ", "ESTOP")
+
+
+class Database:
+    """All frames of a DBC, compiled; look-ups by name and by ID."""
+
+    def __init__(self, path: str | Path):
+        self.path = str(path)
+        try:
+            self.cantools = cantools.database.load_file(self.path, strict=True)
+        except FileNotFoundError:
+            raise ConfigError("file not found", self.path) from None
+        except Exception as exc:  # cantools raises many kinds for a bad file
+            raise ConfigError(f"not a valid DBC: {str(exc).splitlines()[0]}", self.path) from None
+        if not isinstance(self.cantools, cantools.database.can.Database):
+            raise ConfigError("not a CAN database", self.path)
+        self.nodes = tuple(n.name for n in self.cantools.nodes)
+        self.frames: dict[str, FrameCodec] = {}
+        self.by_id: dict[int, FrameCodec] = {}
+        self.signal_frame: dict[str, str] = {}
+        for msg in self.cantools.messages:
+            fc = self._compile(msg)
+            for key in fc.keys:
+                if key in self.signal_frame:
+                    raise self._error(fc.label, f"signal {key} is also in frame "
+                                      f"{self.signal_frame[key]} (names must be unique)")
+                self.signal_frame[key] = fc.name
+            self.frames[fc.name] = fc
+            self.by_id[fc.frame_id] = fc
+
+    def __repr__(self) -> str:
+        return f"Database({self.path!r}, {len(self.frames)} frames)"
+
+    def frame(self, name_or_id: str | int) -> FrameCodec:
+        if isinstance(name_or_id, int):
+            return self.by_id[name_or_id]
+        return self.frames[name_or_id]
+
+    def sent_by(self, nodes) -> list[FrameCodec]:
+        """Frames whose sender is one of ``nodes``, in ID order."""
+        nodes = set(nodes)
+        return sorted((f for f in self.frames.values() if f.sender in nodes),
+                      key=lambda f: f.frame_id)
+
+    def received_by(self, nodes) -> list[FrameCodec]:
+        """Frames another node sends to one of ``nodes``, in ID order."""
+        nodes = set(nodes)
+        return sorted((f for f in self.frames.values()
+                       if f.sender not in nodes and nodes.intersection(f.receivers)),
+                      key=lambda f: f.frame_id)
+
+    # -- building ---------------------------------------------------------------------
+    def _error(self, label: str, message: str) -> ConfigError:
+        return ConfigError(f"{label}: {message}", self.path)
+
+    def _compile(self, msg) -> FrameCodec:
+        label = f"frame 0x{msg.frame_id:03X} {msg.name}"
+        if msg.is_extended_frame or msg.frame_id > 0x7FF:
+            raise self._error(label, "extended IDs are not used on this bus")
+        if msg.length > 8 or getattr(msg, "is_fd", False):
+            raise self._error(label, "classic CAN frames only (at most 8 bytes)")
+        if len(msg.senders) != 1 or msg.senders[0] not in self.nodes:
+            raise self._error(label, f"needs exactly one sender node, has {msg.senders}")
+        alive = crc = None
+        values = []
+        receivers: set[str] = set()
+        for sig in msg.signals:
+            spec = self._signal(label, msg, sig)
+            receivers.update(spec.receivers)
+            if sig.name.endswith("_alive"):
+                if alive or sig.length != 4 or sig.is_signed or sig.scale != 1 or sig.offset:
+                    raise self._error(label, f"{sig.name}: the alive counter is one raw "
+                                      "unsigned 4-bit signal per frame")
+                alive = spec
+            elif sig.name.endswith("_crc"):
+                if crc or sig.length != 8 or sig.start % 8 or sig.is_signed:
+                    raise self._error(label, f"{sig.name}: the checksum is one raw "
+                                      "byte-aligned 8-bit signal per frame")
+                crc = spec
+            else:
+                values.append(spec)
+        if alive is None or crc is None:
+            raise self._error(label, "needs a <FRAME>_alive counter and a <FRAME>_crc checksum")
+        send_type = _attribute(self.cantools, msg, "GenMsgSendType", "Cyclic")
+        cycle = int(msg.cycle_time or 0)
+        if cycle <= 0:
+            raise self._error(label, "needs GenMsgCycleTime > 0 (ms)")
+        return FrameCodec(
+            frame_id=msg.frame_id, name=msg.name, length=msg.length, sender=msg.senders[0],
+            receivers=tuple(sorted(receivers)), signals=tuple(values), alive=alive, crc=crc,
+            cycle_time_ms=cycle, send_type=str(send_type), comment=msg.comment or "")
+
+    def _signal(self, label: str, msg, sig) -> SignalSpec:
+        where = f"{label}: signal {sig.name}"
+        if sig.byte_order != "little_endian":
+            raise self._error(where, "Motorola byte order is not supported (use @1)")
+        if sig.is_float:
+            raise self._error(where, "float signals are not supported")
+        if sig.start + sig.length > 8 * msg.length:
+            raise self._error(where, "does not fit in the frame")
+        if sig.scale == 0:
+            raise self._error(where, "scale must not be 0")
+        lo = sig.minimum if sig.minimum is not None else -float("inf")
+        hi = sig.maximum if sig.maximum is not None else float("inf")
+        wrap = bool(_attribute(self.cantools, sig, "GenSigWrap", 0))
+        spec = SignalSpec(
+            name=sig.name, start=sig.start, length=sig.length, signed=sig.is_signed,
+            scale=sig.scale, offset=sig.offset, minimum=lo, maximum=hi, unit=sig.unit or "",
+            wrap=wrap, choices=dict(sig.choices) if sig.choices else None,
+            receivers=tuple(sig.receivers), comment=sig.comment or "")
+        if not wrap and spec.raw_min > spec.raw_max:
+            raise self._error(where, "its [min, max] holds no raw value")
+        if wrap:  # a wrapping signal covers its whole raw range
+            spec = dataclasses.replace(spec, minimum=spec.phys(spec.rep_min),
+                                       maximum=spec.phys(spec.rep_max))
+        return spec
+
+
+def _attribute(db, obj, name: str, default):
+    """A DBC attribute of a message or signal, its BA_DEF_DEF_ default, or ``default``."""
+    attrs = obj.dbc.attributes if obj.dbc is not None else {}
+    definitions = db.dbc.attribute_definitions if db.dbc is not None else {}
+    definition = definitions.get(name)
+    if name in attrs:
+        value = attrs[name].value
+    elif definition is not None and definition.default_value is not None:
+        value = definition.default_value
+    else:
+        return default
+    if definition is not None and definition.type_name == "ENUM" and isinstance(value, int):
+        value = definition.choices[value]
+    return value
+
+
+@functools.lru_cache(maxsize=8)
+def _load(path: str, mtime: float) -> Database:
+    return Database(path)
+
+
+def load_dbc(path: str | Path | None = None) -> Database:
+    """The compiled database of ``path`` (default configs/empact.dbc), cached per file."""
+    path = str(path or DEFAULT_DBC)
+    try:
+        mtime = os.stat(path).st_mtime
+    except OSError:
+        raise ConfigError("file not found", path) from None
+    return _load(path, mtime)

@@ -1,0 +1,35 @@
+"""`rig bus-load [--config PATH] [--json]`: worst-case CAN load per frame and in total.
+
+Exit status 0 when the load is within ``bus.max_load_pct``; over it, the table is printed
+and the refusal follows as one line (exit 2), exactly as `rig run` / `rig sim` refuse
+to start.
+"""
+from __future__ import annotations
+
+import json
+
+from plant.config import Section
+from rig.can.busload import bus_load, check_bus_load
+from rig.can.config import DEFAULT_CONFIG, CanConfig
+
+
+def register(sub) -> None:
+    p = sub.add_parser("bus-load", help="worst-case CAN bus load of a configuration")
+    p.add_argument("--config", default=str(DEFAULT_CONFIG), metavar="PATH",
+                   help="rig configuration (default: configs/rig.yaml)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    root = Section.load(args.config)
+    cfg = CanConfig.from_section(root)
+    dt = 1e-3
+    if root.has("loop"):  # the loop's step sets which cycle is the busiest; read, not owned
+        loop = root.raw("loop")
+        if isinstance(loop, dict) and isinstance(loop.get("dt"), (int, float)):
+            dt = float(loop["dt"])
+    report = bus_load(cfg, dt)
+    print(json.dumps(report.to_dict()) if args.json else report.table())
+    check_bus_load(cfg, dt)
+    return 0

@@ -1,0 +1,300 @@
+"""The device layer: one Endpoint per side of the bus, chosen by DBC node names.
+
+The rig is ``Endpoint.rig(cfg)`` (node RIG: receives the device frames, sends the
+commands and the heartbeat); the simulator node is ``Endpoint.devices(cfg)`` (every
+device node: receives the commands, sends the feedback). Both share this code, so the
+simulated rig and the hardware speak exactly the same protocol.
+
+Receiving (``ingest``): each frame is checked (length, checksum, signal ranges), its
+alive counter judged (the previous value + 1 mod 16 is expected; a repeat is refused as
+stale data, a skip is counted as lost frames and accepted), then decoded straight into
+``values`` (the shared Measurements / Commands keys) and stamped with the loop time
+``now``. Wrapping angles (GenSigWrap) are unwrapped, so theta_d and friends are
+continuous as in the plant. Nothing a frame carries can make ``ingest`` raise: every
+refusal is counted by reason and kept as an event naming the frame.
+
+Sending (``encode``): the frames due on this loop cycle, by cycle count (a 200 Hz frame
+goes every 5th 1 ms cycle, on its phase from CanConfig.schedule), so lockstep runs are
+deterministic. The e-stop frame (IfActive) goes at once when its value becomes true,
+every period while it stays true and once more when it clears.
+
+Ages: ``age(name, now)`` is the time since the last accepted frame (inf before the
+first); ``stale(now)`` lists the frames older than their rig.yaml ``stale_ms``.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from typing import Iterable, Mapping
+
+import can
+
+from rig.can.codec import CHECKSUM, LENGTH, RANGE, REASONS
+from rig.can.config import CanConfig
+from rig.can.dbc import DEVICE_NODES, RIG_NODE
+
+__all__ = ["Endpoint", "REJECT_REASONS"]
+
+REJECT_REASONS = ("length", "checksum", "counter", "decode")
+_COUNTER = -4
+_REASON_NAME = {**REASONS, _COUNTER: "counter"}
+_INF = math.inf
+
+
+class _Wrap:
+    """Unwrapping state of one wrapping signal (nearest turn to the previous value)."""
+    __slots__ = ("key", "span", "half", "last", "offset")
+
+    def __init__(self, key: str, span: float):
+        self.key, self.span, self.half = key, span, span / 2
+        self.last, self.offset = 0.0, 0.0
+
+
+class _Rx:
+    __slots__ = ("codec", "name", "check", "decode", "expect", "time", "stamp", "limit",
+                 "wraps", "accepted", "rejected", "lost")
+
+    def __init__(self, codec, limit: float):
+        self.codec, self.name = codec, codec.name
+        self.check, self.decode = codec.check, codec.decode_into
+        self.expect = -1            # next alive counter; -1 = not synchronised yet
+        self.time = -_INF           # loop time of the last accepted frame
+        self.stamp = 0.0            # its bus timestamp (interface clock)
+        self.limit = limit          # stale after this age [s]; 0 = not checked
+        self.wraps = tuple(_Wrap(s.name, s.span) for s in codec.signals if s.wrap)
+        self.accepted = self.lost = 0
+        self.rejected = dict.fromkeys(REJECT_REASONS, 0)
+
+
+class _Tx:
+    __slots__ = ("codec", "name", "encode", "period", "phase", "counter", "if_active",
+                 "active", "next", "failing", "sent")
+
+    def __init__(self, codec, period: int, phase: int):
+        self.codec, self.name, self.encode = codec, codec.name, codec._encode
+        self.period, self.phase, self.counter = period, phase, 0
+        self.if_active = codec.send_type == "IfActive"
+        self.active, self.next = False, 0
+        self.failing = False
+        self.sent = 0
+
+
+class Endpoint:
+    """One side of the protocol: decode what ``nodes`` receive, encode what they send."""
+
+    def __init__(self, config: CanConfig, nodes: Iterable[str], dt: float = 1e-3):
+        db = config.db
+        self.nodes = tuple(nodes)
+        unknown = [n for n in self.nodes if n not in db.nodes]
+        if unknown:
+            raise ValueError(f"unknown DBC node {unknown[0]!r} (nodes: {', '.join(db.nodes)})")
+        self.config, self.dt = config, dt
+        schedule = config.schedule(dt)
+        self.rx_frames = tuple(f.name for f in db.received_by(self.nodes))
+        self.tx_frames = tuple(f.name for f in db.sent_by(self.nodes))
+        self.tx_ids = frozenset(db.frame(n).frame_id for n in self.tx_frames)
+        self._rx: dict[int, _Rx] = {}
+        self.values: dict = {}
+        for name in self.rx_frames:
+            codec = db.frame(name)
+            self._rx[codec.frame_id] = _Rx(codec, config.timing[name].stale_s)
+            for s in codec.signals:
+                self.values[s.name] = False if s.is_bool else (0 if s.is_int else 0.0)
+        self._rx_list = tuple(self._rx.values())
+        self._rx_by_name = {st.name: st for st in self._rx_list}
+        self._tx = tuple(_Tx(db.frame(n), *schedule[n]) for n in self.tx_frames)
+        self._known_ids = frozenset(db.by_id)
+        self.rx_time: dict[str, float] = dict.fromkeys(self.rx_frames, -_INF)
+        self.rx_stamp: dict[str, float] = dict.fromkeys(self.rx_frames, 0.0)
+        self.cycle = 0
+        self.stats = {"accepted": 0, **dict.fromkeys(REJECT_REASONS, 0), "unknown_id": 0,
+                      "ignored": 0, "counter_skip": 0, "lost": 0, "error_frames": 0,
+                      "sent": 0, "encode_errors": 0}
+        self._events: deque = deque(maxlen=128)
+
+    @classmethod
+    def rig(cls, config: CanConfig, dt: float = 1e-3) -> "Endpoint":
+        """The controller's side (node RIG)."""
+        return cls(config, (RIG_NODE,), dt)
+
+    @classmethod
+    def devices(cls, config: CanConfig, dt: float = 1e-3,
+                nodes: Iterable[str] = DEVICE_NODES) -> "Endpoint":
+        """The simulator's side: every device node (or the ``nodes`` it plays)."""
+        return cls(config, nodes, dt)
+
+    def __repr__(self) -> str:
+        return f"Endpoint({'+'.join(self.nodes)}: rx {len(self.rx_frames)}, tx {len(self.tx_frames)})"
+
+    # -- receive ----------------------------------------------------------------------
+    def ingest(self, frames: Iterable[can.Message], now: float) -> int:
+        """Check, judge and decode ``frames`` into ``values``; returns how many were taken.
+        Never raises: a bad frame is counted by reason and logged as an event."""
+        rx, values, stats = self._rx, self.values, self.stats
+        taken = 0
+        for msg in frames:
+            try:
+                st = rx.get(msg.arbitration_id)
+                if st is None or msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame:
+                    self._other(msg, now)
+                    continue
+                data = msg.data
+                c = st.check(data)
+                if c < 0:
+                    self._reject(st, c, data, now)
+                    continue
+                e = st.expect
+                first = e < 0
+                if not first and c != e:
+                    if c == (e - 1) & 15:
+                        self._reject(st, _COUNTER, data, now, c)
+                        continue
+                    lost = (c - e) & 15
+                    st.lost += lost
+                    stats["counter_skip"] += 1
+                    stats["lost"] += lost
+                    self._events.append((now, st.codec, "skip", lost, c))
+                st.expect = (c + 1) & 15
+                st.decode(data, values)
+                for w in st.wraps:
+                    v = values[w.key]
+                    if first:
+                        w.offset = 0.0
+                    else:
+                        d = v - w.last
+                        if d > w.half:
+                            w.offset -= w.span
+                        elif d < -w.half:
+                            w.offset += w.span
+                    w.last = v
+                    values[w.key] = v + w.offset
+                st.time = now
+                st.stamp = msg.timestamp
+                st.accepted += 1
+                self.rx_time[st.name] = now
+                self.rx_stamp[st.name] = msg.timestamp
+                taken += 1
+            except Exception as exc:  # never out of the receive path
+                stats["decode"] += 1
+                self._events.append((now, None, "error", repr(exc), None))
+        stats["accepted"] += taken
+        return taken
+
+    def _reject(self, st: _Rx, code: int, data, now: float, counter: int | None = None) -> None:
+        reason = _REASON_NAME.get(code, "decode")
+        st.rejected[reason] += 1
+        self.stats[reason] += 1
+        self._events.append((now, st.codec, reason, bytes(data), counter))
+
+    def _other(self, msg: can.Message, now: float) -> None:
+        if msg.is_error_frame:
+            self.stats["error_frames"] += 1
+            what = "error"
+        elif msg.is_extended_id or msg.arbitration_id not in self._known_ids:
+            self.stats["unknown_id"] += 1
+            what = "unknown"
+        elif msg.is_remote_frame and msg.arbitration_id in self._rx:
+            st = self._rx[msg.arbitration_id]
+            self._reject(st, LENGTH, b"", now)
+            return
+        else:
+            self.stats["ignored"] += 1   # a DBC frame this side does not receive
+            what = "ignored"
+        self._events.append((now, None, what, msg.arbitration_id,
+                             (msg.is_extended_id, len(msg.data))))
+
+    # -- ages -------------------------------------------------------------------------
+    def age(self, name: str, now: float) -> float:
+        """Seconds since the last accepted ``name`` frame (inf before the first)."""
+        return now - self._rx_by_name[name].time
+
+    def limit(self, name: str) -> float:
+        """The staleness limit of an rx frame [s] (0 = not checked)."""
+        return self._rx_by_name[name].limit
+
+    def stale(self, now: float) -> list[str]:
+        """The rx frames older than their limit (frames never received included)."""
+        return [st.name for st in self._rx_list if st.limit and now - st.time > st.limit]
+
+    def frame_stats(self) -> dict[str, dict]:
+        """Per rx frame: accepted, lost (counter skips) and rejected counts by reason."""
+        return {st.name: {"accepted": st.accepted, "lost": st.lost, **st.rejected}
+                for st in self._rx_list}
+
+    # -- send -------------------------------------------------------------------------
+    def encode(self, values: Mapping, cycle: int | None = None, now: float = 0.0
+               ) -> list[can.Message]:
+        """The frames due on loop cycle ``cycle`` (default: the one after the last call)
+        with ``values``; a frame whose value is missing or NaN is not sent (counted, and
+        logged once per run of failures): the device's watchdog then takes torque off."""
+        if cycle is None:
+            cycle = self.cycle
+        self.cycle = cycle + 1
+        out: list[can.Message] = []
+        for tx in self._tx:
+            if tx.if_active:
+                active = False
+                for key in tx.codec.keys:
+                    if values.get(key):
+                        active = True
+                        break
+                if active:
+                    due = not tx.active or cycle >= tx.next
+                else:
+                    due = tx.active
+                tx.active = active
+                if not due:
+                    continue
+                if active:
+                    tx.next = cycle + tx.period
+                frame_values = {k: values.get(k, 0) for k in tx.codec.keys}
+            else:
+                if cycle % tx.period != tx.phase:
+                    continue
+                frame_values = values
+            try:
+                data = tx.encode(frame_values, tx.counter)
+            except Exception:
+                self.stats["encode_errors"] += 1
+                if not tx.failing:
+                    tx.failing = True
+                    self._events.append((now, tx.codec, "encode",
+                                         tx.codec._explain_encode(frame_values), None))
+                continue
+            tx.failing = False
+            tx.counter = (tx.counter + 1) & 15
+            tx.sent += 1
+            out.append(can.Message(timestamp=now, arbitration_id=tx.codec.frame_id,
+                                   is_extended_id=False, data=data, check=False))
+        self.stats["sent"] += len(out)
+        return out
+
+    # -- events -----------------------------------------------------------------------
+    def events(self) -> list[str]:
+        """What went wrong since the last call, one line each, naming the frame."""
+        out = []
+        for now, codec, what, a, b in self._events:
+            out.append(f"t={now:.6f} {_describe(codec, what, a, b)}")
+        self._events.clear()
+        return out
+
+
+def _describe(codec, what: str, a, b) -> str:
+    if what in ("length", "checksum", "decode"):
+        code = {"length": LENGTH, "checksum": CHECKSUM, "decode": RANGE}[what]
+        return f"rejected {codec.explain(a, code)}"
+    if what == "counter":
+        return f"rejected {codec.label}: alive counter {b} repeated (stale data)"
+    if what == "skip":
+        return f"{codec.label}: alive counter jumped to {b}, {a} frame(s) lost"
+    if what == "encode":
+        return f"not sent: {a}"
+    if what == "error":
+        return f"receive error: {a}"
+    ext, dlc = b
+    kind = "extended" if ext else "standard"
+    if what == "unknown":
+        return f"unknown frame ID 0x{a:X} ({kind}, {dlc} bytes)"
+    if what == "ignored":
+        return f"frame 0x{a:03X} is not one this node receives (own echo or another node's)"
+    return f"error frame 0x{a:X}"
