@@ -9,8 +9,6 @@ velocity feedback, which lets M_s follow the unequal secondary sheave travel).
 """
 from __future__ import annotations
 
-import math
-
 from plant.kinematics import Kinematics
 
 from controllers.gains import RatioGains
@@ -22,60 +20,71 @@ __all__ = ["RatioReference", "RatioController"]
 class RatioReference:
     """Rate-limited ratio reference and the servo references it implies.
 
+    The primary sheave position x_p is linear in theta_mp (eq 9, worm rigid), so a sheave
+    speed limit is a rate limit on theta_mp_ref: theta_mp_ref ramps at
+    |dtheta_mp/dx_p| * shift_rate towards the angle of the setpoint ratio and lands on
+    it exactly; r_g_ref = ratio_from_servo(theta_mp_ref) and theta_ms_ref follows from
+    servo_angles_for_ratio(r_g_ref). The rates are the differences of these angles over
+    one step, so the rate references are consistent with the position references.
+
     Attributes after ``update``: r_g_ref [-], r_g_dot_ref [1/s], theta_mp_ref,
     theta_ms_ref [rad], omega_mp_ref, omega_ms_ref [rad/s], x_p_dot_ref [m/s].
-    The rate is taken at the current reference (explicit step); the reference lands
-    exactly on the setpoint. A setpoint outside the variator's geometry, or a shift rate
-    that is not > 0, holds the reference where it is.
+    A setpoint outside the variator's geometry (or not finite) is ignored, and a shift
+    rate that is not > 0 holds the reference where it is.
     """
 
-    __slots__ = ("kin", "dt", "shift_rate_max", "r_g_ref", "r_g_dot_ref", "theta_mp_ref",
-                 "theta_ms_ref", "omega_mp_ref", "omega_ms_ref", "x_p_dot_ref", "_r_cached")
+    __slots__ = ("kin", "dt", "shift_rate_max", "dth_dx", "r_g_ref", "r_g_dot_ref",
+                 "theta_mp_ref", "theta_ms_ref", "omega_mp_ref", "omega_ms_ref",
+                 "x_p_dot_ref", "_sp", "_theta_target")
 
     def __init__(self, kin: Kinematics, dt: float, shift_rate_max: float, r_g0: float = 1.0):
         self.kin = kin
         self.dt = float(dt)
         self.shift_rate_max = float(shift_rate_max)
+        # the map sheaves -> servo angles is linear: dtheta_mp/dx_p [rad/m]
+        self.dth_dx = float(kin.servo_angles_for_sheaves(1.0, 0.0)[0])
         self.reset(r_g0)
 
     def reset(self, r_g: float) -> None:
-        self.r_g_ref = float(r_g)
-        self.r_g_dot_ref = self.omega_mp_ref = self.omega_ms_ref = self.x_p_dot_ref = 0.0
-        self._r_cached = None
-        self._angles()
+        self.r_g_ref = self._sp = float(r_g)
+        self.theta_mp_ref, self.theta_ms_ref = self.kin.servo_angles_for_ratio(self.r_g_ref)
+        self._theta_target = self.theta_mp_ref
+        self._hold()
 
-    def _angles(self) -> None:
-        if self.r_g_ref != self._r_cached:
-            self.theta_mp_ref, self.theta_ms_ref = self.kin.servo_angles_for_ratio(self.r_g_ref)
-            self._r_cached = self.r_g_ref
+    def _hold(self) -> None:
+        self.r_g_dot_ref = self.omega_mp_ref = self.omega_ms_ref = self.x_p_dot_ref = 0.0
 
     def update(self, r_g_sp: float, shift_rate: float) -> float:
-        r = self.r_g_ref
-        diff = r_g_sp - r
-        if diff == 0.0 or not shift_rate > 0.0 or not math.isfinite(r_g_sp):
-            self.r_g_dot_ref = self.omega_mp_ref = self.omega_ms_ref = self.x_p_dot_ref = 0.0
-            return r
+        if r_g_sp != self._sp:
+            try:
+                self._theta_target = self.kin.servo_angles_for_ratio(r_g_sp)[0]
+                self._sp = r_g_sp
+            except (ValueError, TypeError):      # NaN or beyond the geometry: ignored
+                pass
+        diff = self._theta_target - self.theta_mp_ref
+        if diff == 0.0 or not shift_rate > 0.0:
+            self._hold()
+            return self.r_g_ref
         rate = shift_rate if shift_rate < self.shift_rate_max else self.shift_rate_max
+        step_max = rate * self.dt * abs(self.dth_dx)
         kin = self.kin
-        dxp, dxs = kin.dx_dr(r)
-        dxp, dxs = float(dxp), float(dxs)
-        step_max = rate * self.dt / abs(dxp)
-        step = diff if -step_max <= diff <= step_max else math.copysign(step_max, diff)
-        try:
-            theta_mp, theta_ms = kin.servo_angles_for_ratio(r + step)
-        except ValueError:                      # setpoint beyond the geometry: hold
-            self.r_g_dot_ref = self.omega_mp_ref = self.omega_ms_ref = self.x_p_dot_ref = 0.0
-            return r
-        self.r_g_ref = r + step
-        self._r_cached = self.r_g_ref
-        self.theta_mp_ref, self.theta_ms_ref = theta_mp, theta_ms
-        rdot = step / self.dt
-        self.r_g_dot_ref = rdot
-        dmp, dms = kin.servo_angles_for_sheaves(dxp, dxs)   # linear map: d theta / d r_g
-        self.omega_mp_ref = dmp * rdot
-        self.omega_ms_ref = dms * rdot
-        self.x_p_dot_ref = dxp * rdot
-        return self.r_g_ref
+        r_old = self.r_g_ref
+        if -step_max <= diff <= step_max:
+            self.theta_mp_ref = self._theta_target
+            r = self._sp
+        else:
+            self.theta_mp_ref += step_max if diff > 0.0 else -step_max
+            r = kin.ratio_from_servo(self.theta_mp_ref)
+        theta_ms = kin.servo_angles_for_ratio(r)[1]
+        inv_dt = 1.0 / self.dt
+        step = diff if -step_max <= diff <= step_max else (step_max if diff > 0.0 else -step_max)
+        self.omega_mp_ref = step * inv_dt
+        self.x_p_dot_ref = self.omega_mp_ref / self.dth_dx
+        self.omega_ms_ref = (theta_ms - self.theta_ms_ref) * inv_dt
+        self.r_g_dot_ref = (r - r_old) * inv_dt
+        self.theta_ms_ref = theta_ms
+        self.r_g_ref = r
+        return r
 
 
 class RatioController:

@@ -20,7 +20,7 @@ poles) and no loop this slow can hold it: the gross-slip guard in controllers/cl
 clamps up at once above nu_gross.
 
 mu_max(r_g) is plant.traction.mu_peak, R_s(r_g) plant.kinematics.Kinematics.radii_for_ratio
-(taken at the ratio reference, which is constant and cached when not shifting).
+(taken at the ratio reference and refreshed every 0.001 of ratio: < 0.1 % error).
 """
 from __future__ import annotations
 
@@ -33,6 +33,9 @@ from controllers.gains import SlipGains
 from controllers.pid import PID
 
 __all__ = ["SlipLoop"]
+
+# R_s and mu_max are refreshed when the ratio has moved by this much: < 0.1 % of R_s
+_R_TOL = 1e-3
 
 
 class SlipLoop:
@@ -57,7 +60,7 @@ class SlipLoop:
         self.lp_T = LowPass(gains.tau_T, dt)
         self.notch = Notch(gains.notch_hz, gains.notch_q, dt)
         self.T_ff = self.T_base = self.u_n = self.nu_f = self.T_s_est = 0.0
-        self._r = None
+        self._r = -1.0
         self._Rs = self._mu = 0.0
 
     def torque_estimate(self, T_s_sensor: float, T_load_sp: float) -> float:
@@ -74,7 +77,7 @@ class SlipLoop:
 
     def feed_forward(self, r_g: float) -> float:
         """T_base [N m] for the current torque estimate at ratio r_g (floor included)."""
-        if r_g != self._r:
+        if not -_R_TOL < r_g - self._r < _R_TOL:     # refreshed every 0.001 of ratio
             self._Rs = self.kin.radii_for_ratio(r_g)[1]
             self._mu = traction.mu_peak(r_g, self.traction)
             self._r = r_g

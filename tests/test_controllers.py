@@ -73,10 +73,11 @@ def test_shift_rate_cap_and_hold(kin):
     r = ref.r_g_ref
     ref.update(2.0, 0.0)                           # no rate: hold
     assert ref.r_g_ref == r and ref.r_g_dot_ref == 0.0
-    ref.update(float("nan"), 0.002)
-    assert ref.r_g_ref == r
-    ref.update(50.0, 0.01)                         # beyond the geometry: no crash
-    assert math.isfinite(ref.r_g_ref)
+    ref.update(float("nan"), 0.002)                # a bad setpoint is ignored: the last
+    assert ref.r_g_ref > r                         # one (2.0) still holds
+    ref.update(1.0, 0.01)
+    ref.update(50.0, 0.01)                         # beyond the geometry: ignored, no crash
+    assert ref.r_g_dot_ref < 0 and math.isfinite(ref.r_g_ref)
 
 
 # -- estimates -------------------------------------------------------------------------
