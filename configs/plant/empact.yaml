@@ -35,20 +35,20 @@ driveline:                     # test set-up of Figure 2
   fixed_gear_ratio:  {value: 4.0, unit: "1", source: estimate, note: "fixed gear between driveshaft and load motor, chosen equal to the final drive so that omega_l = omega_s when rigid (it matches the load motor to the driving motor, paper section 2)"}
 
 inertia:                       # kinetic energy of the bodies (eq 13); plant/linear.py
-  J_d:         {value: 0.20, unit: kg m^2, source: estimate, note: "driving motor rotor (267 Nm, 81 kW class) and torque converter pump side"}
-  J_p:         {value: 0.05, unit: kg m^2, source: estimate, note: "primary shaft, fixed and movable sheave (about 2.5 kg each), turbine side"}
-  J_s:         {value: 0.03, unit: kg m^2, source: estimate, note: "secondary shaft, both sheaves, final drive pinion"}
-  J_l:         {value: 0.20, unit: kg m^2, source: estimate, note: "load motor rotor and fixed gear, at the load motor"}
-  J_mp:        {value: 4.0e-4, unit: kg m^2, source: estimate, note: "rotor of a 3.5 Nm brushed DC servo"}
-  J_ms:        {value: 6.0e-5, unit: kg m^2, source: estimate, note: "rotor of a 0.6 Nm brushless DC servo"}
+  J_d:         {value: 0.22757, unit: kg m^2, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 0.2: 267 Nm / 81 kW motor rotor (0.1-0.3) + converter pump"}
+  J_p:         {value: 0.030347, unit: kg m^2, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 0.05: shaft + two sheaves of 2-3 kg at r <= 80 mm + turbine"}
+  J_s:         {value: 0.008, unit: kg m^2, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 0.02: shaft + two sheaves + final drive pinion"}
+  J_l:         {value: 0.20486, unit: kg m^2, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 0.2: load motor rotor + fixed gear"}
+  J_mp:        {value: 0.00037077, unit: kg m^2, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 0.0004: 3.5 Nm brushed DC servo rotor, 1-15 kg cm^2"}
+  J_ms:        {value: 2.3926e-05, unit: kg m^2, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 6e-05: 0.6 Nm brushless servo rotor, 0.2-2.5 kg cm^2"}
   J_planetary: {value: 1.0e-5, unit: kg m^2, source: estimate, note: "1:16 planetary gearhead at its input"}
   J_sprocket:  {value: 2.0e-5, unit: kg m^2, source: estimate, note: "small chain sprocket with the chain, at the gearhead output"}
   J_worm:      {value: 2.0e-5, unit: kg m^2, source: estimate, note: "steel worm shaft"}
-  J_ring_p:    {value: 5.0e-3, unit: kg m^2, source: estimate, note: "ratio ring: annulus with the worm gear"}
-  J_ring_s:    {value: 4.0e-3, unit: kg m^2, source: estimate, note: "secondary clamping ring: annulus with the large sprocket"}
+  J_ring_p:    {value: 0.0057792, unit: kg m^2, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 0.005: ratio ring with the worm gear"}
+  J_ring_s:    {value: 0.002, unit: kg m^2, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 0.004: clamping ring with the large sprocket"}
   J_annulus:   {value: 2.0e-3, unit: kg m^2, source: estimate, note: "annulus ls, steel ring 60/70 mm, 15 mm wide"}
   J_sun:       {value: 1.2e-4, unit: kg m^2, source: estimate, note: "sun gear, steel ring 20/30 mm, 15 mm wide"}
-  J_spindle:   {value: 1.0e-3, unit: kg m^2, source: estimate, note: "rotating part of the planetary roller spindle on suns rp and ls"}
+  J_spindle:   {value: 0.0014411, unit: kg m^2, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 0.003: roller-screw nut, 2-3 kg, OD 80-90 mm"}
   J_planet:    {value: 9.4e-6, unit: kg m^2, source: estimate, note: "planet, steel disc r = 15 mm, 15 mm wide"}
   m_planet:    {value: 0.083, unit: kg, source: estimate, note: "planet mass (orbital motion)"}
   n_planets:   {value: 3, unit: "1", source: estimate, note: "planets per set"}
@@ -61,15 +61,15 @@ inertia:                       # kinetic energy of the bodies (eq 13); plant/lin
   J_bend_s:    {value: 3.0e-3, unit: kg m^2, source: estimate, note: "sheave tilt inertia, m r^2 / 4"}
 
 stiffness:                     # the nine springs of the elastic energy (eq 14); plant/linear.py
-  k_worm:      {value: 1.0, unit: N m/rad, source: estimate, note: "worm and bearings, at the primary servo"}
-  k_chain:     {value: 1000.0, unit: N m/rad, source: estimate, note: "chain (longitudinally flexible, Mueller 2000), at the secondary annulus"}
+  k_worm:      {value: 1.0991, unit: N m/rad, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 1: worm, bearings, coupling at the servo"}
+  k_chain:     {value: 1061.5, unit: N m/rad, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 1000: chain span at the clamping ring"}
   belt_EA:     {value: 6.0e6, unit: N, source: estimate, note: "2 x 9 rings 0.185 x 9.75 mm, E = 185 GPa (model-reference.md); spring EA/L0 on dL"}
-  k_bearing_p: {value: 5.0e8, unit: N/m, source: estimate, note: "primary thrust bearing between the suns"}
-  k_bearing_s: {value: 5.0e8, unit: N/m, source: estimate, note: "secondary thrust bearing between the suns"}
-  k_bend_p:    {value: 3.0e6, unit: N m/rad, source: estimate, note: "primary pulley bending"}
-  k_bend_s:    {value: 3.0e6, unit: N m/rad, source: estimate, note: "secondary pulley bending"}
-  k_tc:        {value: 1000.0, unit: N m/rad, source: estimate, note: "torque converter lock-up damper"}
-  k_ds:        {value: 40000.0, unit: N m/rad, source: estimate, note: "driveshaft, on the driveshaft angle"}
+  k_bearing_p: {value: 1e+09, unit: N/m, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 5e+08: thrust bearing, 1e8-1e9 N/m"}
+  k_bearing_s: {value: 1e+09, unit: N/m, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 5e+08: thrust bearing, 1e8-1e9 N/m"}
+  k_bend_p:    {value: 8.3351e+06, unit: N m/rad, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 3e+06: pulley tilt stiffness (shaft, bearings, sheave)"}
+  k_bend_s:    {value: 8.3343e+06, unit: N m/rad, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 3e+06: pulley tilt stiffness (shaft, bearings, sheave)"}
+  k_tc:        {value: 674.75, unit: N m/rad, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 1000: lock-up damper springs"}
+  k_ds:        {value: 15414, unit: N m/rad, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 40000: driveshaft behind a 4:1 final drive"}
 
 damping:                       # viscous losses of eq 15 (D_a); plant/linear.py
   tau_worm:    {value: 2.0e-4, unit: s, source: estimate, note: "damper of each spring = tau k"}
@@ -86,3 +86,100 @@ damping:                       # viscous losses of eq 15 (D_a); plant/linear.py
   b_mp:        {value: 1.0e-4, unit: N m s/rad, source: estimate, note: "primary servo rotor"}
   b_ms:        {value: 1.0e-5, unit: N m s/rad, source: estimate, note: "secondary servo rotor"}
   b_spindle:   {value: 0.002, unit: N m s/rad, source: estimate, note: "each spindle, on the sun-to-shaft rotation"}
+
+traction:                      # traction curves mu(nu, r_g), eqs 16-18, Figure 4 (plant/traction.py)
+  omega_eps: {value: 2.0, unit: rad/s, source: estimate, note: "slip regularisation: nu = (r_g omega_p - omega_s)/(r_g sqrt(omega_p^2 + omega_eps^2)); below ~2 rad/s the belt acts as a stiff viscous coupling"}
+  curves:                      # analytic fit per curve of Figure 4 (Bonsen et al. 2003, omega_p = 225 rad/s); shape in plant/traction.py
+    LOW:
+      r_g:     {value: 0.4, unit: "1", source: paper, note: "Figure 4, LOW"}
+      mu_max:  {value: 0.09, unit: "1", source: estimate, note: "maximum, about 0.09 (model-reference.md)"}
+      nu_max:  {value: 0.0175, unit: "1", source: estimate, note: "slip at the maximum, 1.5-2 % (model-reference.md)"}
+      k_micro: {value: 2.0, unit: "1", source: estimate, note: "micro-slip slope mu'(0) = k_micro mu_max/nu_max = 10.3"}
+      mu_inf:  {value: 0.09, unit: "1", source: estimate, note: "flat in macro-slip (Figure 4: no decrease in LOW)"}
+      nu_w:    {value: 0.04, unit: "1", source: estimate, note: "macro-slip width (no effect while mu_inf = mu_max)"}
+    MED:
+      r_g:     {value: 1.1, unit: "1", source: paper, note: "Figure 4, MED"}
+      mu_max:  {value: 0.10, unit: "1", source: estimate, note: "maximum, about 0.10 (model-reference.md)"}
+      nu_max:  {value: 0.025, unit: "1", source: estimate, note: "slip at the maximum, 2-3 % (model-reference.md)"}
+      k_micro: {value: 2.0, unit: "1", source: estimate, note: "mu'(0) = 8 (reference Numerics: mu' about 9)"}
+      mu_inf:  {value: 0.08, unit: "1", source: estimate, note: "falls in macro-slip (section 3.4: negative c_br beyond the maximum)"}
+      nu_w:    {value: 0.04, unit: "1", source: estimate, note: "mu' about -0.3 at 4 % slip: small negative c_br there (section 3.4, Figure 5)"}
+    OD:
+      r_g:     {value: 2.26, unit: "1", source: paper, note: "Figure 4, OD"}
+      mu_max:  {value: 0.105, unit: "1", source: estimate, note: "maximum, about 0.10-0.11 (model-reference.md)"}
+      nu_max:  {value: 0.035, unit: "1", source: estimate, note: "slip at the maximum, 3-4 % (model-reference.md)"}
+      k_micro: {value: 2.0, unit: "1", source: estimate, note: "mu'(0) = 6"}
+      mu_inf:  {value: 0.08, unit: "1", source: estimate, note: "falls in macro-slip (section 3.4)"}
+      nu_w:    {value: 0.05, unit: "1", source: estimate, note: "macro-slip width"}
+
+variator:                      # clamping force model, section 4, eqs 24-31 (plant/variator.py)
+  EA:               {value: 6.0e+6, unit: N, source: estimate, note: "ring package 2 x 9 rings 0.185 x 9.75 mm, E = 185 GPa (model-reference.md)"}
+  mu_1:             {value: 0.06, unit: "1", source: estimate, note: "band-element friction, 0.04-0.08, no source (model-reference.md)"}
+  delta_R:          {value: 0.001, unit: m, source: estimate, note: "band radius minus rocking-edge radius, 0.5-1.5 mm (model-reference.md)"}
+  m_belt:           {value: 1.469, unit: kg/m, source: derived, note: "432 elements x 1.858 g / L0 = 1.214 kg/m + rings 3.25e-5 m^2 x 7850 kg/m^3 = 0.255 kg/m (model-reference.md)"}
+  element_fraction: {value: 0.826, unit: "1", source: derived, note: "1.214 / 1.469: elements' share of the belt mass (centrifugal F_C vs F_B)"}
+  v_ring:           {value: 0.005, unit: m/s, source: estimate, note: "band-element slip speed omega_p delta_R (1 - r_g) at which the band friction is fully developed (Coulomb regularisation)"}
+  arc_newton:       {value: 1, unit: "1", source: estimate, note: "Newton steps on the exact eqs 30-31 after the paper's explicit second-order approximation (0 = the paper's form)"}
+
+friction:                      # LuGre elements, section 5.1 (plant/friction.py); levels are first estimates, tuned so that F_s settles near 18 kN after T_ms 0.2 -> 0.4 Nm and T_mp ~ 0 when not shifting (section 5.2)
+  elements:                    # kind: rotational (angle [rad], torque [N m]) or translational (m, N); load_c/load_s: level per unit of the load the caller passes (same unit)
+    worm:                      # worm mesh, on the primary servo shaft theta_mp; load = torque the worm transmits there
+      kind: rotational
+      sigma0:  {value: 200.0, unit: N m/rad, source: estimate, note: "presliding about 1 mrad at 0.2 N m"}
+      sigma1:  {value: 0.5, unit: N m s/rad, source: estimate, note: "bristle damping"}
+      sigma2:  {value: 1.0e-4, unit: N m s/rad, source: estimate, note: "viscous"}
+      Fc:      {value: 0.05, unit: N m, source: estimate, note: "no-load Coulomb level (paper 5.2: worm friction is high)"}
+      Fs:      {value: 0.08, unit: N m, source: estimate, note: "no-load static level"}
+      vs:      {value: 1.0, unit: rad/s, source: estimate, note: "Stribeck speed at the servo shaft"}
+      load_c:  {value: 0.8, unit: "1", source: estimate, note: "worm efficiency about 55 %: near self-locking, holds the ratio ring so that T_mp ~ 0 when not shifting"}
+      load_s:  {value: 1.1, unit: "1", source: estimate, note: "static > 1: the ring torque s z (F_p - F_s) cannot back-drive the worm"}
+    spindle_p:                 # primary spindle, on the nut's axial motion relative to the sheave; load = axial force F_p
+      kind: translational
+      sigma0:  {value: 1.0e+8, unit: N/m, source: estimate, note: "presliding about 10 um at 1 kN"}
+      sigma1:  {value: 2.0e+4, unit: N s/m, source: estimate, note: "bristle damping"}
+      sigma2:  {value: 200.0, unit: N s/m, source: estimate, note: "viscous"}
+      Fc:      {value: 20.0, unit: N, source: estimate, note: "no-load level"}
+      Fs:      {value: 30.0, unit: N, source: estimate, note: "no-load static level"}
+      vs:      {value: 1.0e-4, unit: m/s, source: estimate, note: "Stribeck speed of the nut"}
+      load_c:  {value: 0.05, unit: "1", source: estimate, note: "screw friction per N of clamping force (paper 5.2: spindle friction is high)"}
+      load_s:  {value: 0.07, unit: "1", source: estimate, note: "static level per N of clamping force"}
+    spindle_s:                 # secondary spindle, as spindle_p; load = F_s
+      kind: translational
+      sigma0:  {value: 1.0e+8, unit: N/m, source: estimate, note: "presliding about 10 um at 1 kN"}
+      sigma1:  {value: 2.0e+4, unit: N s/m, source: estimate, note: "bristle damping"}
+      sigma2:  {value: 200.0, unit: N s/m, source: estimate, note: "viscous"}
+      Fc:      {value: 20.0, unit: N, source: estimate, note: "no-load level"}
+      Fs:      {value: 30.0, unit: N, source: estimate, note: "no-load static level"}
+      vs:      {value: 1.0e-4, unit: m/s, source: estimate, note: "Stribeck speed of the nut"}
+      load_c:  {value: 0.05, unit: "1", source: estimate, note: "with gears_s: about 2 kN short of 20 kN at T_ms = 0.4 Nm (paper 5.2: 18 kN)"}
+      load_s:  {value: 0.07, unit: "1", source: estimate, note: "static level per N of clamping force"}
+    gears_s:                   # secondary planetary 1:16 and chain 1:4, on the servo shaft theta_ms; load = servo torque
+      kind: rotational
+      sigma0:  {value: 50.0, unit: N m/rad, source: estimate, note: "presliding about 0.2 mrad at 0.01 N m"}
+      sigma1:  {value: 0.02, unit: N m s/rad, source: estimate, note: "bristle damping"}
+      sigma2:  {value: 1.0e-5, unit: N m s/rad, source: estimate, note: "viscous"}
+      Fc:      {value: 0.005, unit: N m, source: estimate, note: "no-load level of the gearhead"}
+      Fs:      {value: 0.007, unit: N m, source: estimate, note: "no-load static level"}
+      vs:      {value: 1.0, unit: rad/s, source: estimate, note: "Stribeck speed at the servo shaft"}
+      load_c:  {value: 0.05, unit: "1", source: estimate, note: "gearhead and chain efficiency about 95 %"}
+      load_s:  {value: 0.06, unit: "1", source: estimate, note: "static level per N m transmitted"}
+    bearings_p:                # primary shaft bearings and seals, on theta_p
+      kind: rotational
+      sigma0:  {value: 1.0e+4, unit: N m/rad, source: estimate, note: "presliding about 20 urad"}
+      sigma1:  {value: 5.0, unit: N m s/rad, source: estimate, note: "bristle damping"}
+      sigma2:  {value: 1.0e-3, unit: N m s/rad, source: estimate, note: "viscous (on top of D_a)"}
+      Fc:      {value: 0.2, unit: N m, source: estimate, note: "catalogue-type rolling bearing and seal drag"}
+      Fs:      {value: 0.3, unit: N m, source: estimate, note: "static level"}
+      vs:      {value: 0.1, unit: rad/s, source: estimate, note: "Stribeck speed"}
+      load_c:  {value: 0.0, unit: "1", source: estimate, note: "no load dependence"}
+      load_s:  {value: 0.0, unit: "1", source: estimate, note: "no load dependence"}
+    bearings_s:                # secondary shaft bearings and final drive, on theta_s
+      kind: rotational
+      sigma0:  {value: 1.0e+4, unit: N m/rad, source: estimate, note: "presliding about 20 urad"}
+      sigma1:  {value: 5.0, unit: N m s/rad, source: estimate, note: "bristle damping"}
+      sigma2:  {value: 1.0e-3, unit: N m s/rad, source: estimate, note: "viscous (on top of D_a)"}
+      Fc:      {value: 0.2, unit: N m, source: estimate, note: "catalogue-type rolling bearing and seal drag"}
+      Fs:      {value: 0.3, unit: N m, source: estimate, note: "static level"}
+      vs:      {value: 0.1, unit: rad/s, source: estimate, note: "Stribeck speed"}
+      load_c:  {value: 0.0, unit: "1", source: estimate, note: "no load dependence"}
+      load_s:  {value: 0.0, unit: "1", source: estimate, note: "no load dependence"}
