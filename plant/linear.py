@@ -114,13 +114,21 @@ def _belt_row(kin: Kinematics, r_g0: float) -> np.ndarray:
     return g
 
 
+def _belt_EA(params) -> float:
+    """EA of the bands [N]: the one value the variator model (eq 24) uses too."""
+    if params.variator is None:
+        raise ValueError("the belt spring needs EA from the variator section of the plant "
+                         "parameters")
+    return params.variator.EA
+
+
 def _springs(params, kin: Kinematics, r_g0: float) -> dict:
     """name -> (k, g) for the nine springs of eq 14, g the deformation per unit q."""
     k, r, dl = params.stiffness, kin.rows, params.driveline
     return {
         "worm": (k.k_worm, r["servo_p"] - r["worm"]),                  # M_p -> worm
         "chain": (k.k_chain, r["chain_out"] - r["annulus_rs"]),        # M_s/64 -> ring
-        "belt": (k.belt_EA / kin.L0, _belt_row(kin, r_g0)),            # on dL (11-12)
+        "belt": (_belt_EA(params) / kin.L0, _belt_row(kin, r_g0)),     # on dL (11-12)
         "bearing_p": (k.k_bearing_p, r["nut_p"]),                      # x_np (9)
         "bearing_s": (k.k_bearing_s, r["nut_s"]),                      # x_ns (10)
         "bending_p": (k.k_bend_p, r["bend_p"]),

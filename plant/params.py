@@ -195,10 +195,10 @@ class Inertia:
 
 @dataclass(frozen=True)
 class Stiffness:
-    """The nine springs of section 3.2 [N m/rad, N/m, N]."""
+    """Eight of the nine springs of section 3.2 [N m/rad, N/m]; the ninth, the belt, is
+    EA / L0 with EA from the variator section (one value for eq 24 and eq 14)."""
     k_worm: float       # worm and bearings, between M_p and the worm, at the servo [N m/rad]
     k_chain: float      # chain, at the secondary annulus [N m/rad]
-    belt_EA: float      # belt bands EA [N]; spring EA/L0 on the elongation dL (eqs 11, 24)
     k_bearing_p: float  # primary thrust bearing, on x_np [N/m]
     k_bearing_s: float  # secondary thrust bearing, on x_ns [N/m]
     k_bend_p: float     # primary pulley bending [N m/rad]
@@ -207,7 +207,6 @@ class Stiffness:
     k_ds: float         # driveshaft, on the driveshaft angle [N m/rad]
 
     SPECS = {"k_worm": ("N m/rad", _POS), "k_chain": ("N m/rad", _POS),
-             "belt_EA": ("N", {"min": 1e5, "max": 1e8}),
              "k_bearing_p": ("N/m", _POS), "k_bearing_s": ("N/m", _POS),
              "k_bend_p": ("N m/rad", _POS), "k_bend_s": ("N m/rad", _POS),
              "k_tc": ("N m/rad", _POS), "k_ds": ("N m/rad", _POS)}

@@ -61,7 +61,7 @@ def test_belt_row_is_the_gradient_of_eq_11(lm):
         h = np.zeros(N_Q)
         h[IDX[name]] = 1e-7
         assert g[IDX[name]] == pytest.approx((dL(q0 + h) - dL(q0 - h)) / 2e-7, rel=1e-6)
-    assert lm.springs["belt"][0] == pytest.approx(P.stiffness.belt_EA / P.geometry.L0)
+    assert lm.springs["belt"][0] == pytest.approx(P.variator.EA / P.geometry.L0)
 
 
 def _energy(lm, x):

@@ -60,10 +60,9 @@ inertia:                       # kinetic energy of the bodies (eq 13); plant/lin
   J_bend_p:    {value: 3.0e-3, unit: kg m^2, source: estimate, note: "sheave tilt inertia, m r^2 / 4"}
   J_bend_s:    {value: 3.0e-3, unit: kg m^2, source: estimate, note: "sheave tilt inertia, m r^2 / 4"}
 
-stiffness:                     # the nine springs of the elastic energy (eq 14); plant/linear.py
+stiffness:                     # elastic energy (eq 14), plant/linear.py; the ninth spring, the belt, is variator.EA / L0
   k_worm:      {value: 1.0991, unit: N m/rad, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 1: worm, bearings, coupling at the servo"}
   k_chain:     {value: 1061.5, unit: N m/rad, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 1000: chain span at the clamping ring"}
-  belt_EA:     {value: 6.0e6, unit: N, source: estimate, note: "2 x 9 rings 0.185 x 9.75 mm, E = 185 GPa (model-reference.md); spring EA/L0 on dL"}
   k_bearing_p: {value: 1e+09, unit: N/m, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 5e+08: thrust bearing, 1e8-1e9 N/m"}
   k_bearing_s: {value: 1e+09, unit: N/m, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 5e+08: thrust bearing, 1e8-1e9 N/m"}
   k_bend_p:    {value: 8.3351e+06, unit: N m/rad, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 3e+06: pulley tilt stiffness (shaft, bearings, sheave)"}
