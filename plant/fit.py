@@ -11,6 +11,8 @@ within physical bounds, by scipy.optimize.least_squares against all targets at o
   mode at 32.7 Hz and the chain mode at 68.9 Hz (section 3.4);
 * mode shapes (section 3.3, ``SHAPES``): the spring named by the paper holds the largest
   share of each mode's potential energy;
+* the point where the real pair meets on the real axis, about 11 Hz (section 3.4), at
+  half weight;
 * a weak pull (weight ``PRIOR_WEIGHT`` per decade) towards the prior, so that the
   under-determined fit has one answer close to the physical estimates.
 
@@ -32,7 +34,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from plant.linear import SPRINGS, assemble
-from plant.modal import HIGH_HZ, rigid_belt_modes, undamped_modes
+from plant.modal import HIGH_HZ, real_pair_merge, rigid_belt_modes, undamped_modes
 from plant.params import PlantParams, default_path, load_params
 
 __all__ = ["FREE", "TARGET_UNDAMPED_HZ", "TARGET_RIGID_BELT_HZ", "with_values", "evaluate",
@@ -40,6 +42,8 @@ __all__ = ["FREE", "TARGET_UNDAMPED_HZ", "TARGET_RIGID_BELT_HZ", "with_values", 
 
 TARGET_UNDAMPED_HZ = (6.9, 21.0, 24.9, 48.9, 75.7)     # section 3.3
 TARGET_RIGID_BELT_HZ = {3: 32.7, 4: 68.9}               # section 3.4: 4th, 5th low mode
+TARGET_MERGE_HZ = 11.0           # section 3.4: the real pair meets "at approximately 11 Hz"
+MERGE_WEIGHT = 0.5               # it is "approximately": half the weight of a frequency
 
 # Free parameter -> (section, lower bound, upper bound, prior and why).
 FREE = {
@@ -82,9 +86,12 @@ def evaluate(params: PlantParams) -> dict:
     low = [i for i in range(m.rigid, len(m.hz)) if m.hz[i] < HIGH_HZ]
     belt = rigid_belt_modes(lm)
     belt_low = [f for f in belt[2:] if f < HIGH_HZ]
+    merge = real_pair_merge(lm)
     return {"rigid": m.rigid, "undamped_hz": [float(m.hz[i]) for i in low],
             "high": int(np.sum(m.hz >= HIGH_HZ)), "rigid_belt_hz": [float(f) for f in belt_low],
-            "energy": [m.energy[i] for i in low], "labels": [m.label(i) for i in low]}
+            "energy": [m.energy[i] for i in low], "labels": [m.label(i) for i in low],
+            "merge_hz": abs(merge[1]) / (2 * math.pi) if merge else None,
+            "merge_c_br": merge[0] if merge else None}
 
 
 # Section 3.3: the spring that must hold the largest share of each low mode, and the
@@ -117,6 +124,7 @@ def _residuals(x: np.ndarray, base: PlantParams, names: list) -> np.ndarray:
     for i, f in TARGET_RIGID_BELT_HZ.items():
         res.append(math.log(belt[i] / f) if i < len(belt) else 3.0)
     res.append(len(und) - 5.0)
+    res.append(MERGE_WEIGHT * math.log(ev["merge_hz"] / TARGET_MERGE_HZ) if ev["merge_hz"] else 3.0)
     res.extend(SHAPE_WEIGHT * v for v in _shape_violations(ev))
     for name, xi in zip(names, x):
         res.append(PRIOR_WEIGHT * (xi - math.log(FREE[name][3])) / math.log(10.0))
@@ -159,6 +167,9 @@ def _report(ev: dict) -> str:
     for i, t in TARGET_RIGID_BELT_HZ.items():
         f = ev["rigid_belt_hz"][i]
         lines.append(f"locus end (nu -> 0)  {t:10.1f}   {f:10.2f}   ({(f / t - 1) * 100:+.1f} %)")
+    if ev["merge_hz"]:
+        lines.append(f"real pair merge      {TARGET_MERGE_HZ:10.1f}   {ev['merge_hz']:10.2f}   "
+                     f"(at c_br = {ev['merge_c_br']:.3g} N m s/rad)")
     lines.append(f"rigid-body modes {ev['rigid']}, modes above {HIGH_HZ:g} Hz {ev['high']}")
     for f, label in zip(ev["undamped_hz"], ev["labels"]):
         lines.append(f"  {f:6.2f} Hz: {label}")

@@ -29,7 +29,7 @@ from plant.linear import SPRINGS, LinearModel, assemble, belt_damping, belt_damp
     first_order
 
 __all__ = ["Modes", "LocusPoint", "undamped_modes", "spring_energy_shares", "locus",
-           "locus_poles", "track", "rigid_belt_modes", "DEFAULT_NUS", "HIGH_HZ"]
+           "locus_poles", "track", "coupling_track", "real_pair_merge", "rigid_belt_modes", "DEFAULT_NUS", "HIGH_HZ"]
 
 HIGH_HZ = 100.0          # the paper's split between low and high frequency modes
 _RIGID_REL = 1e-10       # w^2 below this fraction of the largest: rigid-body mode
@@ -149,6 +149,69 @@ def locus(params, r_g0: float = 1.0, omega_p0: float = 100.0, T_s0: float = 200.
         out.append(LocusPoint(nu=nu, c_br=c_br, F_s0=F_s0,
                               poles=locus_poles(lm, c_br, omega_ratio)))
     return out
+
+
+def coupling_track(lm: LinearModel, start_hz: float, c_max: float = 1e5,
+                   omega_ratio: float | None = None) -> list[tuple[float, complex]]:
+    """Follow the pole that starts at the undamped-like pole nearest ``start_hz`` (c_br = 0)
+    as the belt damping grows to c_max and then to infinity (the belt rigid).
+
+    Steps in log c_br are halved until the followed pole is clearly the nearest one
+    (nearest < 0.3 x second nearest), so close passes of two branches are not confused.
+    Returns (c_br, pole [rad/s]) pairs.
+    """
+    ratio = lm.r_g0 if omega_ratio is None else omega_ratio
+    poles = locus_poles(lm, 0.0, ratio)
+    upper = poles[poles.imag > 0]
+    cur = complex(upper[int(np.argmin(np.abs(upper.imag / (2 * math.pi) - start_hz)))])
+    out = [(0.0, cur)]
+    c, log_step = 1e-2, 0.05
+    while True:
+        c_next = min(c * 10 ** log_step, c_max) if out[-1][0] > 0 else c
+        p = locus_poles(lm, c_next, ratio)
+        d = np.sort(np.abs(p - cur))
+        if d[0] > 0.3 * d[1] and log_step > 1e-4 and d[0] > 1e-9:
+            log_step /= 2
+            continue
+        cur = complex(p[int(np.argmin(np.abs(p - cur)))])
+        out.append((c_next, cur))
+        c, log_step = c_next, min(0.05, log_step * 1.5)
+        if c_next >= c_max:
+            break
+    p = locus_poles(lm, math.inf, ratio)
+    out.append((math.inf, complex(p[int(np.argmin(np.abs(p - cur)))])))
+    return out
+
+
+def real_pair_merge(lm: LinearModel, omega_ratio: float | None = None,
+                    c_range=(0.05, 200.0)) -> tuple[float, float] | None:
+    """(c_br [N m s/rad], s [rad/s]) where two real low-frequency poles meet and become a
+    complex pair as c_br grows (section 3.4: a rigid-body pole moving left from 0 meets the
+    returning branch of the 48.9 Hz pair, "at approximately 11 Hz"). None if they don't.
+    """
+    ratio = lm.r_g0 if omega_ratio is None else omega_ratio
+    band = 2 * math.pi * HIGH_HZ
+
+    def real_low(c):
+        p = locus_poles(lm, c, ratio)
+        r = p[(np.abs(p.imag) < 1e-9 * np.maximum(1.0, np.abs(p.real)))].real
+        return np.sort(r[(r < -0.5) & (r > -band)])
+
+    cs = np.geomspace(*c_range, 60)
+    counts = [len(real_low(c)) for c in cs]
+    for i in range(1, len(cs)):
+        if counts[i] <= counts[i - 1] - 2:
+            lo, hi = cs[i - 1], cs[i]
+            for _ in range(40):
+                mid = math.sqrt(lo * hi)
+                if len(real_low(mid)) >= counts[i - 1]:
+                    lo = mid
+                else:
+                    hi = mid
+            before, after = real_low(lo), real_low(hi)
+            gone = [x for x in before if np.min(np.abs(after - x), initial=np.inf) > 1e-3 * abs(x)]
+            return hi, float(np.mean(gone)) if gone else float(np.median(before))
+    return None
 
 
 def track(points: list[LocusPoint], start: complex) -> list[complex]:

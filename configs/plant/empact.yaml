@@ -35,20 +35,20 @@ driveline:                     # test set-up of Figure 2
   fixed_gear_ratio:  {value: 4.0, unit: "1", source: estimate, note: "fixed gear between driveshaft and load motor, chosen equal to the final drive so that omega_l = omega_s when rigid (it matches the load motor to the driving motor, paper section 2)"}
 
 inertia:                       # kinetic energy of the bodies (eq 13); plant/linear.py
-  J_d:         {value: 0.22757, unit: kg m^2, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 0.2: 267 Nm / 81 kW motor rotor (0.1-0.3) + converter pump"}
-  J_p:         {value: 0.030347, unit: kg m^2, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 0.05: shaft + two sheaves of 2-3 kg at r <= 80 mm + turbine"}
+  J_d:         {value: 0.26103, unit: kg m^2, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 0.2: 267 Nm / 81 kW motor rotor (0.1-0.3) + converter pump"}
+  J_p:         {value: 0.029922, unit: kg m^2, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 0.05: shaft + two sheaves of 2-3 kg at r <= 80 mm + turbine"}
   J_s:         {value: 0.008, unit: kg m^2, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 0.02: shaft + two sheaves + final drive pinion"}
-  J_l:         {value: 0.20486, unit: kg m^2, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 0.2: load motor rotor + fixed gear"}
-  J_mp:        {value: 0.00037077, unit: kg m^2, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 0.0004: 3.5 Nm brushed DC servo rotor, 1-15 kg cm^2"}
-  J_ms:        {value: 2.3926e-05, unit: kg m^2, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 6e-05: 0.6 Nm brushless servo rotor, 0.2-2.5 kg cm^2"}
+  J_l:         {value: 0.24797, unit: kg m^2, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 0.2: load motor rotor + fixed gear"}
+  J_mp:        {value: 0.00037109, unit: kg m^2, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 0.0004: 3.5 Nm brushed DC servo rotor, 1-15 kg cm^2"}
+  J_ms:        {value: 2.3886e-05, unit: kg m^2, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 6e-05: 0.6 Nm brushless servo rotor, 0.2-2.5 kg cm^2"}
   J_planetary: {value: 1.0e-5, unit: kg m^2, source: estimate, note: "1:16 planetary gearhead at its input"}
   J_sprocket:  {value: 2.0e-5, unit: kg m^2, source: estimate, note: "small chain sprocket with the chain, at the gearhead output"}
   J_worm:      {value: 2.0e-5, unit: kg m^2, source: estimate, note: "steel worm shaft"}
-  J_ring_p:    {value: 0.0057792, unit: kg m^2, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 0.005: ratio ring with the worm gear"}
+  J_ring_p:    {value: 0.0057561, unit: kg m^2, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 0.005: ratio ring with the worm gear"}
   J_ring_s:    {value: 0.002, unit: kg m^2, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 0.004: clamping ring with the large sprocket"}
   J_annulus:   {value: 2.0e-3, unit: kg m^2, source: estimate, note: "annulus ls, steel ring 60/70 mm, 15 mm wide"}
   J_sun:       {value: 1.2e-4, unit: kg m^2, source: estimate, note: "sun gear, steel ring 20/30 mm, 15 mm wide"}
-  J_spindle:   {value: 0.0014411, unit: kg m^2, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 0.003: roller-screw nut, 2-3 kg, OD 80-90 mm"}
+  J_spindle:   {value: 0.0014384, unit: kg m^2, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 0.003: roller-screw nut, 2-3 kg, OD 80-90 mm"}
   J_planet:    {value: 9.4e-6, unit: kg m^2, source: estimate, note: "planet, steel disc r = 15 mm, 15 mm wide"}
   m_planet:    {value: 0.083, unit: kg, source: estimate, note: "planet mass (orbital motion)"}
   n_planets:   {value: 3, unit: "1", source: estimate, note: "planets per set"}
@@ -62,13 +62,13 @@ inertia:                       # kinetic energy of the bodies (eq 13); plant/lin
 
 stiffness:                     # elastic energy (eq 14), plant/linear.py; the ninth spring, the belt, is variator.EA / L0
   k_worm:      {value: 1.0991, unit: N m/rad, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 1: worm, bearings, coupling at the servo"}
-  k_chain:     {value: 1061.5, unit: N m/rad, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 1000: chain span at the clamping ring"}
+  k_chain:     {value: 1059.5, unit: N m/rad, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 1000: chain span at the clamping ring"}
   k_bearing_p: {value: 1e+09, unit: N/m, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 5e+08: thrust bearing, 1e8-1e9 N/m"}
   k_bearing_s: {value: 1e+09, unit: N/m, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 5e+08: thrust bearing, 1e8-1e9 N/m"}
-  k_bend_p:    {value: 8.3351e+06, unit: N m/rad, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 3e+06: pulley tilt stiffness (shaft, bearings, sheave)"}
-  k_bend_s:    {value: 8.3343e+06, unit: N m/rad, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 3e+06: pulley tilt stiffness (shaft, bearings, sheave)"}
-  k_tc:        {value: 674.75, unit: N m/rad, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 1000: lock-up damper springs"}
-  k_ds:        {value: 15414, unit: N m/rad, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 40000: driveshaft behind a 4:1 final drive"}
+  k_bend_p:    {value: 8.2901e+06, unit: N m/rad, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 3e+06: pulley tilt stiffness (shaft, bearings, sheave)"}
+  k_bend_s:    {value: 8.29e+06, unit: N m/rad, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 3e+06: pulley tilt stiffness (shaft, bearings, sheave)"}
+  k_tc:        {value: 676.97, unit: N m/rad, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 1000: lock-up damper springs"}
+  k_ds:        {value: 15541, unit: N m/rad, source: estimate, note: "fitted by plant/fit.py to the paper's eigenfrequencies and root locus (sections 3.3-3.4); prior 40000: driveshaft behind a 4:1 final drive"}
 
 damping:                       # viscous losses of eq 15 (D_a); plant/linear.py
   tau_worm:    {value: 2.0e-4, unit: s, source: estimate, note: "damper of each spring = tau k"}
