@@ -1,0 +1,12 @@
+"""MCAP logging off the real-time loop: ``LogTap`` (loop side, ~1 us per message),
+a writer process (JSON, zstd chunks, summary), and a tolerant reader.
+
+Channels, fields and units are documented in README.md, "Log channels".
+"""
+from rig.log.reader import (Attachment, LogProblem, LogReader, read_attachments,
+                            read_log, read_metadata)
+from rig.log.schema import CAN_FIELDS, Field
+from rig.log.tap import LogChannel, LogTap
+
+__all__ = ["LogTap", "LogChannel", "CAN_FIELDS", "Field", "read_log", "read_attachments",
+           "read_metadata", "LogReader", "LogProblem", "Attachment"]

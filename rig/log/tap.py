@@ -1,0 +1,303 @@
+"""The loop side of the logger: ``put`` appends a tuple (~0.2 us), ``tick`` hands the
+batch to the writer process every ``batch_cycles`` cycles as one pickled frame.
+
+    tap = LogTap("logs/run.mcap", blocking=lockstep)
+    rx = tap.channel("/can/rx", CAN_FIELDS)
+    sensors = tap.channel("/rig/sensors", ("theta_mp", "omega_p", "r_g", "nu"))
+    tap.attach("rig.yaml", text, "application/yaml")
+    tap.metadata("run", {"sequence": "smoke", "version": __version__})
+    ...                                        # in the cycle:
+    sensors.put(info.t_ns, (theta_mp, omega_p, r_g, nu))
+    tap.tick()                                 # once per cycle
+    ...
+    tap.close()                                # everything put is in the file
+
+Values are fixed-order tuples matching the channel's fields; keep no reference to a
+mutable object you change later (the tuple is pickled at the next handover, up to
+``batch_cycles`` cycles later). Log time is the rig's clock in ns (CycleInfo.t_ns).
+
+``blocking=True`` (lockstep): a handover waits for the pipe, so a fast run cannot
+outrun the writer (back-pressure, nothing lost). ``blocking=False`` (real time): the
+handover never blocks the loop; bytes the pipe cannot take wait in memory and go at
+the next handover; beyond ``max_pending_bytes`` batches are dropped and counted in
+``dropped`` (the writer sustains >= 200 000 messages/s, 15x a 1 kHz rig's rate).
+
+The writer is a separate process (a fresh interpreter, rig/log/writer.py, talking
+multiprocessing's framed pipe protocol), so JSON formatting and compression never
+take the loop's GIL; it does not re-import the caller's __main__ as multiprocessing's
+spawn would. If the rig dies, the writer sees the pipe
+close and still finishes its file; a normal exit, Ctrl-C or close() loses nothing
+that was put. Start the tap before apply_realtime (the writer drops SCHED_FIFO and
+the pinning it would inherit anyway).
+"""
+from __future__ import annotations
+
+import atexit
+import fcntl
+import json
+import os
+import pickle
+import select
+import struct
+import subprocess
+import sys
+import time
+from multiprocessing.connection import Connection
+from pathlib import Path
+
+from rig import __version__
+from rig.errors import UserError
+from rig.log.schema import CAN_FIELDS, CAN_SCHEMA_NAME, parse_fields
+
+__all__ = ["LogTap", "LogChannel"]
+
+F_SETPIPE_SZ = 1031
+_HDR = struct.Struct("!i")        # multiprocessing.Connection's frame header
+
+
+class LogChannel:
+    """Handle of one topic: ``ch.put(t_ns, values)``."""
+    __slots__ = ("id", "topic", "fields", "put")
+
+    def __init__(self, cid: int, topic: str, fields: tuple, append):
+        self.id = cid
+        self.topic = topic
+        self.fields = fields
+        # put(t_ns, values): one tuple appended to the tap's batch list
+        self.put = lambda t_ns, values, _a=append, _c=cid: _a((_c, t_ns, values))
+
+    def __repr__(self) -> str:
+        return f"LogChannel({self.topic!r}, {len(self.fields)} fields)"
+
+
+class LogTap:
+    def __init__(self, path, *, batch_cycles: int = 50, max_batch: int = 20_000,
+                 blocking: bool = True, chunk_s: float = 0.5, chunk_bytes: int = 1 << 20,
+                 zstd_level: int = 1, digits: int = 14, avoid_cpu: int = -1,
+                 max_pending_bytes: int = 256 << 20, start_timeout: float = 60.0):
+        self.path = Path(path)
+        if not self.path.parent.is_dir():
+            try:
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise UserError(f"cannot write log {self.path}: {exc.strerror}") from None
+        self.batch_cycles = max(1, int(batch_cycles))
+        self.max_batch = int(max_batch)
+        self.blocking = bool(blocking)
+        self.digits = int(digits)
+        self.max_pending = int(max_pending_bytes)
+        self._buf: list = []
+        self._append = self._buf.append
+        self._n = 0
+        self._pending = bytearray()
+        self._channels: dict[str, LogChannel] = {}
+        self.dropped = 0                 # messages dropped (writer gone or far behind)
+        self.problem: str | None = None  # one line, set when the writer failed
+        self.summary: dict | None = None
+        self._closed = False
+        self._sync_token = 0
+        opts = {"chunk_s": float(chunk_s), "chunk_bytes": int(chunk_bytes),
+                "zstd_level": int(zstd_level), "avoid_cpu": int(avoid_cpu),
+                "library": f"empact-rig {__version__}"}
+        r, w = os.pipe()
+        rr, rw = os.pipe()
+        env = dict(os.environ)
+        src = str(Path(__file__).resolve().parents[2])      # the tree holding rig/
+        env["PYTHONPATH"] = src + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        try:
+            self._proc = subprocess.Popen(
+                [sys.executable, "-m", "rig.log.writer", str(r), str(rw), str(self.path),
+                 json.dumps(opts)],
+                pass_fds=(r, rw), env=env, stdin=subprocess.DEVNULL, start_new_session=True)
+        finally:
+            os.close(r)
+            os.close(rw)
+        self._fd = w
+        self._replies = Connection(rr, writable=False)
+        try:
+            fcntl.fcntl(self._fd, F_SETPIPE_SZ, 1 << 20)
+        except OSError:
+            pass
+        os.set_blocking(self._fd, self.blocking)
+        reply = self._wait_reply(("ready", "error"), start_timeout)
+        if reply is None or reply[0] != "ready":
+            self._closed = True
+            os.close(w)
+            self._join(5)
+            why = reply[1] if reply else (f"cannot write log {self.path}: the writer process "
+                                          f"did not start (exit code {self._proc.poll()})")
+            raise UserError(why)
+        self.writer_pid = reply[1]
+        atexit.register(self.close)
+
+    # -- declarations ---------------------------------------------------------------
+    def channel(self, topic: str, fields, *, schema_name: str | None = None,
+                digits: int | None = None, metadata: dict | None = None) -> LogChannel:
+        """Declare a topic once; returns the handle whose ``put`` the cycle calls."""
+        if topic in self._channels:
+            ch = self._channels[topic]
+            if ch.fields != parse_fields(fields):
+                raise ValueError(f"channel {topic} declared again with other fields")
+            return ch
+        flds = parse_fields(fields)
+        if schema_name is None:
+            schema_name = (CAN_SCHEMA_NAME if flds == parse_fields(CAN_FIELDS)
+                           else topic.strip("/").replace("/", "."))
+        cid = len(self._channels) + 1
+        ch = LogChannel(cid, topic, flds, self._append)
+        self.flush()
+        self._send(("c", cid, topic, tuple((f.name, f.type, f.description) for f in flds),
+                    schema_name, self.digits if digits is None else int(digits),
+                    {str(k): str(v) for k, v in (metadata or {}).items()}))
+        self._channels[topic] = ch
+        return ch
+
+    def attach(self, name: str, text, media_type: str = "text/plain",
+               log_time_ns: int = 0) -> None:
+        """A file inside the log (config, gains, sequence, DBC ...); text or bytes."""
+        data = text.encode() if isinstance(text, str) else bytes(text)
+        self.flush()
+        self._send(("a", str(name), str(media_type), data, int(log_time_ns)))
+
+    def metadata(self, name: str, mapping: dict) -> None:
+        """A metadata record; values that are not text are written as JSON."""
+        import json
+        data = {str(k): v if isinstance(v, str) else json.dumps(v) for k, v in mapping.items()}
+        self.flush()
+        self._send(("d", str(name), data))
+
+    # -- the cycle ------------------------------------------------------------------
+    def put(self, channel, t_ns: int, values) -> None:
+        """``tap.put(handle_or_topic, t_ns, values)``; ``handle.put`` is faster."""
+        try:
+            cid = channel.id
+        except AttributeError:
+            cid = self._channels[channel].id
+        self._append((cid, t_ns, values))
+
+    def tick(self) -> None:
+        """Once per cycle: hands the batch over every ``batch_cycles`` cycles (or when
+        it holds ``max_batch`` messages)."""
+        self._n += 1
+        if self._n >= self.batch_cycles or len(self._buf) >= self.max_batch:
+            self.flush()
+        elif self._pending:
+            self._pump(False)
+
+    def flush(self) -> None:
+        """Hand everything put so far to the writer now."""
+        self._n = 0
+        if not self._buf:
+            return
+        if self._pending and len(self._pending) > self.max_pending or self.problem:
+            self.dropped += len(self._buf)
+            self._buf.clear()
+            return
+        frame = pickle.dumps(("m", self._buf), protocol=pickle.HIGHEST_PROTOCOL)
+        self._buf.clear()
+        self._queue(frame)
+
+    # -- transport ------------------------------------------------------------------
+    def _send(self, msg) -> None:
+        self._queue(pickle.dumps(msg, protocol=pickle.HIGHEST_PROTOCOL))
+
+    def _queue(self, payload: bytes) -> None:
+        if self._closed or self.problem:
+            return
+        self._pending += _HDR.pack(len(payload))
+        self._pending += payload
+        self._pump(self.blocking)
+
+    def _pump(self, block: bool) -> None:
+        p = self._pending
+        while p:
+            try:
+                n = os.write(self._fd, p)
+                del p[:n]
+            except BlockingIOError:
+                if not block:
+                    return
+                select.select([], [self._fd], [], 1.0)
+            except OSError:                      # the writer is gone
+                self.dropped += 1
+                p.clear()
+                self._writer_failed()
+                return
+
+    def _wait_reply(self, kinds, timeout):
+        end = time.monotonic() + timeout
+        while True:
+            left = end - time.monotonic()
+            if left <= 0 or not self._replies.poll(left):
+                return None
+            try:
+                msg = self._replies.recv()
+            except (EOFError, OSError):
+                return None
+            if msg[0] == "error":
+                self.problem = msg[1]
+                if "error" in kinds:
+                    return msg
+            elif msg[0] in kinds:
+                return msg
+
+    def _writer_failed(self) -> None:
+        if self.problem:
+            return
+        reply = self._wait_reply(("error",), 1.0)
+        if reply is None:
+            self._join(1.0)
+            self.problem = (f"log {self.path}: the writer process exited "
+                            f"(code {self._proc.poll()}); later data is lost")
+
+    # -- synchronisation and the end -------------------------------------------------
+    def sync(self, timeout: float = 30.0) -> bool:
+        """Block until everything put so far is in the file (its chunk closed, flushed
+        to the OS). Not for the cycle: it waits for the writer."""
+        self.flush()
+        self._sync_token += 1
+        self._send(("s", self._sync_token))
+        was = self.blocking
+        os.set_blocking(self._fd, True)
+        try:
+            self._pump(True)
+        finally:
+            os.set_blocking(self._fd, was)
+        reply = self._wait_reply(("synced",), timeout)
+        return reply is not None and reply[1] == self._sync_token
+
+    def close(self, timeout: float = 60.0) -> dict | None:
+        """Hand over the rest, close the pipe and wait for the writer's footer.
+        Returns the writer's summary (messages, chunks, bytes, ...)."""
+        if self._closed:
+            return self.summary
+        try:
+            atexit.unregister(self.close)
+            self.flush()
+            if not self.problem:
+                os.set_blocking(self._fd, True)
+                self._pump(True)
+        finally:
+            self._closed = True
+            os.close(self._fd)                    # EOF: the writer finishes the file
+        reply = self._wait_reply(("done",), timeout)
+        self._join(timeout)
+        if reply is not None:
+            self.summary = reply[1]
+            self.summary["dropped_by_tap"] = self.dropped
+        elif not self.problem:
+            self.problem = f"log {self.path}: the writer did not finish within {timeout:g} s"
+        self._replies.close()
+        return self.summary
+
+    def _join(self, timeout: float) -> None:
+        try:
+            self._proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            pass
+
+    def __enter__(self) -> "LogTap":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
