@@ -39,6 +39,7 @@ REJECT_REASONS = ("length", "checksum", "counter", "decode")
 _COUNTER = -4
 _REASON_NAME = {**REASONS, _COUNTER: "counter"}
 _INF = math.inf
+_EPS = 1e-9   # s: float loop clocks (k * dt) must not make a frame stale a cycle early
 
 
 class _Wrap:
@@ -213,8 +214,11 @@ class Endpoint:
         return self._rx_by_name[name].limit
 
     def stale(self, now: float) -> list[str]:
-        """The rx frames older than their limit (frames never received included)."""
-        return [st.name for st in self._rx_list if st.limit and now - st.time > st.limit]
+        """The rx frames older than their limit (frames never received included); with
+        ``now`` = cycle x dt, a 5 ms limit at 1 kHz is exceeded on the 6th cycle without a
+        frame."""
+        return [st.name for st in self._rx_list
+                if st.limit and now - st.time > st.limit + _EPS]
 
     def frame_stats(self) -> dict[str, dict]:
         """Per rx frame: accepted, lost (counter skips) and rejected counts by reason."""

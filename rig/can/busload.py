@@ -87,9 +87,9 @@ def check_bus_load(cfg: CanConfig, dt: float = 1e-3) -> BusLoadReport:
     report = bus_load(cfg, dt)
     if not report.ok:
         top = sorted(report.rows, key=lambda r: -r.load_pct)
-        figures = ", ".join(f"{r.name} {r.load_pct:.1f} %" for r in top if r.load_pct > 0)
+        figures = ", ".join(f"{r.name} {r.load_pct:.2f} %" for r in top if r.load_pct > 0)
         raise UserError(
-            f"worst-case CAN bus load {report.total_pct:.1f} % of {report.bitrate} bit/s is over "
+            f"worst-case CAN bus load {report.total_pct:.2f} % of {report.bitrate} bit/s is over "
             f"bus.max_load_pct {report.max_load_pct:g} % ({figures}); lower frame rates in "
             f"rig.yaml frames: (see `rig bus-load`)")
     return report

@@ -137,7 +137,7 @@ class Database:
         spec = SignalSpec(
             name=sig.name, start=sig.start, length=sig.length, signed=sig.is_signed,
             scale=sig.scale, offset=sig.offset, minimum=lo, maximum=hi, unit=sig.unit or "",
-            wrap=wrap, choices=dict(sig.choices) if sig.choices else None,
+            wrap=wrap, choices=_choices(sig.choices),
             receivers=tuple(sig.receivers), comment=sig.comment or "")
         if not wrap and spec.raw_min > spec.raw_max:
             raise self._error(where, "its [min, max] holds no raw value")
@@ -145,6 +145,13 @@ class Database:
             spec = dataclasses.replace(spec, minimum=spec.phys(spec.rep_min),
                                        maximum=spec.phys(spec.rep_max))
         return spec
+
+
+def _choices(choices) -> dict[int, str] | None:
+    """A VAL_ table as plain {raw: label} (cantools gives NamedSignalValue labels)."""
+    if not choices:
+        return None
+    return {int(k): str(getattr(v, "name", v)) for k, v in choices.items()}
 
 
 def _attribute(db, obj, name: str, default):

@@ -1,0 +1,291 @@
+"""`--bus SPEC`: parsing, opening, own-echo filtering, error counting, real transports.
+
+The udp_multicast test runs two processes inside a private network namespace
+(`unshare -rn`), so no frame leaves this machine's test; this file is also the peer
+program they run (``python3 tests/test_can_bus.py peer ROLE``).
+"""
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import can
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:   # when run as the peer program
+    sys.path.insert(0, str(ROOT))
+
+from rig.can.bus import CAN_ERR_BUSOFF, CanBus, _bus_kwargs, open_bus, parse_bus_spec  # noqa: E402
+from rig.can.config import BusConfig, CanConfig  # noqa: E402
+from rig.devices import Endpoint  # noqa: E402
+from rig.errors import UserError  # noqa: E402
+from test_devices import COMMANDS, MEASURED  # noqa: E402  (the shared lockstep values)
+
+CFG = CanConfig.default()
+
+
+def msg(fid, data=b"\x01\x02"):
+    return can.Message(arbitration_id=fid, is_extended_id=False, data=data)
+
+
+# -- spec parsing ---------------------------------------------------------------------
+def test_specs_parse_to_interface_and_channel():
+    a, b = parse_bus_spec("sim"), parse_bus_spec("sim")
+    assert a.interface == "virtual" and a.is_sim and a.channel != b.channel
+    for text in ("socketcan:can0", "socketcan:vcan0", "udp_multicast:239.74.163.2"):
+        spec = parse_bus_spec(text)
+        assert (spec.interface, spec.channel) == tuple(text.split(":")) and not spec.is_sim
+    v6 = "ff15:7079:7468:6f6e:6465:6d6f:6d63:6173"
+    assert parse_bus_spec(f"udp_multicast:{v6}").channel == v6
+
+
+@pytest.mark.parametrize("spec, message", [
+    ("", "expected 'sim' or INTERFACE:CHANNEL"),
+    ("can0", "expected 'sim' or INTERFACE:CHANNEL"),
+    ("socketcan:", "expected 'sim' or INTERFACE:CHANNEL"),
+    ("nosuchcan:x", "unknown python-can interface 'nosuchcan'"),
+])
+def test_bad_specs_are_one_line_user_errors(spec, message):
+    with pytest.raises(UserError) as e:
+        parse_bus_spec(spec)
+    assert message in str(e.value) and "\n" not in str(e.value)
+
+
+def test_bitrate_fd_and_options_come_from_the_config():
+    cfg = BusConfig(bitrate=500_000, fd=False,
+                    options={"udp_multicast": {"port": 43114, "hop_limit": 1}})
+    kw = _bus_kwargs(parse_bus_spec("udp_multicast:239.74.163.2"), cfg)
+    assert kw == {"bitrate": 500_000, "fd": False, "port": 43114, "hop_limit": 1}
+    kw = _bus_kwargs(parse_bus_spec("socketcan:can0"), BusConfig(fd=True, data_bitrate=2_000_000))
+    assert kw["fd"] is True and kw["data_bitrate"] == 2_000_000
+
+
+def af_can_missing():
+    """Why this machine cannot open a SocketCAN socket, or None if it can."""
+    try:
+        s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
+    except AttributeError:
+        return "this Python has no socket.AF_CAN"
+    except OSError as exc:
+        return f"no kernel CAN here (AF_CAN socket: {exc.strerror or exc})"
+    s.close()
+    return None
+
+
+def test_an_interface_that_cannot_open_is_one_user_error_line():
+    with pytest.raises(UserError) as e:
+        open_bus("socketcan:nosuchcan9")
+    text = str(e.value)
+    assert text.startswith("--bus socketcan:nosuchcan9: cannot open socketcan channel")
+    assert "\n" not in text
+    if af_can_missing():
+        assert "no SocketCAN/AF_CAN" in text
+
+
+# -- the simulated bus ------------------------------------------------------------------
+def test_sim_buses_talk_within_a_run_and_never_across_runs():
+    s1, s2 = parse_bus_spec("sim"), parse_bus_spec("sim")
+    with open_bus(s1) as a, open_bus(s1) as b, open_bus(s2) as c:
+        assert a.send(msg(0x110))
+        time.sleep(0.01)
+        got = b.recv_all()
+        assert [m.arbitration_id for m in got] == [0x110]
+        assert c.recv_all() == [] and a.recv_all() == []
+
+
+def test_own_frames_coming_back_are_not_device_frames():
+    # python-can virtual with receive_own_messages behaves like udp_multicast: echoes
+    cfg = BusConfig(options={"virtual": {"receive_own_messages": True}})
+    rig_ep, dev_ep = Endpoint.rig(CFG), Endpoint.devices(CFG)
+    spec = parse_bus_spec("sim")
+    with open_bus(spec, cfg, rig_ep.tx_ids) as rig, open_bus(spec, cfg, dev_ep.tx_ids) as dev:
+        n_rig = n_dev = 0
+        for k in range(10):
+            n_rig += rig.send_all(rig_ep.encode(COMMANDS, k))
+            n_dev += dev.send_all(dev_ep.encode(MEASURED, k))
+        time.sleep(0.01)
+        got = rig.recv_all()
+        assert {m.arbitration_id for m in got} == dev_ep.tx_ids - {CFG.db.frame("ESTOP").frame_id}
+        assert len(got) == n_dev and rig.counts["echo"] == n_rig == 10 + 2 + 1
+        assert rig_ep.ingest(got, 0.0) == n_dev and rig_ep.stats["ignored"] == 0
+        assert len(dev.recv_all()) == n_rig and dev.counts["echo"] == n_dev
+
+
+def test_error_frames_and_bus_off_are_counted_not_returned():
+    spec = parse_bus_spec("sim")
+    with open_bus(spec) as a, open_bus(spec) as b:
+        a.send(can.Message(is_error_frame=True, arbitration_id=CAN_ERR_BUSOFF, data=bytes(8)))
+        a.send(can.Message(is_error_frame=True, arbitration_id=0x004, data=bytes(8)))
+        a.send(msg(0x120))
+        time.sleep(0.01)
+        got = b.recv_all()
+        assert [m.arbitration_id for m in got] == [0x120]
+        assert b.counts["error_frames"] == 2 and b.counts["bus_off"] == 1
+        assert any("bus_off" in e for e in b.events())
+
+
+class FlakyBus(can.BusABC):
+    """An interface that fails now and then, as real ones do."""
+
+    def __init__(self, script):
+        self.script = list(script)
+        super().__init__(channel="flaky")
+
+    def _recv_internal(self, timeout):
+        if not self.script:
+            return None, False
+        item = self.script.pop(0)
+        if isinstance(item, Exception):
+            raise item
+        return item, False
+
+    def send(self, msg, timeout=None):
+        raise can.CanOperationError("transmit buffer full")
+
+
+def test_interface_errors_are_counted_never_raised():
+    bus = CanBus(FlakyBus([msg(1), can.CanOperationError("could not unpack"), msg(2),
+                           OSError(100, "Network is down"), msg(3)]), parse_bus_spec("sim"))
+    assert [m.arbitration_id for m in bus.recv_all()] == [1, 2]
+    assert bus.counts["rx_errors"] == 2
+    assert [m.arbitration_id for m in bus.recv_all()] == [3]   # the next call goes on
+    assert bus.send(msg(4)) is False and bus.counts["tx_errors"] == 1
+    assert bus.send_all([msg(5), msg(6)]) == 0
+    events = bus.events()
+    assert any("could not unpack" in e for e in events) and any("transmit" in e for e in events)
+    bus.close()
+
+
+def test_drain_is_bounded_per_call():
+    spec = parse_bus_spec("sim")
+    with open_bus(spec) as a, open_bus(spec, max_drain=100) as b:
+        for i in range(250):
+            a.send(msg(0x200 + i % 16))
+        time.sleep(0.01)
+        assert len(b.recv_all()) == 100 and len(b.recv_all(limit=20)) == 20
+        assert len(b.recv_all()) == 100 and len(b.recv_all()) == 30 and b.recv_all() == []
+
+
+def test_rig_and_simulator_endpoints_over_the_sim_bus():
+    rig_ep, dev_ep = Endpoint.rig(CFG), Endpoint.devices(CFG)
+    spec = parse_bus_spec("sim")
+    with open_bus(spec, CFG.bus, rig_ep.tx_ids) as rig, open_bus(spec, CFG.bus, dev_ep.tx_ids) as dev:
+        for k in range(30):
+            now = k * 1e-3
+            dev.send_all(dev_ep.encode(MEASURED, k, now))
+            rig_ep.ingest(rig.recv_all(), now)
+            rig.send_all(rig_ep.encode(COMMANDS, k, now))
+            dev_ep.ingest(dev.recv_all(), now)
+    assert rig_ep.values["omega_p"] == pytest.approx(150.0)
+    assert dev_ep.values["T_mp"] == pytest.approx(1.25)
+    assert rig_ep.stale(29e-3) == [] and dev_ep.stale(29e-3) == []
+
+
+# -- SocketCAN (the hardware path) ------------------------------------------------------
+def test_socketcan_vcan0_exchange():
+    reason = af_can_missing()
+    if reason:
+        pytest.skip(f"SocketCAN test skipped: {reason}")
+    if not Path("/sys/class/net/vcan0").exists():
+        pytest.skip("SocketCAN test skipped: no vcan0 (modprobe vcan; ip link add vcan0 type "
+                    "vcan; ip link set vcan0 up)")
+    rig_ep, dev_ep = Endpoint.rig(CFG), Endpoint.devices(CFG)
+    with open_bus("socketcan:vcan0", CFG.bus, rig_ep.tx_ids) as rig, \
+            open_bus("socketcan:vcan0", CFG.bus, dev_ep.tx_ids) as dev:
+        for k in range(20):
+            dev.send_all(dev_ep.encode(MEASURED, k, k * 1e-3))
+            rig.send_all(rig_ep.encode(COMMANDS, k, k * 1e-3))
+            time.sleep(0.002)
+            rig_ep.ingest(rig.recv_all(), k * 1e-3)
+            dev_ep.ingest(dev.recv_all(), k * 1e-3)
+    assert rig_ep.values["omega_p"] == pytest.approx(150.0)
+    assert dev_ep.values["T_ms"] == pytest.approx(0.2, abs=2e-4)
+
+
+# -- udp_multicast across two processes in a private network namespace ------------------
+NETNS_SETUP = "ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo"
+
+
+def netns_missing():
+    for tool in ("unshare", "ip"):
+        if shutil.which(tool) is None:
+            return f"`{tool}` is not installed"
+    probe = subprocess.run(["unshare", "-rn", "sh", "-c", NETNS_SETUP],
+                           capture_output=True, text=True, timeout=20)
+    if probe.returncode:
+        return f"no private network namespace here: {probe.stderr.strip() or probe.returncode}"
+    return None
+
+
+@pytest.mark.netns
+def test_udp_multicast_two_processes_both_ways():
+    reason = netns_missing()
+    if reason:
+        pytest.skip(f"udp_multicast cross-process test skipped: {reason}")
+    me = Path(__file__).resolve()
+    py = sys.executable
+    script = (f"{NETNS_SETUP} && ({py} {me} peer dev > dev.json & "
+              f"{py} {me} peer rig > rig.json; wait)")
+    out = Path(os.environ.get("TMPDIR", "/tmp")) / f"empact-netns-{os.getpid()}"
+    out.mkdir(exist_ok=True)
+    proc = subprocess.run(["unshare", "-rn", "sh", "-c", script], cwd=out, capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    reports = {role: json.loads((out / f"{role}.json").read_text()) for role in ("rig", "dev")}
+    shutil.rmtree(out, ignore_errors=True)
+    rig, dev = reports["rig"], reports["dev"]
+    for r in (rig, dev):
+        assert r["rejected"] == 0 and r["ignored"] == 0 and r["lost"] == 0, r
+        assert r["echo"] > 0      # udp_multicast gave each its own frames back: filtered
+    assert rig["frames"]["AMP_P_FB"] >= 100 and dev["frames"]["SERVO_CMD"] >= 100
+    assert rig["values"]["omega_p"] == pytest.approx(150.0)
+    assert rig["values"]["T_ds"] == pytest.approx(80.0)
+    assert dev["values"]["T_mp"] == pytest.approx(1.25)
+    assert dev["values"]["en_l"] is True
+
+
+def peer(role: str, seconds: float = 0.6, wait: float = 10.0) -> dict:
+    """One side of the udp_multicast test: send every 1 ms, ingest what comes, until
+    ``seconds`` after the first frame from the other side, then report."""
+    ep = Endpoint.rig(CFG) if role == "rig" else Endpoint.devices(CFG)
+    values = COMMANDS if role == "rig" else MEASURED
+    bus = open_bus("udp_multicast:239.74.163.2", CFG.bus, ep.tx_ids)
+    t0 = time.monotonic()
+    first = None
+    k = 0
+    try:
+        while True:
+            now = time.monotonic() - t0
+            got = bus.recv_all()
+            if got and first is None:
+                first = now
+            ep.ingest(got, now)
+            bus.send_all(ep.encode(values, k, now))
+            k += 1
+            if (first is not None and now - first > seconds) or now > wait:
+                break
+            time.sleep(0.001)
+        # keep answering a little longer so the other side's last cycles are served too
+        end = time.monotonic() + 0.2
+        while time.monotonic() < end:
+            ep.ingest(bus.recv_all(), time.monotonic() - t0)
+            bus.send_all(ep.encode(values, k, time.monotonic() - t0))
+            k += 1
+            time.sleep(0.001)
+    finally:
+        bus.close()
+    s = ep.stats
+    return {"role": role, "rejected": s["length"] + s["checksum"] + s["counter"] + s["decode"],
+            "ignored": s["ignored"] + s["unknown_id"], "lost": s["lost"],
+            "echo": bus.counts["echo"], "values": ep.values,
+            "frames": {n: v["accepted"] for n, v in ep.frame_stats().items()},
+            "events": ep.events()[:5]}
+
+
+if __name__ == "__main__" and len(sys.argv) >= 3 and sys.argv[1] == "peer":
+    print(json.dumps(peer(sys.argv[2])))

@@ -1,0 +1,169 @@
+"""Compiled codecs against cantools (the reference), round trips, checksum and counter."""
+import math
+
+import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
+
+from rig.can.codec import CHECKSUM, LENGTH, RANGE, EncodeError
+from rig.can.crc import crc8, frame_crc
+from rig.can.dbc import load_dbc
+
+DB = load_dbc()
+FRAMES = sorted(DB.frames)
+CT = DB.cantools
+SETTINGS = settings(max_examples=80, deadline=None,
+                    suppress_health_check=[HealthCheck.too_slow])
+
+
+def values_of(fc, on_grid=False):
+    """A strategy of {signal: physical value}: any float in each signal's [min, max], or
+    with ``on_grid`` exactly a raw value times the scale."""
+    parts = {}
+    for s in fc.signals:
+        if s.is_bool:
+            parts[s.name] = st.booleans()
+        elif s.is_int or on_grid:
+            parts[s.name] = st.integers(s.raw_min, s.raw_max).map(s.phys)
+        else:
+            parts[s.name] = st.floats(s.phys(s.raw_min), s.phys(s.raw_max))
+    return st.fixed_dictionaries(parts)
+
+
+def middle(fc):
+    return {s.name: (True if s.is_bool else s.phys((s.raw_min + s.raw_max) // 2))
+            for s in fc.signals}
+
+
+def test_crc8_sae_j1850_check_value():
+    assert crc8(b"123456789") == 0x4B
+    assert crc8(b"") == 0x00
+
+
+@pytest.mark.parametrize("name", FRAMES)
+@SETTINGS
+@given(data=st.data(), counter=st.integers(0, 15))
+def test_encode_equals_cantools_and_every_signal_round_trips(name, data, counter):
+    """Any value in a signal's [min, max] comes back within half a scale step, and the
+    compiled payload is byte for byte cantools' (counter and CRC given to it)."""
+    fc = DB.frame(name)
+    values = data.draw(values_of(fc))
+    payload = fc.encode(values, counter)
+    assert len(payload) == fc.length
+    crc = payload[fc.crc_byte]
+    assert crc == frame_crc(fc.frame_id, payload, fc.crc_byte)   # the plain reference CRC
+    ref = CT.get_message_by_name(name).encode(
+        {**values, fc.alive.name: counter, fc.crc.name: crc}, strict=True)
+    assert payload == ref
+    assert fc.check(payload) == counter
+    out = {}
+    fc.decode_into(payload, out)
+    for s in fc.signals:
+        if s.is_bool or s.is_int:
+            assert out[s.name] == values[s.name], s.name
+        else:
+            assert abs(out[s.name] - values[s.name]) <= s.scale / 2 * (1 + 1e-9), s.name
+
+
+@pytest.mark.parametrize("name", FRAMES)
+@SETTINGS
+@given(data=st.data())
+def test_compiled_decode_equals_cantools_for_any_payload(name, data):
+    fc = DB.frame(name)
+    payload = data.draw(st.binary(min_size=fc.length, max_size=fc.length))
+    ours = fc.decode(payload)
+    ref = CT.get_message_by_name(name).decode(payload, decode_choices=False, scaling=True)
+    assert ours.keys() == ref.keys()
+    for key, value in ref.items():
+        assert ours[key] == value, key
+
+
+@pytest.mark.parametrize("name", FRAMES)
+def test_range_ends_round_trip_exactly(name):
+    fc = DB.frame(name)
+    for end in ("raw_min", "raw_max"):
+        values = {s.name: (end == "raw_max") if s.is_bool else s.phys(getattr(s, end))
+                  for s in fc.signals}
+        out = {}
+        fc.decode_into(fc.encode(values, 0), out)
+        for s in fc.signals:
+            assert out[s.name] == pytest.approx(values[s.name], abs=1e-12), (s.name, end)
+
+
+@pytest.mark.parametrize("name", FRAMES)
+@SETTINGS
+@given(data=st.data())
+def test_any_corruption_of_one_or_two_bits_is_refused(name, data):
+    fc = DB.frame(name)
+    payload = bytearray(fc.encode(data.draw(values_of(fc, on_grid=True)), 7))
+    nbits = 8 * fc.length
+    flips = data.draw(st.lists(st.integers(0, nbits - 1), min_size=1, max_size=2, unique=True))
+    for bit in flips:
+        payload[bit // 8] ^= 1 << (bit % 8)
+    assert fc.check(payload) == CHECKSUM
+    assert f"frame 0x{fc.frame_id:03X} {name}: checksum" in fc.explain(payload)
+
+
+def test_checksum_is_salted_with_the_frame_id():
+    a, b = DB.frame("AMP_P_FB"), DB.frame("AMP_S_FB")   # same layout, different IDs
+    values = {"theta_mp": 1.0, "omega_mp": 2.0, "T_mp_act": 0.5, "mp_status": 1}
+    payload = a.encode(values, 3)
+    assert a.check(payload) == 3
+    assert b.check(payload) == CHECKSUM
+
+
+@pytest.mark.parametrize("name", FRAMES)
+def test_wrong_length_is_refused_with_the_frame_named(name):
+    fc = DB.frame(name)
+    payload = fc.encode(middle(fc), 1)
+    for bad in (payload[:-1], payload + b"\0", b""):
+        assert fc.check(bad) == LENGTH
+        assert fc.explain(bad) == (f"frame 0x{fc.frame_id:03X} {name}: length {len(bad)} "
+                                   f"bytes, expected {fc.length}")
+
+
+def test_raw_value_outside_the_dbc_range_is_refused():
+    fc = DB.frame("RIG_HEARTBEAT")            # rig_state 0..5 in a 4-bit field
+    payload = bytearray(fc.encode({"rig_state": 2}, 0))
+    payload[0] = (payload[0] & 0xF0) | 9
+    payload[fc.crc_byte] = fc.expected_crc(payload)
+    assert fc.check(payload) == RANGE
+    assert "signal rig_state = 9 outside [0, 5]" in fc.explain(payload)
+
+
+def test_torque_saturates_instead_of_wrapping():
+    fc = DB.frame("SERVO_CMD")
+    out = {}
+    fc.decode_into(fc.encode({"T_mp": 100.0, "T_ms": -math.inf, "en_mp": 1, "en_ms": 0}, 0), out)
+    assert out["T_mp"] == pytest.approx(8.19) and out["T_ms"] == pytest.approx(-1.2285)
+    assert out["en_mp"] is True and out["en_ms"] is False
+
+
+def test_motor_angles_wrap_modulo_their_span():
+    fc = DB.frame("INV_D_FB")
+    span = next(s for s in fc.signals if s.name == "theta_d").span
+    base = {"theta_d": 1.234, "omega_d": 100.0, "T_d_act": 10.0, "d_status": 1}
+    assert fc.encode({**base, "theta_d": 1.234 + 7 * span}, 0) == fc.encode(base, 0)
+
+
+@pytest.mark.parametrize("bad, message", [
+    ({"T_mp": math.nan}, "T_mp is NaN"),
+    ({"T_ms": None}, "T_ms must be a number, got None"),
+    ({"T_mp": "1.0"}, "T_mp must be a number, got '1.0'"),
+])
+def test_unencodable_values_name_frame_and_signal(bad, message):
+    fc = DB.frame("SERVO_CMD")
+    values = {"T_mp": 1.0, "T_ms": 0.2, "en_mp": True, "en_ms": True, **bad}
+    with pytest.raises(EncodeError) as e:
+        fc.encode(values, 0)
+    assert str(e.value) == f"frame 0x100 SERVO_CMD: {message}"
+
+
+def test_missing_value_is_named():
+    with pytest.raises(EncodeError, match="frame 0x100 SERVO_CMD: missing value 'en_ms'"):
+        DB.frame("SERVO_CMD").encode({"T_mp": 1.0, "T_ms": 0.2, "en_mp": True}, 0)
+
+
+def test_alive_counter_is_taken_modulo_16():
+    fc = DB.frame("TORQUE")
+    values = {"T_in": 1.0, "T_ds": 2.0, "T_lm": 3.0}
+    assert fc.check(fc.encode(values, 17)) == 1
