@@ -16,6 +16,7 @@ from rig.errors import UserError
 BENCHES: dict[str, str] = {
     "bus-load": "rig.can.busload:bench",
     "can-codec": "rig.can.bench:codec",
+    "log": "rig.log.bench:bench_log",
     "sequence": "rig.sequence.bench:run",
 }
 

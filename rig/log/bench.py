@@ -37,35 +37,40 @@ def _declare(tap):
     }
 
 
-def _cycle(ch, k: int) -> int:
-    """Put one cycle's messages; returns how many."""
+def _cycle(ch, k: int) -> list:
+    """One cycle's messages as (channel, t_ns, values)."""
     t = k * 1_000_000
     s = math.sin(k * 1e-3) + 1.2345678901234567
     frame = bytes(((k + i) & 0xFF for i in range(8)))
-    for i in range(4):
-        ch["rx"].put(t, (t * 1e-9 + i * 1e-5, 0x181 + i, False, False, 8, frame))
-    for i in range(3):
-        ch["tx"].put(t, (t * 1e-9 + i * 1e-5, 0x201 + i, False, False, 8, frame))
-    ch["sensors"].put(t, tuple(s * (i + 1) for i in range(15)))
-    ch["setpoints"].put(t, (0.5 + s, 0.002, 150.0, 20.0, 0.2, 0.01))
-    ch["commands"].put(t, (s * 0.1, 0.2, 20.0 * s, -20.0 * s, True, True, True, True))
-    ch["controllers"].put(t, tuple(s * i for i in range(10)))
-    ch["timing"].put(t, (k, 12.5 + s, 40.0 + s, 0))
-    ch["truth"].put(t, tuple(s * (i + 0.5) for i in range(40)))
-    return 13
+    out = [(ch["rx"], t, (t * 1e-9 + i * 1e-5, 0x181 + i, False, False, 8, frame))
+           for i in range(4)]
+    out += [(ch["tx"], t, (t * 1e-9 + i * 1e-5, 0x201 + i, False, False, 8, frame))
+            for i in range(3)]
+    out.append((ch["sensors"], t, tuple(s * (i + 1) for i in range(15))))
+    out.append((ch["setpoints"], t, (0.5 + s, 0.002, 150.0, 20.0, 0.2, 0.01)))
+    out.append((ch["commands"], t, (s * 0.1, 0.2, 20.0 * s, -20.0 * s, True, True, True, True)))
+    out.append((ch["controllers"], t, tuple(s * i for i in range(10))))
+    out.append((ch["timing"], t, (k, 12.5 + s, 40.0 + s, 0)))
+    out.append((ch["truth"], t, tuple(s * (i + 0.5) for i in range(40))))
+    return out
 
 
 def _one_run(cycles: int) -> tuple[float, float]:
+    """Writer-bound: the values are made before the clock starts, so the rig side
+    only puts, ticks and pickles."""
     from rig.log.tap import LogTap
     with tempfile.TemporaryDirectory() as d:
         tap = LogTap(os.path.join(d, "bench.mcap"), blocking=True)
         ch = _declare(tap)
+        work = [_cycle(ch, k) for k in range(cycles)]
+        n = sum(len(c) for c in work)
         tap.sync()
-        n = 0
         t0 = time.perf_counter()
-        for k in range(cycles):
-            n += _cycle(ch, k)
-            tap.tick()
+        tick = tap.tick
+        for msgs in work:
+            for c, t, v in msgs:
+                c.put(t, v)
+            tick()
         summary = tap.close()
         wall = time.perf_counter() - t0
         assert summary and summary["messages"] == n, summary
