@@ -17,6 +17,7 @@ COMMAND_MODULES = [
     "rig.commands.bench",
     "rig.commands.busload",
     "rig.commands.check",
+    "rig.commands.plant",
 ]
 
 
