@@ -312,3 +312,12 @@ def test_rig_check_refusal_is_one_line_exit_2(tmp_path, capsys):
     assert err.startswith(f"rig check: {bad}:4: steps[0] 'load': load motor torque")
     assert main(["check", str(tmp_path / "none.yaml")]) == 2
     assert "none.yaml: file not found" in capsys.readouterr().err
+
+
+def test_readme_example_loads():
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    section = readme[readme.index("## Sequences"):]
+    example = section.split("```yaml\n", 1)[1].split("```", 1)[0]
+    seq = parse(example)
+    assert [s.kind for s in seq.steps][:6] == ["set", "ramp", "ramp", "hold", "wait", "shift"]
+    assert len(seq.steps) == 6 + 3 * 4

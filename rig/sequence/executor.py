@@ -24,7 +24,7 @@ class Status(NamedTuple):
     index: int              # 0-based step index (== count when completed)
     count: int              # number of steps (repeat unrolled)
     name: str               # current step's name ('' when completed)
-    elapsed: float          # since the sequence started
+    elapsed: float          # since the sequence started (frozen at the end)
     step_elapsed: float     # since the current step started
     total: float            # estimated total duration (refined as steps finish)
     done: bool              # completed or aborted
@@ -75,6 +75,7 @@ class SequenceRunner:
         self._started = False        # current step's start actions done
         self._ramp: tuple = ()       # (key, start, target, lo, hi) of the current ramp
         self._done = False
+        self._t_end = 0.0            # when it completed or aborted
         self._reason: str | None = None
         self._status: Status | None = None
 
@@ -140,10 +141,12 @@ class SequenceRunner:
         self._started = False
         if self._i >= self._n:
             self._done = True
+            self._t_end = end
             events.append(f"sequence '{self.seq.name}' completed in {end - self._t0:.3f} s")
 
     def _abort(self, events: list[str], reason: str) -> None:
         self._done = True
+        self._t_end = self._t
         self._reason = reason
         where = self._label(self._steps[self._i]) if self._i < self._n else "the end"
         events.append(f"sequence '{self.seq.name}' aborted in {where}: {reason}")
@@ -188,13 +191,14 @@ class SequenceRunner:
         return False
 
     def _make_status(self, t: float) -> Status:
-        elapsed = t - self._t0
         if self._done:
             i = self._i
+            elapsed = self._t_end - self._t0
             st = Status(i, self._n, self._steps[i].name if i < self._n else "", elapsed,
-                        max(0.0, t - self._start), elapsed, True, self._reason)
+                        max(0.0, self._t_end - self._start), elapsed, True, self._reason)
         else:
             i = self._i
+            elapsed = t - self._t0
             step = self._steps[i]
             step_el = max(0.0, t - self._start)
             est = step.estimate if step.estimate > step_el else step_el
