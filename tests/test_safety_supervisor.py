@@ -3,6 +3,7 @@ warn once, the safe stop's command profile, watchdogs firing at the right cycle,
 import pytest
 
 from plant.config import ConfigError, Section
+from rig.can.dbc import RIG_STATES
 from rig.safety.settings import SafeStopConfig, WatchdogConfig
 from rig.safety.supervisor import State
 
@@ -344,12 +345,19 @@ def test_single_rejected_frame_tolerated_burst_faults():
 def test_amplifier_trip_and_device_watchdog_status():
     s = Synth(make())
     s.to_running()
-    s.over["ms_status"] = 0x03
+    s.over["ms_status"] = 0x05
     d, _ = s.step()
-    assert d.state == State.FAULT and "amplifier ms tripped (status 0x3)" in transitions(s)[-1]
+    assert d.state == State.FAULT
+    assert "amplifier ms tripped: hardware protection (status 0x5)" in transitions(s)[-1]
     s = Synth(make())
     s.to_running()
-    s.over["d_status"] = 0x04          # heartbeat lost: the inverter dropped torque
+    s.over["mp_status"] = 0x03
+    d, _ = s.step()
+    assert "amplifier mp reports a fault (status 0x3)" in transitions(s)[-1]
+    assert d.override["T_mp"] is not None          # no primary servo: T_mp frozen
+    s = Synth(make())
+    s.to_running()
+    s.over["d_status"] = 0x08          # heartbeat lost: the inverter dropped torque
     d, _ = s.step()
     assert "amplifier d dropped torque: device watchdog" in transitions(s)[-1]
 
@@ -406,8 +414,25 @@ def test_heartbeat_every_period_with_alive_counter_and_state():
             hbs.append((round(s.t - DT, 6), d.heartbeat))
     assert [t for t, _ in hbs[:3]] == [0.0, 0.01, 0.02]
     assert len(hbs) == 300
-    assert [hb[0] for _, hb in hbs[:3]] == [0, 1, 2] and hbs[256][1][0] == 0   # wraps
-    assert hbs[0][1][1] == State.ARMED and hbs[5][1][1] == State.RUNNING
+    assert [hb[0] for _, hb in hbs[:3]] == [0, 1, 2] and hbs[16][1][0] == 0   # 4-bit, wraps
+    assert hbs[0][1][1] == RIG_STATES["RUN"]
+
+
+def test_rig_state_codes_follow_the_dbc():
+    import cantools
+    db = cantools.database.load_file("configs/empact.dbc")
+    names = {v: str(k) for v, k in db.get_message_by_name("RIG_HEARTBEAT")
+             .get_signal_by_name("rig_state").choices.items()}
+    s = Synth(make())
+    codes = [s.step()[0].heartbeat[1]]                 # IDLE
+    s.step(start=True)
+    s.run(20)
+    codes.append(s.sup.rig_state())                    # RUNNING
+    s.step(estop="SIGINT")
+    codes.append(s.sup.rig_state())                    # stopping
+    s.until(lambda d, c: d.finished)
+    codes.append(s.sup.rig_state())                    # after the e-stop's stop
+    assert [names[c] for c in codes] == ["IDLE", "RUN", "SAFE_STOP", "ESTOP"]
 
 
 def test_heartbeat_after_a_stall_does_not_burst():
@@ -465,3 +490,50 @@ def test_readers_of_watchdogs_and_safe_stop():
         SafeStopConfig.from_section(Section.from_text(
             "safe_stop:\n  torque_ramp_Nm_per_s: 1\n  shaft_torque_zero_Nm: 1\n  hold_T_ms: 0\n  timeout_s: 0\n",
             "s.yaml").section("safe_stop"))
+
+
+def test_from_config_uses_the_dbc_frames():
+    from rig.safety.supervisor import Supervisor
+    sup = Supervisor.from_config(Section.load("configs/rig.yaml"), DT)
+    assert sup.watchdogs.frame_signals["TORQUE"] == {"T_in", "T_ds", "T_lm"}
+    assert set(sup.watchdogs.frame_signals) == {"AMP_P_FB", "AMP_S_FB", "SHAFT_SPEED",
+                                                "INV_D_FB", "INV_L_FB", "TORQUE"}
+
+
+# -- property: the belt rule holds for any shaft torque trace ------------------------------
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.tuples(st.integers(1, 400), st.floats(-40, 40)), min_size=1, max_size=12),
+       st.floats(0.0, 0.6), st.sampled_from([None, "Torques"]))
+def test_clamping_never_drops_while_a_shaft_carries_torque(trace, T_ms, stale):
+    """Whatever the measured shaft torques do during a stop (held segments of random
+    length and level), T_ms never decreases in a cycle with a fresh |T_in| or |T_ds| over
+    the threshold, and the stop ends (timeout at the latest)."""
+    s = Synth(make(safe_stop={"timeout_s": 1.5}))
+    s.ctrl["T_ms"] = T_ms
+    s.to_running()
+    segs = [(n, v) for n, v in trace]
+    s.step(stop=True)
+    if stale:
+        s.stale = {stale}
+    k = 0
+    prev = s.cmd["T_ms"]
+    for n, v in segs * 20:
+        for _ in range(n):
+            s.T_in = v
+            s.T_ds = -v / 2
+            d, cmd = s.step()
+            k += 1
+            fresh = not stale
+            if cmd["T_ms"] < prev and fresh and not s.sup.stop.forced:
+                assert abs(v) <= THR and abs(v / 2) <= THR
+            prev = cmd["T_ms"]
+            if d.finished:
+                break
+        if s.log[-1][1].finished:
+            break
+    else:
+        d, _ = s.until(lambda d, c: d.finished, n_max=3000)
+    assert s.log[-1][1].finished and s.log[-1][2]["T_ms"] == 0.0

@@ -17,6 +17,7 @@ BENCHES: dict[str, str] = {
     "bus-load": "rig.can.busload:bench",
     "can-codec": "rig.can.bench:codec",
     "log": "rig.log.bench:bench_log",
+    "safety": "rig.safety.bench:supervisor_cycle",
     "sequence": "rig.sequence.bench:run",
 }
 

@@ -86,6 +86,9 @@ class Limits:
         self.bands = dict(bands)
         self.r_g_min, self.r_g_max = r_g_min, r_g_max
         self.nu_omega_min = nu_omega_min
+        # the per-cycle checks, prepared once: (name, in meas?, key, band)
+        self._checks = tuple((name, mkey is not None, mkey or ekey, self.bands[name])
+                             for name, (unit, mkey, ekey) in _CHANNELS.items() if name != "power")
 
     @classmethod
     def from_section(cls, sec: Section) -> "Limits":
@@ -164,21 +167,19 @@ class Limits:
         """
         est = est or {}
         out: list[Exceeded] = []
-        for name, (unit, mkey, ekey) in _CHANNELS.items():
-            if name == "power":
-                continue
-            value = meas.get(mkey) if mkey else est.get(ekey)
-            if value is None:
+        for name, in_meas, key, band in self._checks:
+            value = meas.get(key) if in_meas else est.get(key)
+            if value is None or abs(value) <= band.soft:   # (NaN fails <=: judged below)
                 continue
             if name == "nu":
                 w = meas.get("omega_p")
                 if w is None or abs(w) < self.nu_omega_min:
                     continue
-            self._judge(out, name, float(value), self.bands[name])
+            self._judge(out, name, float(value), band)
         pb = self.bands["power"]
         for _, tkey, wkey in _POWER:
             T, w = meas.get(tkey), meas.get(wkey)
-            if T is not None and w is not None:
+            if T is not None and w is not None and not abs(T * w) <= pb.soft:
                 self._judge(out, f"power_{tkey[2]}", float(T) * float(w), pb)
         return out
 

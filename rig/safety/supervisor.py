@@ -26,10 +26,11 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass, field
 
+from rig.can.dbc import RIG_STATES
 from rig.safety.limits import Limits
 from rig.safety.safestop import SafeStop
 from rig.safety.settings import SafeStopConfig, WatchdogConfig
-from rig.safety.watchdogs import AMPS, Watchdogs
+from rig.safety.watchdogs import AMPS, Watchdogs, frame_signals
 
 WARN_REARM_S = 1.0  # s: a warning condition absent this long ends its episode
 _ZERO = {"T_mp": 0.0, "T_ms": 0.0, "T_d": 0.0, "T_l": 0.0}
@@ -67,7 +68,7 @@ class Decision:
     override: dict | None = None       # STOPPING/FAULT: T_mp (None: ratio ctrl), T_ms, T_d, T_l
     r_g_hold: float | None = None      # ratio setpoint while stopping
     phase: str = ""                    # safe stop phase: ramp, hold, release, done
-    heartbeat: tuple[int, int] | None = None   # (alive counter 0..255, state) when due
+    heartbeat: tuple[int, int] | None = None   # (alive 0..15, rig_state code) when due
     events: list[Event] = field(default_factory=list)
     finished: bool = False             # SAFE, or FAULT with its stop done
     ok: bool = False                   # finished in SAFE
@@ -118,6 +119,16 @@ class Supervisor:
         self._alive = 0
         self._decision: Decision | None = None
 
+    @classmethod
+    def from_config(cls, root, dt: float, db=None, load_ratio: float | None = None) -> "Supervisor":
+        """From the whole rig.yaml Section (limits, watchdogs, safe_stop) and the DBC
+        (rig.can.dbc.Database; default configs/empact.dbc) for the frame -> signals map."""
+        from rig.can.dbc import load_dbc
+        return cls(Limits.from_section(root.section("limits")),
+                   WatchdogConfig.from_section(root.section("watchdogs")),
+                   SafeStopConfig.from_section(root.section("safe_stop")), dt,
+                   frame_signals=frame_signals(db or load_dbc()), load_ratio=load_ratio)
+
     # -- events and transitions --------------------------------------------------------
     def _emit(self, level: str, text: str) -> None:
         self._events.append(Event(self._t, level, text))
@@ -152,9 +163,7 @@ class Supervisor:
         self._take_stop_events()
 
     def _ratio_feedback(self, meas: dict) -> bool:
-        st = meas.get("mp_status")
-        tripped = st is not None and int(st) & (self.watchdogs.bits["fault"] | self.watchdogs.bits["watchdog"])
-        return self.watchdogs.signal_ok(meas, "theta_mp") and not tripped
+        return self.watchdogs.signal_ok(meas, "theta_mp") and not self.watchdogs.amp_down(meas, "mp")
 
     def _take_stop_events(self) -> None:
         for level, text in self.stop.events:
@@ -299,15 +308,29 @@ class Supervisor:
         d.ok = st == State.SAFE
         return d
 
+    def rig_state(self) -> int:
+        """RIG_HEARTBEAT.rig_state (DBC codes): RUN while armed or running, SAFE_STOP while
+        any stop runs (the devices must keep following the commands), FAULT or ESTOP after
+        a fault stop, IDLE otherwise."""
+        st = self.state
+        if self.stop is not None and not self.stop.done:
+            return RIG_STATES["SAFE_STOP"]
+        if st in (State.ARMED, State.RUNNING):
+            return RIG_STATES["RUN"]
+        if st == State.FAULT:
+            estop = self._fault_keys & {"estop", "estop_frame"}
+            return RIG_STATES["ESTOP" if estop else "FAULT"]
+        return RIG_STATES["IDLE"]
+
     def _heartbeat(self, t: float) -> tuple[int, int] | None:
-        """(alive, state) every heartbeat_period_ms; the alive counter wraps at 256."""
+        """(alive, rig_state) every heartbeat_period_ms; alive counts mod 16 (4-bit)."""
         period = self.wcfg.heartbeat_period_ms / 1000.0
         if self._hb_next is not None and t < self._hb_next - 0.5 * self.dt:
             return None
         nxt = t + period if self._hb_next is None else self._hb_next + period
         self._hb_next = nxt if nxt > t else t + period   # after a stall: no burst
-        hb = (self._alive, int(self.state))
-        self._alive = (self._alive + 1) % 256
+        hb = (self._alive, self.rig_state())
+        self._alive = (self._alive + 1) % 16
         return hb
 
     # -- commands ------------------------------------------------------------------------

@@ -17,13 +17,38 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Iterable
 
+from rig.can.dbc import (RIG_NODE, STATUS_ENABLED, STATUS_FAULT, STATUS_TRIPPED,
+                        STATUS_WATCHDOG, Database)
 from rig.safety.limits import Limits
 from rig.safety.settings import WatchdogConfig
 
 AMPS = ("mp", "ms", "d", "l")
-# Bits of <x>_status (mp_status, ms_status, d_status, l_status) as the devices report them.
-AMP_STATUS_BITS = {"enabled": 0x01, "fault": 0x02, "watchdog": 0x04}
+# Bits of <x>_status (mp_status, ms_status, d_status, l_status): the DBC's status nibble.
+AMP_STATUS_BITS = {"enabled": STATUS_ENABLED, "fault": STATUS_FAULT, "tripped": STATUS_TRIPPED,
+                   "watchdog": STATUS_WATCHDOG}
+DOWN_BITS = ("fault", "tripped", "watchdog")   # any of these: the amplifier gives no torque
 _TORQUE = {"mp": "T_mp", "ms": "T_ms", "d": "T_d", "l": "T_l"}
+
+
+def feedback_frames(db: Database) -> list:
+    """The cyclic frames the devices send to the rig: each one is watched for staleness."""
+    return [f for f in db.received_by([RIG_NODE]) if f.send_type == "Cyclic"]
+
+
+def frame_signals(db: Database) -> dict[str, tuple[str, ...]]:
+    """{feedback frame: the measurement keys it carries}, for Supervisor(frame_signals=)."""
+    return {f.name: f.keys for f in feedback_frames(db)}
+
+
+def health_from(stats: dict, info=None, bus_off: bool = False, bus_errors: int = 0) -> dict:
+    """The ``health`` input from the rig Endpoint's ``stats`` and the loop's CycleInfo.
+    bus_errors: error frames counted by the endpoint plus any the interface reports."""
+    from rig.devices import REJECT_REASONS
+    return {"rejected": {r: stats.get(r, 0) for r in REJECT_REASONS},
+            "unknown_ids": stats.get("unknown_id", 0),
+            "bus_errors": stats.get("error_frames", 0) + bus_errors, "bus_off": bus_off,
+            "overruns": getattr(info, "overruns", 0),
+            "stall_s": getattr(info, "stall_us", 0.0) * 1e-6}
 
 
 @dataclass(frozen=True)
@@ -73,10 +98,14 @@ class Watchdogs:
         self._bus_errors = _Window(cfg.window_s)
         self._rejects = _Window(cfg.reject_window_ms / 1000.0)
         self._prev: dict[str, int] = {}
-        self._prev_reasons: dict = {}
         self._last_stall = 0.0
         self._since: dict[str, float] = {}
         self.stale_frames: set[str] = set()
+        self._stale_sig: frozenset = frozenset()
+        # per amplifier: (name, status key, torque key, measured torque key, tracking floor)
+        self._amps = tuple((a, f"{a}_status", _TORQUE[a], f"{_TORQUE[a]}_act",
+                            0.1 * limits.bands[_TORQUE[a]].soft) for a in AMPS)
+        self._down_mask = sum(self.bits[k] for k in DOWN_BITS)
         self.counts = {"rejected": 0, "unknown_ids": 0, "bus_errors": 0, "overruns": 0,
                        "stalls": 0}
 
@@ -95,16 +124,26 @@ class Watchdogs:
         t0 = self._since.setdefault(key, t)
         return t - t0 >= hold_s
 
-    def stale_signals(self, meas: dict) -> set[str]:
-        """The measurement keys carried by frames that are stale now."""
-        out: set[str] = set()
-        for f in self.stale_frames:
-            out |= self.frame_signals.get(f, frozenset())
-        return out
+    def _set_stale(self, frames: set[str]) -> None:
+        if frames != self.stale_frames:
+            self.stale_frames = frames
+            sig: set[str] = set()
+            for f in frames:
+                sig |= self.frame_signals.get(f, frozenset())
+            self._stale_sig = frozenset(sig)
+
+    def amp_down(self, meas: dict, amp: str) -> bool:
+        """The amplifier reports fault, trip or watchdog (it delivers no torque)."""
+        st = meas.get(f"{amp}_status")
+        return st is not None and bool(int(st) & self._down_mask)
 
     def signal_ok(self, meas: dict, *keys: str) -> bool:
-        stale = self.stale_signals(meas)
-        return all(meas.get(k) is not None and k not in stale for k in keys)
+        """Every key is measured and its frame is not stale (as of the last check)."""
+        stale = self._stale_sig
+        for k in keys:
+            if meas.get(k) is None or k in stale:
+                return False
+        return True
 
     # -- the checks --------------------------------------------------------------------
     def check(self, t: float, meas: dict, ages: dict, health: dict, last_cmd: dict,
@@ -157,14 +196,15 @@ class Watchdogs:
             out.append(Finding("unknown_ids", "warning",
                                f"frames with unknown ids ignored; {self.counts['unknown_ids']} so far"))
         # staleness: which frames are stale now (kept up to date in every state)
-        self.stale_frames = set()
+        stale = set()
         for name, (age, limit) in ages.items():
             if age is None or not age <= limit:
-                self.stale_frames.add(name)
+                stale.add(name)
                 if active:
                     age_txt = "never received" if age is None or age == float("inf") else f"age {age * 1000:.1f} ms"
                     out.append(Finding(f"stale:{name}", "fault",
                                        f"frame {name} stale ({age_txt} > limit {limit * 1000:.1f} ms)"))
+        self._set_stale(stale)
         if not active:
             self._since.clear()
             return out
@@ -180,30 +220,31 @@ class Watchdogs:
 
     def _amplifiers(self, t: float, meas: dict, last_cmd: dict, enabled: dict) -> list[Finding]:
         out = []
-        cfg, b = self.cfg, self.bits
-        for amp in AMPS:
-            st = meas.get(f"{amp}_status")
-            if st is None or not self.signal_ok(meas, f"{amp}_status"):
+        cfg, b, stale, since = self.cfg, self.bits, self._stale_sig, self._since
+        for amp, skey, tk, akey, floor in self._amps:
+            st = meas.get(skey)
+            if st is None or skey in stale:
                 continue
             st = int(st)
-            if st & b["fault"]:
-                out.append(Finding(f"amp:{amp}", "fault", f"amplifier {amp} tripped (status 0x{st:x})"))
-            elif st & b["watchdog"]:
-                out.append(Finding(f"amp:{amp}", "fault",
-                                   f"amplifier {amp} dropped torque: device watchdog (status 0x{st:x})"))
-            elif enabled.get(amp) and not st & b["enabled"]:
+            on = enabled.get(amp)
+            if st & self._down_mask:
+                what = ("tripped: hardware protection" if st & b["tripped"] else
+                        "reports a fault" if st & b["fault"] else
+                        "dropped torque: device watchdog")
+                out.append(Finding(f"amp:{amp}", "fault", f"amplifier {amp} {what} (status 0x{st:x})"))
+            elif on and not st & b["enabled"]:
                 if self._persist(f"en:{amp}", True, t, cfg.arm_timeout_ms / 1000.0):
                     out.append(Finding(f"amp:{amp}", "fault",
                                        f"amplifier {amp} not enabled (status 0x{st:x})"))
                 continue
-            self._persist(f"en:{amp}", False, t, 0)
+            elif since:
+                self._persist(f"en:{amp}", False, t, 0)
             # torque feedback follows the command
-            tk = _TORQUE[amp]
-            act, cmd = meas.get(f"{tk}_act"), last_cmd.get(tk)
-            if cfg.tracking_ms <= 0 or act is None or cmd is None or not enabled.get(amp):
+            act, cmd = meas.get(akey), last_cmd.get(tk)
+            if cfg.tracking_ms <= 0 or act is None or cmd is None or not on or akey in stale:
                 continue
-            tol = 0.1 * self.limits.bands[tk].soft + cfg.tracking_frac * abs(cmd)
-            if self._persist(f"track:{amp}", abs(act - cmd) > tol, t, cfg.tracking_ms / 1000.0):
+            bad = abs(act - cmd) > floor + cfg.tracking_frac * abs(cmd)
+            if (bad or since) and self._persist(f"track:{amp}", bad, t, cfg.tracking_ms / 1000.0):
                 out.append(Finding(f"track:{amp}", "fault",
                                    f"{tk}_act = {act:.4g} N m does not follow the command "
                                    f"{cmd:.4g} N m"))
@@ -218,7 +259,9 @@ class Watchdogs:
                 continue
             a, e = float(meas[shaft]), float(meas[enc]) / ratio
             tol = cfg.plausibility_tol_rad_s + cfg.plausibility_frac * max(abs(a), abs(e))
-            if self._persist(f"plaus:{shaft}", abs(a - e) > tol, t, cfg.plausibility_ms / 1000.0):
+            bad = abs(a - e) > tol
+            if (bad or self._since) and self._persist(f"plaus:{shaft}", bad, t,
+                                                      cfg.plausibility_ms / 1000.0):
                 out.append(Finding(f"plaus:{shaft}", "fault",
                                    f"{shaft} = {a:.4g} rad/s implausible: {enc} says "
                                    f"{e:.4g} rad/s at the shaft (stuck sensor?)"))
