@@ -186,7 +186,9 @@ def apply_realtime(cfg: LoopConfig) -> RealtimeState:
     if cfg.sched_fifo_priority > 0:
         try:
             old = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(cfg.sched_fifo_priority))
+            # children (a log writer started later, helpers) start as SCHED_OTHER
+            policy = os.SCHED_FIFO | getattr(os, "SCHED_RESET_ON_FORK", 0)
+            os.sched_setscheduler(0, policy, os.sched_param(cfg.sched_fifo_priority))
             st._sched = old
             st.applied.append(f"SCHED_FIFO {cfg.sched_fifo_priority}")
         except (OSError, AttributeError) as exc:

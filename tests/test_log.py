@@ -363,3 +363,57 @@ def test_json_schema_of_can_frames(tmp_path):
     assert list(read_log(path)) == [("/can/rx", 7, {
         "timestamp": 1.25, "arbitration_id": 0x18FF50E5, "is_extended_id": True,
         "is_fd": True, "dlc": 12, "data": "000102030405060708090a0b"})]
+
+
+def test_an_idle_open_chunk_reaches_the_disk_by_wall_time(tmp_path):
+    """Real time: 1 ms of log never fills a chunk; the wall-time rule writes it anyway,
+    so a SIGKILL then loses nothing older than about chunk_s."""
+    path = tmp_path / "idle.mcap"
+    tap = LogTap(path, chunk_s=0.2)
+    ch = tap.channel("/rig/timing", ("cycle:integer",))
+    for k in range(10):
+        ch.put(k * 100_000, (k,))
+    tap.flush()
+    n, end = 0, time.monotonic() + 30
+    while n < 10 and time.monotonic() < end:
+        time.sleep(0.05)
+        n = len(list(read_log(path, problems=[])))
+    os.kill(tap.writer_pid, signal.SIGKILL)
+    tap._proc.wait(30)
+    tap.close()
+    assert n == 10
+    assert [d["cycle"] for _, _, d in read_log(path, problems=[])] == list(range(10))
+
+
+class _Alarm:
+    """Fail instead of hanging if the loop side ever blocks."""
+
+    def __enter__(self):
+        def boom(*a):
+            raise TimeoutError("the tap blocked the loop")
+        self.old = signal.signal(signal.SIGALRM, boom)
+        signal.alarm(60)
+
+    def __exit__(self, *exc):
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, self.old)
+
+
+def test_real_time_mode_never_blocks_on_a_stuck_writer(tmp_path):
+    path = tmp_path / "stuck.mcap"
+    tap = LogTap(path, blocking=False, max_pending_bytes=2 << 20)
+    ch = tap.channel("/plant/truth", tuple(f"x{i}" for i in range(40)))
+    vals = [tuple(k + i / 7 for i in range(40)) for k in range(40_000)]
+    os.kill(tap.writer_pid, signal.SIGSTOP)
+    try:
+        with _Alarm():
+            for k, v in enumerate(vals):            # ~16 MB of pickles: pipe is 1 MiB
+                ch.put(k * MS, v)
+                tap.tick()
+        assert tap.dropped > 0                     # beyond 2 MiB waiting: dropped, counted
+    finally:
+        os.kill(tap.writer_pid, signal.SIGCONT)
+    summary = tap.close()
+    assert summary["dropped_by_tap"] == tap.dropped
+    got = [t for _, t, _ in read_log(path, problems=[])]
+    assert len(got) == 40_000 - tap.dropped and got == sorted(got)

@@ -122,7 +122,10 @@ def writer_main(conn, reply, path: str, opts: dict) -> None:
         while True:
             if stop:                               # SIGTERM: take what is there, finish
                 while conn.poll(0):
-                    s.handle(pickle.loads(conn.recv_bytes()), reply)
+                    try:
+                        s.handle(pickle.loads(conn.recv_bytes()), reply)
+                    except (EOFError, pickle.UnpicklingError):
+                        break
                 break
             if f.chunk_t0 is not None:
                 timeout = max(0.0, f.chunk_wall0 + s.chunk_s - time.monotonic())
@@ -140,11 +143,11 @@ def writer_main(conn, reply, path: str, opts: dict) -> None:
                 truncated = True
                 break
             try:
-                msg = pickle.loads(data)
-            except Exception:                      # noqa: BLE001 - a damaged frame
-                s.bad_frames += 1
-                continue
-            s.handle(msg, reply)
+                s.handle(pickle.loads(data), reply)
+            except OSError:
+                raise
+            except Exception:                      # noqa: BLE001 - a damaged frame or
+                s.bad_frames += 1                  # a declaration that makes no sense
         summary = f.finish()
     except OSError as exc:                         # disk full, file removed, ...
         f.abort()
