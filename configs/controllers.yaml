@@ -33,12 +33,17 @@ clamping:                    # controllers/clamping.py (paper 5.1)
 
 slip:                        # controllers/slip.py: clamp_mode "slip" (conclusions, 3.4)
   # T_ms = T_base (1 + u) with T_base the feed-forward and u a PI on e = nu - nu_ref.
-  # Loop gain: d nu / d u = -mu/mu' (T_s held by the load), about -nu (0.02-0.04) below
-  # the traction maximum. ki = 150 -> crossover about 150 * 0.03 = 4.5 rad/s = 0.7 Hz,
-  # 10x below the 6.9 Hz actuation resonance; kp * 0.03 = 0.15 keeps the loop gain small
-  # at high frequency. The notch takes out what is left at 6.9 Hz.
-  kp: 5.0                    # 1/slip: 1 %-point of slip error -> 5 % more clamping
-  ki: 150.0                  # 1/(slip s): 1 %-point for 1 s -> 150 % more clamping
+  # Quasi-static loop gain: d nu / d u = -g, g = mu/mu' of the traction curve at the slip
+  # reference (plant/traction.py): 0.02-0.1 below the maximum, unbounded at it. The PI
+  # acts on e/g, so the loop is kp_rel + 2 pi crossover_hz / s whatever the ratio and
+  # the reference; 1 Hz is a decade below the 6.9 Hz actuation resonance (paper 3.3) and
+  # kp_rel keeps the loop gain there small; the notch takes out what is left.
+  crossover_hz: 1.0          # Hz, integral crossover of the slip loop
+  kp_rel: 0.1                # -, proportional loop gain (HF): 0.1 at and above 6.9 Hz
+  g_min: 0.005               # -, g below this is taken as g_min (references < 0.5 %)
+  g_max: 0.08                # -, the slip reference is limited to where mu/mu' <= 0.08:
+                             # there a 10 % drop of F_s costs 0.8 %-points of slip
+                             # (stable side of the traction maximum, paper 3.4)
   u_min: -0.6                # -, the loop may lower T_ms to 40 % of the feed-forward
   u_max: 1.0                 # -, and raise it to 200 %
   fall: 0.5                  # N m/s, slowest release: 0.2 Nm (10 kN) in 0.4 s at most
@@ -46,7 +51,7 @@ slip:                        # controllers/slip.py: clamp_mode "slip" (conclusio
   torque_source: max         # sensor | setpoint | max: T_s estimate from T_ds (sensor),
                              # the T_load setpoint, or the larger of the two
   tau_T: 0.01                # s, low-pass of the torque estimate (sensor noise)
-  tau_nu: 0.005              # s, low-pass of nu (32 Hz: little phase at 0.7 Hz)
+  tau_nu: 0.005              # s, low-pass of nu (32 Hz: 2 deg of phase at 1 Hz)
   notch_hz: 6.9              # Hz, lowest actuation resonance (paper 3.3); 0 = off
   notch_q: 0.7               # -, wide: the resonance moves with ratio and friction
   F_s_min: 3000              # N, clamping force floor in slip mode (0.06 Nm)

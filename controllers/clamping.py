@@ -75,9 +75,7 @@ class ClampingController:
         T_ol = self.T_ol = self._clip(T_ms_sp) if T_ms_sp == T_ms_sp else self.T_ol  # NaN
         sl.torque_estimate(T_s_sensor, T_load)
         sl.filter_slip(nu)
-        lim = sl.g.nu_ref_max
-        nu_ref = 0.0 if not nu_ref > 0.0 else (lim if nu_ref > lim else nu_ref)
-        self.nu_ref = nu_ref
+        self.nu_ref = nu_ref = sl.schedule(r_g, nu_ref)
         mode = self.mode
         if clamp_mode != "slip":
             mode = OPEN_LOOP

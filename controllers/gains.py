@@ -96,8 +96,10 @@ TORQUE_SOURCES = ("sensor", "setpoint", "max")
 @dataclass(frozen=True)
 class SlipGains:
     """controllers/slip.py: clamping mode 'slip' (PI on nu around a torque feed-forward)."""
-    kp: float            # 1 per unit slip: relative correction of T_ms per slip error
-    ki: float            # 1/s per unit slip
+    crossover_hz: float  # Hz, slip loop crossover (integral action, scheduled on mu/mu')
+    kp_rel: float        # -, proportional part as a loop gain (kp mu/mu'): small at 6.9 Hz
+    g_min: float         # -, bounds of the scheduling variable g = mu/mu' ...
+    g_max: float         # -, ... and the slip reference is limited to where g <= g_max
     u_min: float         # -, least relative correction (T_ms >= (1 + u_min) T_base)
     u_max: float         # -, largest relative correction
     fall: float          # N m/s, fastest decrease of T_ms the slip loop may ask
@@ -117,8 +119,10 @@ class SlipGains:
 
     @classmethod
     def from_section(cls, sec: Section) -> "SlipGains":
-        g = cls(kp=sec.number("kp", unit="1/slip", min=0.0),
-                ki=sec.number("ki", unit="1/(slip s)", min=0.0),
+        g = cls(crossover_hz=sec.number("crossover_hz", unit="Hz", positive=True, max=5.0),
+                kp_rel=sec.number("kp_rel", unit="-", min=0.0, max=1.0),
+                g_min=sec.number("g_min", unit="-", positive=True, max=1.0),
+                g_max=sec.number("g_max", unit="-", positive=True, max=1.0),
                 u_min=sec.number("u_min", unit="-", min=-0.95, max=0.0),
                 u_max=sec.number("u_max", unit="-", min=0.0, max=10.0),
                 fall=sec.number("fall", unit="N m/s", positive=True),
@@ -135,6 +139,8 @@ class SlipGains:
                 hold_time=sec.number("hold_time", unit="s", min=0.0, max=60.0),
                 omega_p_min=sec.number("omega_p_min", unit="rad/s", positive=True),
                 omega_p_hyst=sec.number("omega_p_hyst", unit="rad/s", min=0.0))
+        if g.g_min >= g.g_max:
+            raise sec.error("g_min", f"must be below g_max ({g.g_max:g})")
         if g.nu_ref_max >= g.nu_gross:
             raise sec.error("nu_ref_max", f"must be below nu_gross ({g.nu_gross:g})")
         if g.nu_release >= g.nu_gross:
@@ -143,8 +149,11 @@ class SlipGains:
         return g
 
     def pid(self) -> PIDGains:
-        # error = nu - nu_ref: more slip than wanted -> more clamping (positive u)
-        return PIDGains(kp=self.kp, ki=self.ki, u_min=self.u_min, u_max=self.u_max)
+        """The PI on the scaled error e/g (g = mu/mu'): its loop gain is kp_rel + w_c/s.
+
+        error = nu - nu_ref: more slip than wanted -> more clamping (positive u)."""
+        return PIDGains(kp=self.kp_rel, ki=2.0 * math.pi * self.crossover_hz,
+                        u_min=self.u_min, u_max=self.u_max)
 
 
 @dataclass(frozen=True)

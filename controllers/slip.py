@@ -5,24 +5,30 @@ Law (relative correction around a torque feed-forward)::
 
     T_ff   = sf * F_s(T_s_est) / clamp_gain,  F_s = |T_s| cos(beta) / (2 mu_max R_s)  (eq 16)
     T_base = max(T_ff, F_s_min / clamp_gain)                           (clamping floor)
-    u      = PI(e = nu - nu_ref), limited to [u_min, u_max]
+    u      = PI((nu - nu_ref) / g), limited to [u_min, u_max];  g = mu/mu' at (nu_ref, r_g)
     T_ms   = T_base * (1 + notch(u)), limited to [floor, T_ms_max]
 
 Why multiplicative: with the load holding T_s, mu F_s is constant, so
-d nu = -(mu/mu') dF_s/F_s; the loop gain in u is -mu/mu' (about -nu below the maximum),
-independent of the load. A load step is taken by the feed-forward at once and the
-integrator keeps its meaning. More slip than wanted (e > 0) raises u, hence T_ms.
+d nu = -(mu/mu') dF_s/F_s = -g du: the loop gain in u is g, independent of the load; a
+load step is taken by the feed-forward at once and the integrator keeps its meaning.
+Why the PI acts on e/g: g goes from about 0.02 (low slip, OD) to 0.1 and more near the
+traction maximum; dividing by it (the traction curve of plant/traction.py is the
+controller's model) makes the loop kp_rel + 2 pi crossover_hz / s everywhere, so 1 Hz
+stays a decade below the 6.9 Hz actuation resonance (paper 3.3, conclusions), where the
+notch removes what is left. More slip than wanted (e > 0) raises u, hence T_ms.
 
-Bandwidth: ki = 150/s gives a crossover near 0.7 Hz, a decade below the 6.9 Hz
-actuation resonance (paper 3.3, conclusions); the notch at 6.9 Hz removes what is left
-there. Past the traction maximum the slope mu' turns negative (paper 3.4: c_br < 0, RHP
-poles) and no loop this slow can hold it: the gross-slip guard in controllers/clamping.py
-clamps up at once above nu_gross.
+Where mu' is small or negative (at and past the maximum, paper 3.4: c_br < 0, RHP poles)
+no loop this slow can hold the slip: the reference is limited to slips where
+g <= g_max (a table over r_g built once from the traction curve), and the gross-slip
+guard in controllers/clamping.py clamps up at once above nu_gross.
 
-mu_max(r_g) is plant.traction.mu_peak, R_s(r_g) plant.kinematics.Kinematics.radii_for_ratio
-(taken at the ratio reference and refreshed every 0.001 of ratio: < 0.1 % error).
+mu_max(r_g) is plant.traction.mu_peak, R_s(r_g) plant.kinematics.Kinematics.radii_for_ratio,
+g from plant.traction.mu_and_slope; all at the ratio reference, refreshed every 0.001 of
+ratio (< 0.1 % error) and when the reference changes.
 """
 from __future__ import annotations
+
+from functools import lru_cache
 
 from plant import traction
 from plant.kinematics import Kinematics
@@ -34,8 +40,37 @@ from controllers.pid import PID
 
 __all__ = ["SlipLoop"]
 
-# R_s and mu_max are refreshed when the ratio has moved by this much: < 0.1 % of R_s
+# R_s, mu_max and g are refreshed when the ratio has moved by this much: < 0.1 % of R_s
 _R_TOL = 1e-3
+# the table of the largest admissible slip reference over r_g
+_TAB_R0, _TAB_DR, _TAB_N = 0.2, 0.01, 331          # r_g 0.2 .. 3.5
+
+
+def _g(nu: float, r_g: float, tp) -> float:
+    """g = mu/mu' [-] at slip nu and ratio r_g (inf where the curve is flat or falling)."""
+    m, d = traction.mu_and_slope(nu, r_g, tp)
+    return m / d if d > 0.0 else float("inf")
+
+
+@lru_cache(maxsize=16)
+def nu_limit_table(tp, g_max: float) -> tuple:
+    """Largest slip with mu/mu' <= g_max, on the grid r_g = 0.2 + 0.01 k (bisection:
+    g grows with slip up to the maximum of the traction curve)."""
+    out = []
+    for k in range(_TAB_N):
+        r = _TAB_R0 + _TAB_DR * k
+        lo, hi = 0.0, 0.2
+        if _g(hi, r, tp) <= g_max:
+            out.append(hi)
+            continue
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            if _g(mid, r, tp) <= g_max:
+                lo = mid
+            else:
+                hi = mid
+        out.append(lo)
+    return tuple(out)
 
 
 class SlipLoop:
@@ -43,7 +78,7 @@ class SlipLoop:
 
     __slots__ = ("g", "kin", "traction", "beta", "clamp_gain", "T_floor", "pid", "lp_nu",
                  "lp_T", "notch", "T_ff", "T_base", "u_n", "nu_f", "T_s_est", "_r", "_Rs",
-                 "_mu")
+                 "_mu", "nu_lim", "gs", "nu_ref", "_sched", "_table")
 
     def __init__(self, gains: SlipGains, kin: Kinematics, params, dt: float):
         if params.traction is None:
@@ -62,6 +97,11 @@ class SlipLoop:
         self.T_ff = self.T_base = self.u_n = self.nu_f = self.T_s_est = 0.0
         self._r = -1.0
         self._Rs = self._mu = 0.0
+        self._table = nu_limit_table(params.traction, gains.g_max)
+        self.nu_lim = gains.nu_ref_max
+        self.gs = gains.g_max
+        self.nu_ref = 0.0
+        self._sched = (-1.0, -1.0)
 
     def torque_estimate(self, T_s_sensor: float, T_load_sp: float) -> float:
         """|T_s| [N m] from the configured source, low-passed (runs every cycle)."""
@@ -87,19 +127,42 @@ class SlipLoop:
         self.T_base = self.T_ff if self.T_ff > self.T_floor else self.T_floor
         return self.T_base
 
+    def schedule(self, r_g: float, nu_ref: float) -> float:
+        """The admissible slip reference at r_g and the scheduling variable g -> nu_ref."""
+        r0, n0 = self._sched
+        if nu_ref != n0 or not -_R_TOL < r_g - r0 < _R_TOL:
+            g = self.g
+            x = (r_g - _TAB_R0) / _TAB_DR
+            k = int(x)
+            k = 0 if k < 0 else (_TAB_N - 2 if k > _TAB_N - 2 else k)
+            w = x - k
+            w = 0.0 if w < 0.0 else (1.0 if w > 1.0 else w)
+            tab = self._table
+            lim = tab[k] + w * (tab[k + 1] - tab[k])
+            if g.nu_ref_max < lim:
+                lim = g.nu_ref_max
+            self.nu_lim = lim
+            nu = 0.0 if not nu_ref > 0.0 else (lim if nu_ref > lim else nu_ref)
+            gs = _g(nu, r_g, self.traction) if nu > 0.0 else 0.0
+            self.gs = g.g_min if gs < g.g_min else (g.g_max if gs > g.g_max else gs)
+            self.nu_ref = nu
+            self._sched = (r_g, nu_ref)
+        return self.nu_ref
+
     def start(self, T_ms_now: float, nu_ref: float) -> None:
         """Bumpless entry: the correction starts at what the current T_ms means."""
         g = self.g
         u0 = T_ms_now / self.T_base - 1.0
         u0 = g.u_max if u0 > g.u_max else (g.u_min if u0 < g.u_min else u0)
-        self.pid.reset(u0=u0, y=-self.nu_f, r=-nu_ref)
+        self.pid.reset(u0=u0, y=-self.nu_f / self.gs, r=-nu_ref / self.gs)
         self.notch.reset(u0)
         self.u_n = u0
 
     def target(self, nu_ref: float, T_ms_max: float) -> float:
         """One PI step; the T_ms [N m] the loop asks for (before the rate limit)."""
-        # e = r - y = nu - nu_ref: more slip than wanted -> more clamping
-        u = self.pid.update(-nu_ref, -self.nu_f)
+        # e = r - y = (nu - nu_ref) / g: more slip than wanted -> more clamping
+        gs = self.gs
+        u = self.pid.update(-nu_ref / gs, -self.nu_f / gs)
         self.u_n = un = self.notch.update(u)
         T = self.T_base * (1.0 + un)
         lo = self.T_floor

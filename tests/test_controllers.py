@@ -269,14 +269,48 @@ def test_slip_hands_back_below_minimum_speed(kin):
 
 
 def test_unknown_clamp_mode_is_open_loop_and_nu_ref_is_clamped(kin):
-    sg = gains().slip
     c = make_clamp(kin)
     clamp_step(c, mode="bogus")
     assert c.mode == OPEN_LOOP
-    clamp_step(c, nu_ref=0.5)
-    assert c.nu_ref == sg.nu_ref_max
     clamp_step(c, nu_ref=float("nan"))
     assert c.nu_ref == 0.0
+
+
+@pytest.mark.parametrize("r_g", [0.5, 1.0, 2.0])
+def test_slip_reference_limited_to_stable_side_of_the_maximum(kin, r_g):
+    """An excessive reference is cut where mu/mu' reaches g_max (rising part of the
+    traction curve), below the slip of the maximum; the scheduling g is mu/mu' there."""
+    p = plant_params()
+    sg = gains().slip
+    c = make_clamp(kin)
+    clamp_step(c, nu_ref=0.5, r_g=r_g)
+    lim = c.nu_ref
+    assert 0.005 < lim <= sg.nu_ref_max
+    m, d = traction.mu_and_slope(lim, r_g, p.traction)
+    if lim < sg.nu_ref_max:
+        assert m / d == pytest.approx(sg.g_max, rel=0.05)      # table interpolation
+    assert d > 0                                                # still rising
+    clamp_step(c, nu_ref=0.01, r_g=r_g)
+    m, d = traction.mu_and_slope(0.01, r_g, p.traction)
+    assert c.nu_ref == 0.01 and c.slip.gs == pytest.approx(m / d, rel=1e-12)
+
+
+def test_slip_loop_scheduling_gives_the_same_crossover(kin):
+    """The integral rate of the correction per slip error is 2 pi f_c / g: the loop
+    gain g * that rate is the same at LOW and OD."""
+    sg = gains().slip
+    rates = []
+    for r_g in (0.5, 2.0):
+        c = make_clamp(kin, kp_rel=0.0, notch_hz=0.0, tau_nu=0.0, tau_T=0.0)
+        for _ in range(500):                                # settle, no rate limit active
+            clamp_step(c, nu=0.01, nu_ref=0.01, r_g=r_g, T_load=100.0)
+        assert not c.base.limited
+        i0 = c.slip.pid.i
+        clamp_step(c, nu=0.011, nu_ref=0.01, r_g=r_g, T_load=100.0)
+        rate = (c.slip.pid.i - i0) / DT / 0.001            # du/dt per unit slip error
+        rates.append(rate * c.slip.gs)
+    assert rates[0] == pytest.approx(2 * math.pi * sg.crossover_hz, rel=1e-9)
+    assert rates[1] == pytest.approx(rates[0], rel=1e-9)
 
 
 # -- speed and load --------------------------------------------------------------------
