@@ -35,7 +35,32 @@ from dataclasses import dataclass
 from plant.config import Section
 from plant.params import param
 
-__all__ = ["ServoParams", "InverterParams", "ActuatorParams", "ServoAmp", "Inverter"]
+__all__ = ["ServoParams", "InverterParams", "ActuatorParams", "ServoAmp", "Inverter",
+           "ACTUATORS_YAML", "actuator_params"]
+
+# The ``actuators:`` section of configs/plant/empact.yaml (same format and provenance
+# rules). It is used from here only while plant/params.py does not yet read that
+# section into PlantParams.actuators (then the file's section wins).
+ACTUATORS_YAML = """\
+actuators:                     # drives of the test rig (paper section 2); plant/actuators.py
+  servo_mp:                    # primary servo M_p: brushed DC, 48 V, torque-controlled amplifier
+    T_cont: {value: 3.5, unit: N m, source: paper, note: "continuous torque (section 2)"}
+    T_peak: {value: 8.75, unit: N m, source: estimate, note: "2.5 x continuous, usual for a brushed DC servo amplifier"}
+    t_peak: {value: 2.0, unit: s, source: estimate, note: "peak allowance from cold (I2t)"}
+    tau:    {value: 5.3e-4, unit: s, source: estimate, note: "current loop 300 Hz bandwidth: tau = 1/(2 pi 300 Hz)"}
+  servo_ms:                    # secondary servo M_s: brushless DC, 48 V
+    T_cont: {value: 0.6, unit: N m, source: paper, note: "continuous torque (section 2): about 30 kN clamping"}
+    T_peak: {value: 1.8, unit: N m, source: estimate, note: "3 x continuous, usual for a brushless servo amplifier"}
+    t_peak: {value: 1.0, unit: s, source: estimate, note: "peak allowance from cold (I2t)"}
+    tau:    {value: 4.0e-4, unit: s, source: estimate, note: "current loop 400 Hz bandwidth"}
+  inverter_d: &inverter         # driving motor and inverter, torque mode
+    T_max:          {value: 267.0, unit: N m, source: paper, note: "section 2"}
+    omega_max:      {value: 525.0, unit: rad/s, source: paper, note: "section 2"}
+    P_max:          {value: 81000.0, unit: W, source: paper, note: "section 2; base speed 303 rad/s"}
+    overspeed_band: {value: 10.0, unit: rad/s, source: estimate, note: "accelerating torque tapers to 0 from omega_max to omega_max + band"}
+    tau:            {value: 0.003, unit: s, source: estimate, note: "inverter torque-loop lag, a few ms"}
+  inverter_l: *inverter        # load motor: the same machine and inverter (section 2)
+"""
 
 
 @dataclass(frozen=True)
@@ -105,10 +130,6 @@ class ActuatorParams:
         return cls(**v)
 
 
-def _finite(x) -> bool:
-    return isinstance(x, (int, float)) and x - x == 0.0
-
-
 class _Lag:
     """First-order lag, exact ZOH discretisation for step h [s]."""
     __slots__ = ("h", "tau", "E", "avg", "T_act")
@@ -152,21 +173,34 @@ class ServoAmp:
 
     def step(self, T_ref: float) -> float:
         """One step with reference T_ref [N m]; returns the mean delivered torque [N m]."""
-        if not _finite(T_ref):
+        try:
+            ok = -1e300 < T_ref < 1e300                  # False for NaN and inf
+        except TypeError:
+            ok = False
+        if not ok:
             self.bad_refs += 1
             T_ref = 0.0
-        lim = self.p.T_cont if self.foldback else self.p.T_peak
-        self.limited = T_ref > lim or T_ref < -lim
+        p = self.p
+        lim = p.T_cont if self.foldback else p.T_peak
         if T_ref > lim:
-            T_ref = lim
+            T_ref, self.limited = lim, True
         elif T_ref < -lim:
-            T_ref = -lim
-        mean = self.lag.advance(T_ref)
-        e = self.i2t + (mean * mean - self.p.T_cont ** 2) * self.h
-        self.i2t = e if e > 0.0 else 0.0
-        if self.i2t >= self.i2t_max:
-            self.foldback = True
-        elif self.i2t <= 0.9 * self.i2t_max:          # 10 % hysteresis
+            T_ref, self.limited = -lim, True
+        else:
+            self.limited = False
+        lag = self.lag
+        T = lag.T_act
+        mean = T_ref + (T - T_ref) * lag.avg
+        lag.T_act = T_ref + (T - T_ref) * lag.E
+        e = self.i2t + (mean * mean - p.T_cont * p.T_cont) * self.h
+        if e > 0.0:
+            self.i2t = e
+            if e >= self.i2t_max:
+                self.foldback = True
+            elif self.foldback and e <= 0.9 * self.i2t_max:    # 10 % hysteresis
+                self.foldback = False
+        else:
+            self.i2t = 0.0
             self.foldback = False
         return mean
 
@@ -199,9 +233,30 @@ class Inverter:
 
     def step(self, T_ref: float, omega: float) -> float:
         """One step with reference T_ref [N m] at motor speed omega [rad/s]; mean torque."""
-        if not _finite(T_ref):
+        try:
+            ok = -1e300 < T_ref < 1e300
+        except TypeError:
+            ok = False
+        if not ok:
             self.bad_refs += 1
             T_ref = 0.0
         T = self.limit(T_ref, omega)
         self.limited = T != T_ref
-        return self.lag.advance(T)
+        lag = self.lag
+        T0 = lag.T_act
+        lag.T_act = T + (T0 - T) * lag.E
+        return T + (T0 - T) * lag.avg
+
+
+def actuator_params(params) -> ActuatorParams:
+    """The drives of a PlantParams: its ``actuators`` section when the loader provides
+    it, else the documented section :data:`ACTUATORS_YAML` above."""
+    act = getattr(params, "actuators", None)
+    if act is not None:
+        return act
+    from plant.config import loads_yaml
+    root = Section(loads_yaml(ACTUATORS_YAML, "plant/actuators.py:ACTUATORS_YAML"),
+                   "plant/actuators.py:ACTUATORS_YAML")
+    act = ActuatorParams.from_section(root.section("actuators"))
+    root.done()
+    return act

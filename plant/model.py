@@ -1,0 +1,433 @@
+"""The full nonlinear Empact CVT model of paper section 5.1, stepped at a fixed dt.
+
+Why: the simulated rig, the controllers' design runs and CI need the paper's plant: the
+12-DOF Lagrangian dynamics of eq 23 with the linearised belt (spring of eq 14 and damper
+of eqs 19-22) replaced by the nonlinear variator, so that the clamping forces *result*
+from the state, plus LuGre friction and the drives.
+
+Model (generalised forces on q, plant/kinematics.py for the coordinates):
+
+* M, K, D_a of eq 23 from plant/linear.py, with the belt spring and belt damper taken
+  out of K and D_a (they are ratio dependent and linear; the variator replaces them).
+* Clamping forces F_p, F_s (section 4, eqs 24-31, plant/variator.py) from the running
+  radii and the belt elongation dL of eqs 11-12 (plant/kinematics.py) and the primary
+  torque T_p. By virtual work on R = R0 + (x + theta_b R_rigid)/(2 tan beta) (eq 11) the
+  belt pushes the primary sheave with -F_p 2 tan(beta) dR_p/dq (x_p: -F_p, theta_bp:
+  -F_p R_p,rigid) and the secondary likewise. The belt's internal damping (tau_belt of
+  the linear model) acts on the band tension: F += tau_belt (dF/d dL) d(dL)/dt, which
+  linearises to the damper of the linear model.
+* Belt torques (eqs 16-18, plant/traction.py): T_s = 2 mu(nu, r_g) F_s R_s / cos(beta)
+  drives theta_s, T_p = r_g T_s opposes theta_p; nu regularised near omega_p = 0.
+  ``gross_slip(factor)`` scales mu (fault injection).
+* T_p needed by the variator depends on F_s through T_s: the step uses T_p of the
+  previous step (one step, 1 ms, of lag in a quasi-static effect of the torque on the
+  clamping force ratio; no second variator evaluation).
+* Drives (plant/actuators.py): servo amplifiers on theta_mp and theta_ms, inverters on
+  theta_d and theta_l (T_l is the load motor's own torque in the sense of theta_l; a
+  load that brakes the secondary is a negative T_l). Their mean torque over the step
+  is applied. The torque converter in lock-up and the driveshaft are springs in K.
+
+Integration: plant/integrator.py (linearly implicit theta method). The per-step tangents
+are exact: the belt slip damping c_br = -dT_s/domega (4 entries between theta_p and
+theta_s), the variator's clamping stiffness (dF/d dL from plant/variator.py times the
+elongation row: a rank-one 4x4 block on x_p, theta_bp, x_s, theta_bs), so the stiff
+belt slip (hundreds of N m s/rad) and the kHz axial modes stay stable at 0.5-2 ms.
+
+Sensors and truth are built on request from the stored state (no dict per step).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from plant.actuators import ActuatorParams, Inverter, ServoAmp, actuator_params
+from plant.integrator import DEFAULT_THETA, ThetaStep
+from plant.kinematics import IDX, N_Q, Q_NAMES, Kinematics
+from plant.linear import assemble
+from plant.traction import belt_torque, slip_partials
+from plant.variator import VariatorModel, clamping_forces
+from plant.friction import lugre_update
+
+__all__ = ["Actuation", "Plant"]
+
+_TP, _TMP, _ARP, _XP, _TS, _TMS, _ARS, _XS, _TD, _TL, _BP, _BS = range(N_Q)
+_CLAMP = (_XP, _BP, _XS, _BS)          # the coordinates the clamping forces act on
+
+
+@dataclass(frozen=True, slots=True)
+class Actuation:
+    """Commanded torques for one step [N m]: servo amplifier references T_mp, T_ms and
+    inverter references T_d (driving motor), T_l (load motor, in the sense of theta_l)."""
+    T_mp: float = 0.0
+    T_ms: float = 0.0
+    T_d: float = 0.0
+    T_l: float = 0.0
+
+
+# Friction sites (section 5.1: worm gear, spindles, bearings, gears): element name of the
+# ``friction`` section -> the kinematic row of its sliding velocity (plant/kinematics.py).
+# Load (the levels grow with it, plant/friction.py): 0 none, 1 the ring torque
+# s z (F_p - F_s) at the worm shaft, 2 F_p, 3 F_s, 4 the M_s torque that holds F_s.
+_FRICTION_ROWS = {
+    "worm": ("worm", 1),                     # worm mesh, at the worm shaft (w theta_arp)
+    "spindle_p": (("nut_p", "sheave_p"), 2),  # nut relative to the sheave, axial (eq 9)
+    "spindle_s": (("nut_s", "sheave_s"), 3),  # (eq 10)
+    "gears_s": ("servo_s", 4),               # planetary 1:16 + chain 1:4, at the M_s shaft
+    "bearings_p": ("shaft_p", 0),
+    "bearings_s": ("shaft_s", 0),
+}
+_TANGENT_TOL = 0.02     # refactorise when a tangent moved by 2 % of its weight (see step)
+
+
+class _Friction:
+    """One LuGre element placed on the model: sparse row, parameters, bristle state."""
+    __slots__ = ("name", "p", "i0", "c0", "i1", "c1", "z", "z_max0", "z_max1", "ds", "kappa",
+                 "inv_kappa", "m", "low", "load")
+
+    def __init__(self, p, row: np.ndarray):
+        nz = [(int(i), float(row[i])) for i in np.flatnonzero(row)]
+        if not 1 <= len(nz) <= 2:
+            raise ValueError(f"friction element {p.name}: a row on 1 or 2 coordinates expected")
+        self.name, self.p = p.name, p
+        (self.i0, self.c0), (self.i1, self.c1) = nz[0], (nz[1] if len(nz) == 2 else (nz[0][0], 0.0))
+        self.z = 0.0
+        # bristle deflection bound sgn(v) g(v)/sigma0 <= (Fs + load_s |N|)/sigma0
+        self.z_max0, self.z_max1 = p.Fs / p.sigma0, p.load_s / p.sigma0
+        self.ds = 1.0 / (p.sigma0 + 0.0)   # set per dt in Plant: 1/(sigma0 + sigma1/h)
+        self.kappa = self.inv_kappa = 0.0
+        self.m, self.low = 0.0, 0        # tangent in the factorised matrix, steps below it
+
+
+class Plant:
+    """The nonlinear 12-DOF Empact CVT with drives, stepped by ``step(Actuation)``.
+
+    ``Plant(params, dt=1e-3, r_g=0.5, omega_p=0.0)`` starts in static equilibrium at
+    ratio r_g: belt unstretched (dL = 0, so unclamped), every spring unloaded, shafts at
+    omega_p and omega_p / r_g (no slip), actuation at rest.
+    ``theta`` is the integrator's weight (plant/integrator.py), ``actuators`` overrides
+    params.actuators, ``friction=False`` switches LuGre friction off (e.g. to check the
+    friction-free clamping gain).
+    """
+
+    def __init__(self, params, dt: float = 1e-3, r_g: float = 0.5, omega_p: float = 0.0,
+                 *, theta: float = DEFAULT_THETA, actuators: ActuatorParams | None = None,
+                 friction: bool = True):
+        self.params = params
+        self.h = h = float(dt)
+        if not (1e-5 <= h <= 0.01):
+            raise ValueError(f"dt must be in [1e-5, 0.01] s, got {dt!r}")
+        self.kin = kin = Kinematics(params)
+        self.var = VariatorModel(params)
+        self._tp = params.traction
+        self._beta = params.geometry.beta
+        self._2tb = kin.two_tan_b
+        self._L0 = kin.L0
+        lin = assemble(params, 1.0, kin)
+        self.lin = lin
+        k_belt, g_belt = lin.springs["belt"]
+        c_belt, _ = lin.dampers["belt"]
+        self._tau_belt = c_belt / k_belt
+        K = lin.K - k_belt * np.outer(g_belt, g_belt)
+        D = lin.D_a - c_belt * np.outer(g_belt, g_belt)
+        self.M, self.K, self.D = lin.M, K, D
+
+        act = actuators if actuators is not None else actuator_params(params)
+        self.amp_mp, self.amp_ms = ServoAmp(act.mp, h), ServoAmp(act.ms, h)
+        self.inv_d, self.inv_l = Inverter(act.d, h), Inverter(act.l, h)
+
+        # friction elements on their kinematic rows
+        self.friction = []
+        if friction and params.friction is not None:
+            for e in params.friction.elements:
+                if e.name not in _FRICTION_ROWS:
+                    raise ValueError(f"friction element '{e.name}' has no place in the model; "
+                                     f"known: {', '.join(_FRICTION_ROWS)}")
+                where, load = _FRICTION_ROWS[e.name]
+                row = kin.rows[where] if isinstance(where, str) else kin.rows[where[0]] - kin.rows[where[1]]
+                fe = _Friction(e, row)
+                fe.load = load
+                fe.ds = 1.0 / (e.sigma0 + e.sigma1 / h)
+                self.friction.append(fe)
+
+        # per-step tangent entries: belt slip block, 4x4 clamping block, friction c c^T
+        entries = [(_TP, _TP), (_TP, _TS), (_TS, _TP), (_TS, _TS)]
+        entries += [(i, j) for i in _CLAMP for j in _CLAMP]
+        pos = {e: k for k, e in enumerate(entries)}
+        self._fr_pos = []
+        for fe in self.friction:
+            cs = [(fe.i0, fe.c0)] + ([(fe.i1, fe.c1)] if fe.c1 else [])
+            lst = []
+            for i, ci in cs:
+                for j, cj in cs:
+                    if (i, j) not in pos:
+                        pos[(i, j)] = len(entries)
+                        entries.append((i, j))
+                    lst.append((pos[(i, j)], ci * cj))
+            self._fr_pos.append(lst)
+        self._stepper = st = ThetaStep(self.M, D, K, h, theta, entries=entries)
+        self._n_entries = len(entries)
+
+        self._inv_w = 1.0 / abs(kin.w)
+        self._inv_gain = 1.0 / kin.clamp_gain
+        self._gross = 1.0
+        self.t = 0.0
+        self.W_slip = 0.0
+        self._T_p = 0.0                 # belt torque of the previous step (variator input)
+        self._set_initial(float(r_g), float(omega_p))
+        self._init_tolerances(st)
+        self._tan0 = None               # tangents of the current factorisation
+        self._last = None
+
+    def _init_tolerances(self, st: ThetaStep) -> None:
+        """Weights kappa = v^T A0^-1 u of each rank-one tangent term (Sherman-Morrison):
+        a change d of its coefficient moves the step by about d kappa / (1 + x0 kappa), so
+        the factorisation is renewed when |d| > tol (|x0| + 1/kappa)."""
+        n = N_Q
+        q = self._q
+        R_p, R_s = self.kin.radii(q[_XP], q[_XS], q[_BP], q[_BS])
+        r_g = R_p / R_s
+        e = np.eye(n)
+        u_b = r_g * e[_TP] - e[_TS]
+        Rp_x, Rp_b = self.kin.radius_gradient(q[_XP], q[_BP])
+        Rs_x, Rs_b = self.kin.radius_gradient(q[_XS], q[_BS])
+        L_p, L_s = (float(x) for x in self.kin.length_gradient(R_p, R_s))
+        ell = L_p * (Rp_x * e[_XP] + Rp_b * e[_BP]) + L_s * (Rs_x * e[_XS] + Rs_b * e[_BS])
+        g_p = self._2tb * (Rp_x * e[_XP] + Rp_b * e[_BP])
+        g_s = self._2tb * (Rs_x * e[_XS] + Rs_b * e[_BS])
+        c = st.wk + st.wd * self._tau_belt
+        kap = [st.wd * st.compliance(u_b, e[_TP]), st.wd * st.compliance(u_b, e[_TS]),
+               c * st.compliance(g_p, ell), c * st.compliance(g_s, ell)]
+        for fe in self.friction:
+            row = np.zeros(n)
+            row[fe.i0] += fe.c0
+            row[fe.i1] += fe.c1
+            fe.kappa = st.wd * st.compliance(row, row)
+            fe.inv_kappa = 1.0 / max(abs(fe.kappa), 1e-300)
+        self._kappa = [abs(k) if abs(k) > 1e-300 else 1e-300 for k in kap]
+
+    # -- state ------------------------------------------------------------------------
+    def _set_initial(self, r_g: float, omega_p: float) -> None:
+        kin = self.kin
+        x_p, x_s = kin.sheaves_for_ratio(r_g)
+        th_mp, th_ms = kin.servo_angles_for_sheaves(x_p, x_s)
+        q = [0.0] * N_Q
+        q[_TMP], q[_TMS], q[_XP], q[_XS] = th_mp, th_ms, x_p, x_s
+        q[_ARP] = th_mp / kin.w
+        q[_ARS] = th_ms / (kin.sigma_c * kin.n_ms)
+        R_p, R_s = kin.radii(x_p, x_s)
+        dl = self.params.driveline
+        v = [0.0] * N_Q
+        v[_TP] = v[_TD] = omega_p
+        v[_TS] = omega_p * R_p / R_s
+        v[_TL] = v[_TS] * dl.fixed_gear_ratio / dl.final_drive_ratio
+        self._y = np.array(q + v)
+        self._q, self._v = q, v
+
+    def gross_slip(self, factor: float) -> None:
+        """Scale the traction coefficient mu of eq 16 by ``factor`` (1: normal) [-]."""
+        factor = float(factor)
+        if not (0.0 <= factor <= 10.0):
+            raise ValueError(f"gross_slip factor must be in [0, 10], got {factor!r}")
+        self._gross = factor
+
+    # -- one step ---------------------------------------------------------------------
+    def _refactor(self, a_p, a_s, r_g, kp, ks, up, ell) -> None:
+        """New LU of the step matrix with the current tangents (see _init_tolerances);
+        the friction elements contribute their matrix values fe.m."""
+        st = self._stepper
+        wd = st.wd
+        vals = [wd * r_g * a_p, wd * r_g * a_s, -wd * a_p, -wd * a_s]
+        for u in up:
+            vals += (u * ell[0], u * ell[1], u * ell[2], u * ell[3])
+        vals += [0.0] * (self._n_entries - len(vals))
+        for lst, fe in zip(self._fr_pos, self.friction):
+            for k, w in lst:
+                vals[k] += wd * fe.m * w
+        st.factor(vals)
+        x0 = (a_p, a_s, kp, ks)
+        tol = _TANGENT_TOL
+        self._tan0 = x0 + (r_g,)
+        self._tsc = tuple(tol * (abs(x) + 1.0 / k) for x, k in zip(x0, self._kappa)) + (0.01 * r_g,)
+
+    def step(self, a: Actuation) -> None:
+        """Advance by dt with the commanded torques ``a`` held over the step."""
+        h = self.h
+        q, v = self._q, self._v
+        st = self._stepper
+        kin = self.kin
+        wd, wk, wkv = st.wd, st.wk, st.wkv
+
+        # drives: mean torque over the step
+        T_mp = self.amp_mp.step(a.T_mp)
+        T_ms = self.amp_ms.step(a.T_ms)
+        T_d = self.inv_d.step(a.T_d, v[_TD])
+        T_l = self.inv_l.step(a.T_l, v[_TL])
+
+        # variator geometry (eqs 11-12)
+        x_p, x_s, b_p, b_s = q[_XP], q[_XS], q[_BP], q[_BS]
+        R_p, R_s = kin.radii(x_p, x_s, b_p, b_s)
+        dL = float(kin.belt_length(R_p, R_s)) - self._L0
+        L_p, L_s = kin.length_gradient(R_p, R_s)
+        L_p, L_s = float(L_p), float(L_s)
+        Rp_x, Rp_b = kin.radius_gradient(x_p, b_p)
+        Rs_x, Rs_b = kin.radius_gradient(x_s, b_s)
+        r_g = R_p / R_s
+        # d(dL)/dq on (x_p, theta_bp, x_s, theta_bs) and the force directions 2 tan b dR/dq
+        l0, l1, l2, l3 = L_p * Rp_x, L_p * Rp_b, L_s * Rs_x, L_s * Rs_b
+        tb = self._2tb
+        g0, g1, g2, g3 = tb * Rp_x, tb * Rp_b, tb * Rs_x, tb * Rs_b
+        dLdot = l0 * v[_XP] + l1 * v[_BP] + l2 * v[_XS] + l3 * v[_BS]
+
+        # clamping forces (section 4) with the torque of the previous step
+        w_p, w_s = v[_TP], v[_TS]
+        vs = clamping_forces(R_p, R_s, dL, self._T_p, w_p, self.var)
+        F_p, F_s = vs.F_p, vs.F_s
+        kp, ks = vs.dF_p_ddL, vs.dF_s_ddL
+        tau = self._tau_belt
+        Fp_eff = F_p + (tau + wkv) * kp * dLdot      # + belt damping + tangent correction
+        Fs_eff = F_s + (tau + wkv) * ks * dLdot
+
+        # belt torque (eqs 16-18)
+        nu, dnu_p, dnu_s, _ = slip_partials(w_p, w_s, r_g, self._tp)
+        T_s, T_p, dT_dnu = belt_torque(nu, r_g, F_s, R_s, self._beta, self._tp)
+        gr = self._gross
+        if gr != 1.0:
+            T_s, T_p, dT_dnu = T_s * gr, T_p * gr, dT_dnu * gr
+        a_p, a_s = dT_dnu * dnu_p, dT_dnu * dnu_s     # dT_s/domega_p, dT_s/domega_s
+
+        f = [0.0] * N_Q
+        f[_TP] = -T_p
+        f[_TS] = T_s
+        f[_TMP] = T_mp
+        f[_TMS] = T_ms
+        f[_TD] = T_d
+        f[_TL] = T_l
+        f[_XP] = -g0 * Fp_eff
+        f[_BP] = -g1 * Fp_eff
+        f[_XS] = -g2 * Fs_eff
+        f[_BS] = -g3 * Fs_eff
+
+        # LuGre friction at the velocity at the start of the step, linearised in the step;
+        # loads (the levels grow with them) from the friction-free statics of eqs 9-10
+        fric = self.friction
+        if fric:
+            T_ring = kin.c_p * F_p - kin.c_s * F_s               # on the ratio ring
+            loads = (0.0, (T_ring if T_ring >= 0.0 else -T_ring) * self._inv_w, F_p, F_s,
+                     F_s * self._inv_gain)
+            fr_out = []
+            for fe in fric:
+                w = fe.c0 * v[fe.i0] + fe.c1 * v[fe.i1]
+                N = loads[fe.load]
+                zn, F, dF = lugre_update(fe.z, w, h, N, fe.p)
+                f[fe.i0] -= fe.c0 * F
+                f[fe.i1] -= fe.c1 * F
+                fr_out.append((zn, dF, w, N))
+        else:
+            fr_out = ()
+
+        # renew the factorisation only when a tangent has moved (exact tangents keep the
+        # W-method stable; see plant/integrator.py and _init_tolerances). The LuGre
+        # tangent jumps with the sign of a near-zero velocity while sticking (0 or twice
+        # the bristle stiffness sigma0 h + sigma1): its matrix value fe.m follows the
+        # upper envelope at once, and comes down only after 3 steps below half of it.
+        t0 = self._tan0
+        if t0 is None:
+            refresh = True
+        else:
+            sc = self._tsc
+            refresh = (abs(a_p - t0[0]) > sc[0] or abs(a_s - t0[1]) > sc[1]
+                       or abs(kp - t0[2]) > sc[2] or abs(ks - t0[3]) > sc[3]
+                       or abs(r_g - t0[4]) > sc[4])
+        for fe, o in zip(fric, fr_out):
+            dF = o[1]
+            m = fe.m
+            if dF > m + _TANGENT_TOL * (m + fe.inv_kappa):
+                fe.m, fe.low = dF, 0
+                refresh = True
+            elif dF < 0.5 * m - _TANGENT_TOL * fe.inv_kappa:
+                fe.low += 1
+                if fe.low >= 3:
+                    fe.m, fe.low = dF, 0
+                    refresh = True
+            else:
+                fe.low = 0
+        if refresh:
+            c = wk + wd * tau
+            self._refactor(a_p, a_s, r_g, kp, ks,
+                           (c * kp * g0, c * kp * g1, c * ks * g2, c * ks * g3),
+                           (l0, l1, l2, l3))
+
+        y, out = st.solve(self._y, f)
+        q1, v1 = out[:N_Q], out[N_Q:2 * N_Q]
+        if fric:
+            # bristles: exact update at the start velocity, corrected to first order for
+            # the mean velocity over the step (the force used), within |z| <= g_max/sigma0
+            for fe, (zn, dF, w, N) in zip(fric, fr_out):
+                i0, i1 = fe.i0, fe.i1
+                wbar = (fe.c0 * (q1[i0] - q[i0]) + fe.c1 * (q1[i1] - q[i1])) / h
+                z = zn + (dF - fe.p.sigma2) * fe.ds * (wbar - w)
+                zm = fe.z_max0 + fe.z_max1 * N
+                fe.z = zm if z > zm else (-zm if z < -zm else z)
+        self._y = y
+        self._q, self._v = q1, v1
+        self._T_p = T_p
+        self.W_slip += abs(T_s * (r_g * w_p - w_s)) * h
+        self.t += h
+
+    # -- outputs ----------------------------------------------------------------------
+    def _spring_torque(self, name: str) -> float:
+        k, g = self.lin.springs[name]
+        c, _ = self.lin.dampers[name]
+        y = self._y
+        return float(k * (g @ y[:N_Q]) + c * (g @ y[N_Q:]))
+
+    @property
+    def sensors(self) -> dict:
+        """What the rig's sensors see, true values [rad, rad/s, N m] (COMMON.md keys).
+
+        T_in: torque converter spring + damper (input shaft); T_ds: driveshaft spring +
+        damper (at the driveshaft); T_lm: the driveshaft torque at the load motor,
+        T_ds / fixed_gear_ratio (fixed-gear inertia lumped into J_l)."""
+        q, v = self._q, self._v
+        T_ds = self._spring_torque("driveshaft")
+        return {
+            "theta_mp": q[_TMP], "omega_mp": v[_TMP], "T_mp_act": self.amp_mp.T_act,
+            "theta_ms": q[_TMS], "omega_ms": v[_TMS], "T_ms_act": self.amp_ms.T_act,
+            "omega_p": v[_TP], "omega_s": v[_TS],
+            "theta_d": q[_TD], "omega_d": v[_TD], "T_d_act": self.inv_d.T_act,
+            "theta_l": q[_TL], "omega_l": v[_TL], "T_l_act": self.inv_l.T_act,
+            "T_in": self._spring_torque("converter"),
+            "T_ds": T_ds,
+            "T_lm": T_ds / self.params.driveline.fixed_gear_ratio,
+        }
+
+    def variator_state(self):
+        """(VariatorState, nu, T_s, T_p, r_g) at the current state (T_p of the last step)."""
+        kin = self.kin
+        q, v = self._q, self._v
+        R_p, R_s = kin.radii(q[_XP], q[_XS], q[_BP], q[_BS])
+        dL = float(kin.belt_length(R_p, R_s)) - self._L0
+        vs = clamping_forces(R_p, R_s, dL, self._T_p, v[_TP], self.var)
+        r_g = R_p / R_s
+        nu, _, _, _ = slip_partials(v[_TP], v[_TS], r_g, self._tp)
+        T_s, T_p, _ = belt_torque(nu, r_g, vs.F_s, R_s, self._beta, self._tp)
+        return vs, nu, T_s * self._gross, T_p * self._gross, r_g, R_p, R_s, dL
+
+    @property
+    def truth(self) -> dict:
+        """The full internal state for logging [SI]: r_g, nu, x_p, x_s, F_p, F_s, S_0, S_1,
+        Q_0, phi_1, phi_2, T_p, T_s, omega_p, omega_s, regime, W_slip, dL, R_p, R_s and
+        q_<name>, qd_<name> for the 12 coordinates."""
+        vs, nu, T_s, T_p, r_g, R_p, R_s, dL = self.variator_state()
+        q, v = self._q, self._v
+        d = {"t": self.t, "r_g": r_g, "nu": nu, "x_p": q[_XP], "x_s": q[_XS],
+             "F_p": vs.F_p, "F_s": vs.F_s, "S_0": vs.S_0, "S_1": vs.S_1, "Q_0": vs.Q_0,
+             "phi_1": vs.phi_1, "phi_2": vs.phi_2, "T_p": T_p, "T_s": T_s,
+             "omega_p": v[_TP], "omega_s": v[_TS], "regime": vs.regime,
+             "W_slip": self.W_slip, "dL": dL, "R_p": R_p, "R_s": R_s}
+        for i, name in enumerate(Q_NAMES):
+            d["q_" + name] = q[i]
+            d["qd_" + name] = v[i]
+        return d

@@ -1,0 +1,126 @@
+"""The nonlinear plant (plant/model.py): equilibrium, clamping, friction, slip, drives.
+
+The closed loop here is the paper's (section 5.1) in its simplest form: a PD hold of the
+primary servo angle on its reference, an open-loop secondary servo torque with a
+proportional feedback on the secondary servo speed (the paper's anti-stick velocity
+feedback; without it a torque step overshoots and friction freezes the overshoot), a PI
+speed loop on the driving motor and the load torque applied by the load motor.
+"""
+import math
+
+import pytest
+
+from plant.kinematics import Q_NAMES
+from plant.model import Actuation, Plant
+from plant.params import load_params
+
+PARAMS = load_params()
+
+
+class Loop:
+    """Closed loop around a Plant (see the module docstring); all gains SI."""
+
+    def __init__(self, plant: Plant, omega_p=None, T_load=0.0, T_ms=0.0,
+                 Kp=5.0, Kd=0.02, Kv=0.005, Kw=5.0, Kiw=50.0):
+        self.p = plant
+        s = plant.sensors
+        self.theta_ref = s["theta_mp"]
+        self.theta_rate = 0.0                      # reference rate [rad/s]
+        self.omega_ms_ref = 0.0
+        self.omega_ref = s["omega_p"] if omega_p is None else omega_p
+        self.T_load, self.T_ms = T_load, T_ms
+        self.Kp, self.Kd, self.Kv, self.Kw, self.Kiw = Kp, Kd, Kv, Kw, Kiw
+        self.i_w = 0.0
+        dl = plant.params.driveline
+        self.load_to_motor = dl.final_drive_ratio / dl.fixed_gear_ratio
+
+    def act(self) -> Actuation:
+        s, h = self.p.sensors, self.p.h
+        self.theta_ref += self.theta_rate * h
+        T_mp = self.Kp * (self.theta_ref - s["theta_mp"]) + self.Kd * (self.theta_rate - s["omega_mp"])
+        T_ms = self.T_ms - self.Kv * (s["omega_ms"] - self.omega_ms_ref)
+        e = self.omega_ref - s["omega_d"]
+        self.i_w += self.Kiw * e * h
+        T_d = self.Kw * e + self.i_w
+        return Actuation(T_mp=T_mp, T_ms=T_ms, T_d=T_d, T_l=-self.T_load * self.load_to_motor)
+
+    def run(self, seconds: float, every: float = 0.0, until=None):
+        """Step for ``seconds``; with ``every`` > 0 return [(t, truth, sensors)] samples."""
+        out, n = [], int(round(seconds / self.p.h))
+        k_every = max(1, int(round(every / self.p.h))) if every else 0
+        for i in range(n):
+            self.p.step(self.act())
+            if k_every and (i + 1) % k_every == 0:
+                out.append((self.p.t, self.p.truth, self.p.sensors))
+            if until is not None and until(self.p):
+                break
+        return out
+
+
+def clamp_up(friction=True, T_ms=0.2, omega_p=150.0, T_load=0.0, r_g=0.5, dt=1e-3, ramp=0.2):
+    """Plant at r_g and omega_p, T_ms ramped from 0 in ``ramp`` s and held 0.8 s."""
+    pl = Plant(PARAMS, dt=dt, r_g=r_g, omega_p=omega_p, friction=friction)
+    loop = Loop(pl, T_load=T_load)
+    n = int(round(ramp / dt))
+    for i in range(n):
+        loop.T_ms = T_ms * (i + 1) / n
+        pl.step(loop.act())
+    loop.run(0.8)
+    return pl, loop
+
+
+def test_starts_in_static_equilibrium_unclamped():
+    pl = Plant(PARAMS, r_g=0.5, omega_p=150.0)
+    tr = pl.truth
+    assert tr["r_g"] == pytest.approx(0.5, abs=1e-9)
+    assert abs(tr["dL"]) < 1e-12 and tr["F_s"] == 0.0 and tr["F_p"] == 0.0
+    assert tr["omega_s"] == pytest.approx(75.0) and abs(tr["nu"]) < 1e-9
+    s = pl.sensors
+    assert abs(s["T_in"]) < 1e-9 and abs(s["T_ds"]) < 1e-9
+    for _ in range(200):
+        pl.step(Actuation())
+    tr = pl.truth
+    assert tr["r_g"] == pytest.approx(0.5, abs=1e-4) and tr["F_s"] < 50.0
+    assert pl.t == pytest.approx(0.2)
+
+
+def test_sensor_and_truth_keys():
+    pl = Plant(PARAMS)
+    assert set(pl.sensors) == {"theta_mp", "omega_mp", "T_mp_act", "theta_ms", "omega_ms",
+                               "T_ms_act", "omega_p", "omega_s", "theta_d", "omega_d", "T_d_act",
+                               "theta_l", "omega_l", "T_l_act", "T_in", "T_ds", "T_lm"}
+    need = {"r_g", "nu", "x_p", "x_s", "F_p", "F_s", "S_0", "S_1", "Q_0", "phi_1", "phi_2",
+            "T_p", "T_s", "omega_p", "omega_s", "regime", "W_slip"}
+    need |= {f"{p}_{n}" for p in ("q", "qd") for n in Q_NAMES}
+    assert need <= set(pl.truth)
+
+
+def test_static_clamping_gain_friction_free():
+    pl, _ = clamp_up(friction=False, T_ms=0.2)
+    expect = 0.2 * pl.kin.clamp_gain                 # 64 / (s z): 10.05 kN
+    assert expect == pytest.approx(10e3, rel=0.01)
+    assert pl.truth["F_s"] == pytest.approx(expect, rel=0.05)
+
+
+def test_friction_makes_the_0p4_step_settle_near_18kN_and_holds_the_primary():
+    pl, loop = clamp_up(friction=True, T_ms=0.2)
+    F_02 = pl.truth["F_s"]
+    loop.T_ms = 0.4
+    loop.run(1.5)
+    F_04 = pl.truth["F_s"]
+    assert 16.5e3 <= F_04 <= 19.0e3, F_04          # paper 5.2: 18 kN, not 20 kN
+    assert F_02 < 0.2 * pl.kin.clamp_gain           # friction lowers it on the way up too
+    # friction in the worm carries the ring torque s z (F_p - F_s): T_mp near 0
+    assert abs(pl.sensors["T_mp_act"]) < 0.05
+    tr = pl.truth
+    ring = abs(pl.kin.c_p * tr["F_p"] - pl.kin.c_s * tr["F_s"]) / abs(pl.kin.w)
+    assert ring > 0.2                                # what the servo would hold without it
+
+
+def test_without_friction_the_primary_servo_holds_the_kappa_torque():
+    pl, loop = clamp_up(friction=False, T_ms=0.2)
+    loop.run(0.5)
+    tr = pl.truth
+    ring = (pl.kin.c_p * tr["F_p"] - pl.kin.c_s * tr["F_s"]) / pl.kin.w    # at the worm
+    assert abs(ring) > 0.1
+    assert pl.sensors["T_mp_act"] == pytest.approx(-ring, rel=0.1)
