@@ -132,6 +132,9 @@ def test_round_trip_every_topic_field_value_time_and_attachment(tmp_path):
         n = sum(1 for _ in r.iter_messages())
         assert n == len(sent)
         assert {a.name for a in r.iter_attachments()} == {"rig.yaml", "empact.dbc"}
+    with open(path, "rb") as fh:           # as a stream, every CRC (chunks, data section)
+        kinds = {type(rec).__name__ for rec in StreamReader(fh, validate_crcs=True).records}
+    assert {"Footer", "DataEnd", "MessageIndex", "Statistics", "SummaryOffset"} <= kinds
     # the schema names every field, the CAN schema is shared by rx and tx
     lr = LogReader(path)
     list(lr.messages(topics=["/rig/timing"]))
