@@ -74,3 +74,8 @@ def test_unknown_channel_refused():
     text = "limits:\n" + "".join(f"  {k}: {dict(v)}\n" for k, v in base.items()) + "  T_x: {soft: 1, hard: 2}\n"
     with pytest.raises(ConfigError, match="unknown key 'limits.T_x'"):
         Limits.from_section(Section.from_text(text, "r.yaml").section("limits"))
+
+
+def test_nan_command_becomes_zero(lim):
+    out, clamped = lim.clamp({"T_d": math.nan, "T_l": math.inf})
+    assert out == {"T_d": 0.0, "T_l": 0.0} and {c.key for c in clamped} == {"T_d", "T_l"}

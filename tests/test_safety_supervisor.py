@@ -357,7 +357,7 @@ def test_amplifier_trip_and_device_watchdog_status():
     assert d.override["T_mp"] is not None          # no primary servo: T_mp frozen
     s = Synth(make())
     s.to_running()
-    s.over["d_status"] = 0x08          # heartbeat lost: the inverter dropped torque
+    s.over["d_status"] = 0x0A          # heartbeat lost: fault + watchdog bits (rig/sim): the inverter dropped torque
     d, _ = s.step()
     assert "amplifier d dropped torque: device watchdog" in transitions(s)[-1]
 
@@ -537,3 +537,14 @@ def test_clamping_never_drops_while_a_shaft_carries_torque(trace, T_ms, stale):
     else:
         d, _ = s.until(lambda d, c: d.finished, n_max=3000)
     assert s.log[-1][1].finished and s.log[-1][2]["T_ms"] == 0.0
+
+
+def test_a_nan_controller_command_is_held_and_faults():
+    s = Synth(make())
+    s.to_running()
+    s.ctrl["T_ms"] = float("nan")
+    d, cmd = s.step()
+    assert cmd["T_ms"] == pytest.approx(0.4)                 # last finite value held
+    d, cmd = s.step()
+    assert d.state == State.FAULT and cmd["T_ms"] == pytest.approx(0.4)
+    assert transitions(s)[-1] == "RUNNING -> FAULT: fault: controller command T_ms not finite: last value held"

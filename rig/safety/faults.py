@@ -190,6 +190,8 @@ def catalogue(can_cfg: CanConfig | None = None, wd: WatchdogConfig | None = None
                          "bit 'tripped', torque off", period[fr.name] + DT_MS + MARGIN_MS,
                          "stop", "sim device", _other("device", {"trip": node})))
     hb = db.frame("RIG_HEARTBEAT")
+    # the heartbeat may have gone out up to one period before the stall began
+    short = max(device_watchdog_ms - period[hb.name] - 2.0, 1.0)
     out += [
         Fault("heartbeat_loss", "the rig's heartbeat stops: the devices switch torque off after "
               f"{device_watchdog_ms:g} ms and report 'watchdog' in their status",
@@ -201,9 +203,10 @@ def catalogue(can_cfg: CanConfig | None = None, wd: WatchdogConfig | None = None
               DT_MS + MARGIN_MS, "stop", "bus", _other("bus", {"bus_off": True}, 0.2)),
         Fault("stall_long", f"the rig loop stalls 60 ms once (limit {wd.stall_ms:g} ms)",
               60.0 + DT_MS + MARGIN_MS, "stop", "rig loop", _other("loop", {"stall_s": 0.060})),
-        Fault("stall_short", "the rig loop stalls 15 ms once: under stall_ms and under the "
-              f"devices' {device_watchdog_ms:g} ms watchdog; counted and logged",
-              15.0 + DT_MS + MARGIN_MS, "tolerate", "rig loop", _other("loop", {"stall_s": 0.015})),
+        Fault("stall_short", f"the rig loop stalls {short:g} ms once: a stall (counted and "
+              f"logged) but under stall_ms and short enough that the heartbeat gap stays under "
+              f"the devices' {device_watchdog_ms:g} ms watchdog", short + DT_MS + MARGIN_MS,
+              "tolerate", "rig loop", _other("loop", {"stall_s": short / 1000.0})),
         Fault("gross_slip", "clamping no longer suffices (traction coefficient x 0.3): nu rises "
               "past its hard limit", 100.0, "stop", "plant",
               _other("plant", {"traction_scale": 0.3}),

@@ -16,6 +16,7 @@ Channels and what they limit (command key / measured key):
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from plant.config import ConfigError, Section
@@ -141,7 +142,11 @@ class Limits:
             shown, what = lim, "soft limit"
             if w > 0.0 and p_soft / w < lim:
                 lim, shown, what = p_soft / w, p_soft, f"power soft limit at {w:.4g} rad/s, W:"
-            put(key, min(max(float(out[key]), -lim), lim), shown, what)
+            v = float(out[key])
+            if not math.isfinite(v):
+                put(key, 0.0, lim, "not a number, sent 0; soft limit")
+                continue
+            put(key, min(max(v, -lim), lim), shown, what)
         if "r_g" in out and out["r_g"] is not None:
             v = float(out["r_g"])
             put("r_g", min(max(v, self.r_g_min), self.r_g_max),

@@ -24,6 +24,7 @@ in SAFE (exit 0) rather than FAULT (exit non-zero).
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass, field
 
 from rig.can.dbc import RIG_STATES
@@ -118,6 +119,7 @@ class Supervisor:
         self._hb_next: float | None = None
         self._alive = 0
         self._decision: Decision | None = None
+        self._not_finite: set[str] = set()   # command keys a controller gave as NaN/inf
 
     @classmethod
     def from_config(cls, root, dt: float, db=None, load_ratio: float | None = None) -> "Supervisor":
@@ -222,6 +224,14 @@ class Supervisor:
                     self._fault(f"limit:{e.name}", e.text(), meas, est)
                 elif self._episodes.seen(f"soft:{e.name}", t):
                     self._emit("warning", f"warning: {e.text()}")
+
+        # a controller output that was not a number (held at its last value by commands)
+        if self._not_finite:
+            keys = ", ".join(sorted(self._not_finite))
+            self._not_finite = set()
+            if self._live:
+                self._fault("not_finite", f"controller command {keys} not finite: last value held",
+                            meas, est)
 
         # e-stops and the sequence
         if meas.get("estop"):
@@ -348,6 +358,10 @@ class Supervisor:
                 base["T_mp"] = float(ctrl["T_mp"]) if ctrl.get("T_mp") is not None else self.last["T_mp"]
         else:
             base = dict(_ZERO)
+        for k, v in base.items():
+            if not math.isfinite(v):           # NaN/inf never reaches a device
+                base[k] = self.last[k]
+                self._not_finite.add(k)
         out, clamped = self.limits.clamp(base, meas)
         for c in clamped:
             if self._episodes.seen(f"clamp:{c.key}", self._t or 0.0):

@@ -229,8 +229,8 @@ class Watchdogs:
             on = enabled.get(amp)
             if st & self._down_mask:
                 what = ("tripped: hardware protection" if st & b["tripped"] else
-                        "reports a fault" if st & b["fault"] else
-                        "dropped torque: device watchdog")
+                        "dropped torque: device watchdog" if st & b["watchdog"] else
+                        "reports a fault")
                 out.append(Finding(f"amp:{amp}", "fault", f"amplifier {amp} {what} (status 0x{st:x})"))
             elif on and not st & b["enabled"]:
                 if self._persist(f"en:{amp}", True, t, cfg.arm_timeout_ms / 1000.0):
