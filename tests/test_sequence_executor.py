@@ -6,6 +6,7 @@ from pathlib import Path
 
 import pytest
 
+from controllers.gains import load_gains
 from plant.config import Section
 from plant.params import load_params
 from rig.safety.limits import Limits
@@ -14,12 +15,13 @@ from rig.sequence import SequenceRunner, parse_sequence
 ROOT = Path(__file__).resolve().parents[1]
 LIMITS = Limits.from_section(Section.load(ROOT / "configs" / "rig.yaml").section("limits"))
 PARAMS = load_params()
+GAINS = load_gains()
 DT = 1e-3
 
 
 def runner(steps: str, head: str = "", dt: float = DT) -> SequenceRunner:
     text = "name: t\ninitial: {T_ms: 0.3}\n" + head + "steps:\n" + steps
-    return SequenceRunner(parse_sequence(text, "x.yaml", LIMITS, PARAMS), dt)
+    return SequenceRunner(parse_sequence(text, "x.yaml", LIMITS, PARAMS, gains=GAINS), dt)
 
 
 def run_until(run: SequenceRunner, t_end: float, signals=None, dt: float = DT):

@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 from scipy.integrate import quad
 
+from controllers.gains import load_gains
 from plant.config import ConfigError, Section
 from plant.kinematics import Kinematics
 from plant.params import load_params
@@ -20,10 +21,11 @@ SEQ_DIR = ROOT / "configs" / "sequences"
 SHIPPED = ("paper_validation", "smoke", "ratio_sweep", "load_steps")
 LIMITS = Limits.from_section(Section.load(ROOT / "configs" / "rig.yaml").section("limits"))
 PARAMS = load_params()
+GAINS = load_gains()
 
 
 def parse(text: str, limits=LIMITS):
-    return parse_sequence(text, "x.yaml", limits, PARAMS)
+    return parse_sequence(text, "x.yaml", limits, PARAMS, gains=GAINS)
 
 
 def refused(text: str, limits=LIMITS) -> str:
@@ -38,7 +40,7 @@ HEAD = "name: t\ndescription: a test\n"
 # -- the shipped sequences ------------------------------------------------------------------
 @pytest.mark.parametrize("name", SHIPPED)
 def test_shipped_sequences_load(name):
-    seq = load_sequence(SEQ_DIR / f"{name}.yaml", LIMITS, PARAMS)
+    seq = load_sequence(SEQ_DIR / f"{name}.yaml", LIMITS, PARAMS, gains=GAINS)
     assert seq.name == name and seq.description and seq.aborts
     assert seq.steps and seq.total > 0
     first, last = seq.steps[0], seq.steps[-1]
@@ -52,7 +54,7 @@ def test_shipped_sequences_load(name):
 
 
 def test_paper_validation_follows_section_5_2():
-    seq = load_sequence(SEQ_DIR / "paper_validation.yaml", LIMITS, PARAMS)
+    seq = load_sequence(SEQ_DIR / "paper_validation.yaml", LIMITS, PARAMS, gains=GAINS)
     shifts = [s for s in seq.steps if s.kind == "shift"]
     assert [(s.start["r_g"], s.targets["r_g"]) for s in shifts] == [(0.5, 2.0), (2.0, 0.5)]
     up = shifts[0]
@@ -76,14 +78,14 @@ def test_paper_validation_follows_section_5_2():
 
 
 def test_smoke_is_at_most_15_s():
-    seq = load_sequence(SEQ_DIR / "smoke.yaml", LIMITS, PARAMS)
+    seq = load_sequence(SEQ_DIR / "smoke.yaml", LIMITS, PARAMS, gains=GAINS)
     assert seq.longest <= 15.0 and seq.total <= 15.0
     assert any(s.kind == "shift" for s in seq.steps)
     assert any(s.kind == "set" and "T_load" in s.targets for s in seq.steps)
 
 
 def test_repeat_is_unrolled_with_names():
-    seq = load_sequence(SEQ_DIR / "ratio_sweep.yaml", LIMITS, PARAMS)
+    seq = load_sequence(SEQ_DIR / "ratio_sweep.yaml", LIMITS, PARAMS, gains=GAINS)
     names = [s.name for s in seq.steps]
     assert "sweep 1/2: to 2.2" in names and "sweep 2/2: to 2.2" in names
     assert len([s for s in seq.steps if s.kind == "shift"]) == 8
@@ -235,7 +237,8 @@ CLAMP = "initial: {T_ms: 0.4}\n"
     ("  - {name: down, set: {r_g: 0.4}}",
      "x.yaml:5: steps[0] 'down': r_g = 0.4 is below limits.r_g.min = 0.45"),
     ("  - {name: fast, shift: {r_g: 1.0, rate: 0.02}}",
-     "x.yaml:5: steps[0] 'fast': shift_rate = 0.02 m/s outside 0 < shift_rate <= 0.01 m/s"),
+     "x.yaml:5: steps[0] 'fast': shift_rate = 0.02 m/s outside 0 < shift_rate <= "
+     "ratio.shift_rate_max = 0.01 m/s (controllers.yaml)"),
     ("  - {name: spin, ramp: {omega_p: 460, rate: 50}}",
      "x.yaml:5: steps[0] 'spin': omega_p = 460 rad/s exceeds limits.omega_p.soft = 450 rad/s"),
     ("  - {name: od, shift: {r_g: 2.0}}\n  - {name: spin, ramp: {omega_p: 300, rate: 50}}",
@@ -253,12 +256,18 @@ CLAMP = "initial: {T_ms: 0.4}\n"
      "x.yaml:5: steps[0] 'clamp': T_ms = -0.1 N m is negative (it would open the secondary pulley)"),
     ("  - {name: slip, set: {clamp_mode: slip, nu: 0.045}}",
      "x.yaml:5: steps[0] 'slip': slip reference nu = 0.045 exceeds limits.nu.soft = 0.04"),
+    ("  - {name: slip, set: {clamp_mode: slip, nu: 0.035}}",
+     "x.yaml:5: steps[0] 'slip': slip reference nu = 0.035 exceeds slip.nu_ref_max = 0.03 "
+     "(controllers.yaml)"),
     ("  - {name: clamp, ramp: {T_ms: 0.5, rate: 50}}",
-     "x.yaml:5: steps[0] 'clamp': ramp rate 50 N m/s of T_ms exceeds its maximum 5 N m/s "
-     "(use 'set' for a step)"),
-    ("  - {name: clamp, ramp: {T_ms: 0.5, duration: 0.01}}",
-     "x.yaml:5: steps[0] 'clamp': ramp of T_ms from 0.4 to 0.5 in 0.01 s is 10 N m/s, over its "
-     "maximum 5 N m/s (use 'set' for a step)"),
+     "x.yaml:5: steps[0] 'clamp': ramp of T_ms from 0.4 to 0.5 at 50 N m/s is faster than "
+     "clamping.rise = 20 N m/s in controllers.yaml (the rig would lag); use 'set' for a step"),
+    ("  - {name: release, ramp: {T_ms: 0.1, duration: 0.1}}",
+     "x.yaml:5: steps[0] 'release': ramp of T_ms from 0.4 to 0.1 at 3 N m/s is faster than "
+     "clamping.fall = 2 N m/s in controllers.yaml (the rig would lag); use 'set' for a step"),
+    ("  - {name: spin, ramp: {omega_p: 100, duration: 1}}",
+     "x.yaml:5: steps[0] 'spin': ramp of omega_p from 0 to 100 at 100 rad/s^2 is faster than "
+     "speed.omega_p_rate = 50 rad/s^2 in controllers.yaml (the rig would lag); use 'set' for a step"),
     ("  - name: cyc\n    repeat:\n      count: 3\n      steps:\n        - {name: more, ramp: {T_load: 100, duration: 1}}\n"
      "        - {name: up, set: {T_load: 120}}\n        - {name: hi, shift: {r_g: 2.2}}",
      "x.yaml:11: steps[0].repeat.steps[2] 'hi': driving motor torque T_d = r_g T_load = "

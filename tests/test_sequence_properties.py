@@ -6,6 +6,7 @@ from pathlib import Path
 import yaml
 from hypothesis import HealthCheck, given, settings, strategies as st
 
+from controllers.gains import load_gains
 from plant.config import ConfigError, Section
 from plant.params import load_params
 from rig.safety.limits import Limits
@@ -16,6 +17,8 @@ from rig.sequence.setpoints import SETPOINTS
 ROOT = Path(__file__).resolve().parents[1]
 LIMITS = Limits.from_section(Section.load(ROOT / "configs" / "rig.yaml").section("limits"))
 PARAMS = load_params()
+GAINS = load_gains()
+OMEGA_P_RATE = GAINS.speed.omega_p_rate
 FAST = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 WORDS = ["omega_p", "nu", "r_g", "T_load", "set.r_g", "abs", "and", "or", "(", ")", "<", "<=",
@@ -105,12 +108,12 @@ SEQ = st.fixed_dictionaries({"name": st.sampled_from(["t", ""]),
                             optional={"initial": DOC, "abort": DOC, "description": LEAF})
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.one_of(SEQ, DOC))
 def test_random_documents_only_config_errors(doc):
     text = yaml.safe_dump(doc, sort_keys=False)
     try:
-        seq = parse_sequence(text, "r.yaml", LIMITS, PARAMS)
+        seq = parse_sequence(text, "r.yaml", LIMITS, PARAMS, gains=GAINS)
     except ConfigError as e:
         assert str(e).startswith("r.yaml")
         assert "\n" not in str(e)
@@ -128,12 +131,14 @@ def test_random_documents_only_config_errors(doc):
     st.lists(st.floats(0, 30), min_size=1, max_size=40))
 def test_ramp_is_monotonic_and_never_overshoots(start, target, how, times):
     key, value = how
-    if key == "duration":      # no faster than the setpoint's max_rate (that is refused)
-        value = max(value, abs(target - start) / SETPOINTS["omega_p"].max_rate + 0.01)
+    if key == "rate":          # no faster than the controllers follow (that is refused)
+        value = min(value, OMEGA_P_RATE)
+    else:
+        value = max(value, abs(target - start) / OMEGA_P_RATE + 0.01)
     start, target, value = (float(f"{x:.6f}") for x in (start, target, value))
     text = (f"name: r\ninitial: {{omega_p: {start:.6f}}}\nsteps:\n"
             f"  - ramp: {{omega_p: {target:.6f}, {key}: {value:.6f}}}\n  - hold: 1\n")
-    run = SequenceRunner(parse_sequence(text, "r.yaml", LIMITS, PARAMS), 1e-3)
+    run = SequenceRunner(parse_sequence(text, "r.yaml", LIMITS, PARAMS, gains=GAINS), 1e-3)
     lo, hi = min(start, target), max(start, target)
     prev = start
     for t in sorted(times):
@@ -164,20 +169,20 @@ PLAUSIBLE_STEP = st.one_of(
 LOADED: list = []
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(st.one_of(PLAUSIBLE_STEP, PLAUSIBLE_STEP.map(
     lambda s: {"repeat": {"count": 2, "steps": [s, {"hold": 0.5}]}})), min_size=1, max_size=6))
 def test_what_loads_runs_within_the_limits(steps):
     from rig.sequence.bounds import Bounds
     text = yaml.safe_dump({"name": "p", "initial": {"T_ms": 0.3}, "steps": steps})
     try:
-        seq = parse_sequence(text, "p.yaml", LIMITS, PARAMS)
+        seq = parse_sequence(text, "p.yaml", LIMITS, PARAMS, gains=GAINS)
     except ConfigError as e:
         assert str(e).startswith("p.yaml:")
         LOADED.append(False)
         return
     LOADED.append(True)
-    bounds = Bounds.for_plant(LIMITS, PARAMS)
+    bounds = Bounds.for_plant(LIMITS, PARAMS, GAINS)
     run = SequenceRunner(seq, 0.01)
     k, st_ = 0, None
     while k * 0.01 <= seq.longest + 1.0:

@@ -1,13 +1,11 @@
 """`rig check SEQUENCE [--config PATH]`: validate a sequence without running it.
 
 Loads the sequence exactly as `rig run` does (syntax, keys, conditions, the limits of the
-rig configuration), then lists the steps with their durations and the total: what an
+rig configuration, the rates the controllers follow), then lists the steps with their durations and the total: what an
 operator reads before starting a test. A refusal is one line and exit status 2.
 """
 from __future__ import annotations
 
-from plant.config import Section
-from rig.safety.limits import Limits
 from rig.sequence import load_sequence
 
 DEFAULT_CONFIG = "configs/rig.yaml"
@@ -18,20 +16,20 @@ def register(sub) -> None:
     p.add_argument("sequence", metavar="SEQUENCE", help="sequence file (configs/sequences/*.yaml)")
     p.add_argument("--config", default=DEFAULT_CONFIG, metavar="PATH",
                    help=f"rig configuration with the limits (default {DEFAULT_CONFIG})")
-    p.add_argument("--plant", default=None, metavar="PATH",
+    p.add_argument("--gains", default=None, metavar="PATH",
+                   help="controller gains (default configs/controllers.yaml)")
+    p.add_argument("--params", default=None, metavar="PATH",
                    help="plant parameters (default configs/plant/empact.yaml)")
     p.set_defaults(func=run)
 
 
-def load_limits(config: str) -> Limits:
-    """The limits section of the rig configuration, through its one reader."""
-    return Limits.from_section(Section.load(config).section("limits"))
-
-
 def run(args) -> int:
+    from controllers.gains import load_gains
     from plant.params import load_params
-    params = load_params(args.plant)
-    seq = load_sequence(args.sequence, load_limits(args.config), params)
+    from rig.rigconfig import load_rig_config
+    rc = load_rig_config(args.config)
+    seq = load_sequence(args.sequence, rc.limits, load_params(args.params),
+                        gains=load_gains(args.gains))
     for line in report(seq):
         print(line)
     print("OK")

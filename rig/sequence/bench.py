@@ -8,14 +8,15 @@ from __future__ import annotations
 import statistics
 import time
 import timeit
+from pathlib import Path
 
-from plant.config import Section
+from controllers.gains import load_gains
 from plant.params import load_params
-from rig.safety.limits import Limits
+from rig.rigconfig import load_rig_config
 from rig.sequence.executor import SequenceRunner
 from rig.sequence.parser import load_sequence
 
-SEQUENCE = "configs/sequences/paper_validation.yaml"
+SEQUENCE = Path(__file__).resolve().parents[2] / "configs" / "sequences" / "paper_validation.yaml"
 
 
 def _per_call_us(fn, number: int = 20000, repeat: int = 7) -> float:
@@ -36,12 +37,11 @@ def _runner_in(seq, kind: str, signals: dict) -> tuple[SequenceRunner, list]:
 
 
 def run() -> dict:
-    limits = Limits.from_section(Section.load("configs/rig.yaml").section("limits"))
-    params = load_params()
+    limits, params, gains = load_rig_config().limits, load_params(), load_gains()
     loads = []
     for _ in range(5):
         t0 = time.perf_counter()
-        seq = load_sequence(SEQUENCE, limits, params)
+        seq = load_sequence(SEQUENCE, limits, params, gains=gains)
         loads.append(time.perf_counter() - t0)
     signals = {"omega_p": 150.0, "nu": 0.01, "r_g": 0.5, "omega_s": 75.0}
     out = {"sequence_load_ms": statistics.median(loads) * 1e3}

@@ -1,5 +1,9 @@
 """Load-time limit check: every setpoint state a sequence passes through, against rig.yaml.
 
+(and against what the controllers will follow, configs/controllers.yaml: the shift-rate
+cap, the slip-reference cap and the setpoint ramp rates; a sequence asking for more would
+be silently clamped or lag behind its own schedule).
+
 Why at load time: a sequence that would drive the rig past a limit is refused before any
 frame is sent, with the file, line, step and the limit named, instead of being clamped
 (and warned about) halfway through a test.
@@ -19,7 +23,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from rig.sequence.setpoints import SETPOINTS, SHIFT_RATE_MAX
+from rig.sequence.setpoints import SETPOINTS
 
 __all__ = ["Bounds", "Problem"]
 
@@ -32,18 +36,43 @@ class Problem:
 
 
 class Bounds:
-    """The checks for one rig: limits (rig.safety.limits.Limits) and plant ratios."""
+    """The checks for one rig: limits (rig.safety.limits.Limits), plant ratios and the
+    controller gains (controllers.gains.Gains)."""
 
-    def __init__(self, limits, load_ratio: float, clamp_gain: float):
+    def __init__(self, limits, load_ratio: float, clamp_gain: float, gains):
         self.limits = limits
         self.load_ratio = float(load_ratio)
         self.clamp_gain = float(clamp_gain)
+        self.gains = gains
+        self.shift_rate_max = gains.ratio.shift_rate_max
+        self.nu_max = min(limits.bands["nu"].soft, gains.slip.nu_ref_max)
 
     @classmethod
-    def for_plant(cls, limits, params) -> "Bounds":
+    def for_plant(cls, limits, params, gains) -> "Bounds":
         """Ratios from the plant parameters: Driveline.load_ratio, Kinematics.clamp_gain."""
         from plant.kinematics import Kinematics
-        return cls(limits, params.driveline.load_ratio, Kinematics(params).clamp_gain)
+        return cls(limits, params.driveline.load_ratio, Kinematics(params).clamp_gain, gains)
+
+    def rate_limit(self, key: str, rising: bool) -> tuple[str, float] | None:
+        """(controllers.yaml name, rate [unit/s]) the controllers follow ``key`` at."""
+        names = SETPOINTS[key].rate_limits
+        if not names:
+            return None
+        name = names[0 if rising else 1]
+        section, attr = name.split(".")
+        return name, float(getattr(getattr(self.gains, section), attr))
+
+    def rate_problem(self, key: str, start: float, target: float, rate: float) -> str | None:
+        """Why ramping ``key`` from start to target at ``rate`` [unit/s] is refused."""
+        if target == start:
+            return None
+        lim = self.rate_limit(key, target > start)
+        if lim is None or rate <= lim[1] * (1 + 1e-12):
+            return None
+        unit = SETPOINTS[key].rate_unit
+        return (f"ramp of {key} from {start:g} to {target:g} at {rate:.6g} {unit} is faster "
+                f"than {lim[0]} = {lim[1]:g} {unit} in controllers.yaml (the rig would lag); "
+                f"use 'set' for a step")
 
     def _soft(self, name: str) -> float:
         return self.limits.bands[name].soft
@@ -66,9 +95,10 @@ class Bounds:
         if r_g > lim.r_g_max:
             out.append(Problem("r_g", f"r_g = {r_g:g} exceeds limits.r_g.max = {lim.r_g_max:g}"))
         rate = sp["shift_rate"]
-        if not 0 < rate <= SHIFT_RATE_MAX:
-            out.append(Problem("shift_rate", f"shift_rate = {rate:g} m/s outside "
-                                             f"{SETPOINTS['shift_rate'].bound}"))
+        if not 0 < rate <= self.shift_rate_max:
+            out.append(Problem("shift_rate", f"shift_rate = {rate:g} m/s outside 0 < shift_rate "
+                                             f"<= ratio.shift_rate_max = {self.shift_rate_max:g} "
+                                             "m/s (controllers.yaml)"))
         w = sp["omega_p"]
         if w < 0:
             out.append(Problem("omega_p", f"omega_p = {w:g} rad/s is negative (the rig drives forward)"))
@@ -95,4 +125,7 @@ class Bounds:
         if nu < 0:
             out.append(Problem("nu", f"slip reference nu = {nu:g} is negative"))
         over("nu", "slip reference nu", nu, "nu", "-")
+        if 0 <= nu <= self._soft("nu") and nu > self.nu_max:
+            out.append(Problem("nu", f"slip reference nu = {nu:g} exceeds slip.nu_ref_max = "
+                                     f"{self.nu_max:g} (controllers.yaml)"))
         return out

@@ -42,13 +42,16 @@ _PARAMS = {"set": (), "ramp": ("rate", "duration"), "hold": ("duration",),
            "repeat": ("count", "steps")}
 
 
-def load_sequence(path: str | Path, limits, params=None, text: str | None = None) -> Sequence:
+def load_sequence(path: str | Path, limits, params=None, text: str | None = None,
+                  gains=None) -> Sequence:
     """Load, check and flatten the sequence at ``path``.
 
     ``limits``: rig.safety.limits.Limits of the rig (configs/rig.yaml ``limits:``);
     ``params``: plant.params.PlantParams (default configs/plant/empact.yaml) for the
-    driveline ratio, the clamping gain and the shift kinematics. ``text`` replaces the
-    file content (a log replayed with its embedded sequence). Raises ConfigError.
+    driveline ratio, the clamping gain and the shift kinematics; ``gains``:
+    controllers.gains.Gains (default configs/controllers.yaml) for the rates the
+    controllers follow. ``text`` replaces the file content (a log replayed with its
+    embedded sequence). Raises ConfigError.
     """
     path = str(path)
     if text is None:
@@ -58,15 +61,18 @@ def load_sequence(path: str | Path, limits, params=None, text: str | None = None
             raise ConfigError("file not found", path) from None
         except (OSError, UnicodeDecodeError) as exc:
             raise ConfigError(f"cannot read: {exc}", path) from None
-    return parse_sequence(text, path, limits, params)
+    return parse_sequence(text, path, limits, params, gains)
 
 
-def parse_sequence(text: str, file: str, limits, params=None) -> Sequence:
+def parse_sequence(text: str, file: str, limits, params=None, gains=None) -> Sequence:
     if params is None:
         from plant.params import load_params
         params = load_params()
+    if gains is None:
+        from controllers.gains import load_gains
+        gains = load_gains()
     from plant.kinematics import Kinematics
-    return _Reader(file, Bounds.for_plant(limits, params), Kinematics(params)).read(text)
+    return _Reader(file, Bounds.for_plant(limits, params, gains), Kinematics(params)).read(text)
 
 
 @contextmanager
@@ -252,14 +258,8 @@ class _Reader:
                     raise self.err(sec.line_of("rate"), spec.label,
                                    "a ramp by 'rate' takes one setpoint (units differ); "
                                    "use 'duration' to ramp several together")
-                key = next(iter(spec.targets))
-                row = SETPOINTS[key]
-                unit = row.rate_unit
-                spec.rate = sec.number("rate", unit=unit, positive=True)
-                if row.max_rate is not None and spec.rate > row.max_rate:
-                    raise self.err(sec.line_of("rate"), spec.label,
-                                   f"ramp rate {spec.rate:g} {unit} of {key} exceeds its "
-                                   f"maximum {row.max_rate:g} {unit} (use 'set' for a step)")
+                row = SETPOINTS[next(iter(spec.targets))]
+                spec.rate = sec.number("rate", unit=row.rate_unit, positive=True)
             sec.done()
 
     def read_hold(self, spec: _Spec, body: Any, line: int) -> None:
@@ -336,10 +336,10 @@ class _Reader:
         if spec.kind == "ramp":
             if spec.duration is not None:
                 kw["duration"] = spec.duration
-                self.check_rate(spec, start, targets, lines)
             else:
                 (key, target), = targets.items()
                 kw["duration"] = abs(float(target) - float(start[key])) / spec.rate
+            self.check_rate(spec, start, targets, lines, kw["duration"])
         elif spec.kind == "hold":
             kw["duration"] = spec.duration
         elif spec.kind == "wait":
@@ -356,20 +356,16 @@ class _Reader:
         self.check_step(spec, step, lines)
         return step
 
-    def check_rate(self, spec: _Spec, start: dict, targets: dict, lines: dict) -> None:
-        """A ramp by duration must not be faster than its setpoint's max_rate either."""
+    def check_rate(self, spec: _Spec, start: dict, targets: dict, lines: dict,
+                   duration: float) -> None:
+        """No ramp faster than the controllers follow its setpoint (bounds.rate_problem)."""
         for key, target in targets.items():
-            row = SETPOINTS[key]
             delta = abs(float(target) - float(start[key]))
-            if row.max_rate is None or delta == 0:
-                continue
-            unit = row.rate_unit
-            if spec.duration == 0 or delta / spec.duration > row.max_rate * (1 + 1e-12):
-                rate = delta / spec.duration if spec.duration else float("inf")
-                raise self.err(lines[key], spec.label,
-                               f"ramp of {key} from {start[key]:g} to {target:g} in "
-                               f"{spec.duration:g} s is {rate:g} {unit}, over its maximum "
-                               f"{row.max_rate:g} {unit} (use 'set' for a step)")
+            rate = spec.rate if spec.rate is not None else (
+                delta / duration if duration > 0 else float("inf"))
+            problem = self.bounds.rate_problem(key, float(start[key]), float(target), rate)
+            if problem:
+                raise self.err(lines[key], spec.label, problem)
 
     def shift_time(self, spec: _Spec, r_from: float, targets: dict) -> float:
         """|x_p(target) - x_p(start)| / shift_rate [s] (plant kinematics, eqs 11-12)."""

@@ -5,7 +5,10 @@ the executor (defaults, which may be ramped), `rig check` and the README all rea
 new controller setpoint is one row here.
 
 Units are SI. ``bound`` names the configs/rig.yaml limit (or the rule) that a target of
-the setpoint is checked against when the sequence loads (rig/sequence/bounds.py).
+the setpoint is checked against when the sequence loads (rig/sequence/bounds.py);
+``rate_limits`` name the configs/controllers.yaml rates (rising, falling) at which the
+controllers follow the setpoint: a `ramp` faster than that is refused, since the rig
+would lag behind the sequence (a `set` is the explicit way to step).
 """
 from __future__ import annotations
 
@@ -13,14 +16,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 __all__ = ["Setpoint", "SETPOINTS", "MEASUREMENTS", "ESTIMATES", "SIGNALS",
-           "SHIFT_RATE_MAX", "numeric_setpoints", "defaults"]
-
-# Largest primary sheave speed a sequence may ask for [m/s]: 5x the paper's 2 mm/s. At
-# 10 mm/s the 4 mm/rev spindle turns the ratio ring 2.5 rev/s, i.e. 50 rev/s (3000 rpm)
-# at M_p through the 1:20 worm, the top speed of a 48 V brushed DC servo of this size.
-# Not in configs/rig.yaml limits (no such entry yet): a property of the sequence language.
-SHIFT_RATE_MAX = 0.01
-
+           "numeric_setpoints", "defaults"]
 
 @dataclass(frozen=True)
 class Setpoint:
@@ -31,7 +27,7 @@ class Setpoint:
     doc: str
     choices: tuple = ()          # text setpoints: the allowed values
     rampable: bool = True        # may be the target of a `ramp` step
-    max_rate: float | None = None  # largest ramp rate [unit/s]; None: any rate > 0
+    rate_limits: tuple = ()      # controllers.yaml (rising, falling) rates [unit/s]
 
     @property
     def numeric(self) -> bool:
@@ -39,33 +35,36 @@ class Setpoint:
 
     @property
     def rate_unit(self) -> str:
-        return f"{self.unit}/s" if self.unit != "-" else "1/s"
+        if self.unit == "-":
+            return "1/s"
+        return f"{self.unit}^2" if self.unit.endswith("/s") else f"{self.unit}/s"
 
 
 _ROWS = (
     Setpoint("r_g", "-", 0.5, "limits.r_g.min <= r_g <= limits.r_g.max",
              "CVT ratio reference r_g = omega_s/omega_p; changed with `shift` (or `set`), the "
              "ratio controller moves the sheaves at shift_rate", rampable=False),
-    Setpoint("shift_rate", "m/s", 0.002, f"0 < shift_rate <= {SHIFT_RATE_MAX:g} m/s",
+    Setpoint("shift_rate", "m/s", 0.002, "0 < shift_rate <= ratio.shift_rate_max (controllers.yaml)",
              "primary sheave speed |dx_p/dt| of a ratio change (paper 5.2: 2 mm/s)",
              rampable=False),
     Setpoint("omega_p", "rad/s", 0.0,
              "0 <= omega_p <= limits.omega_p.soft; also omega_d = omega_p vs limits.omega_d, "
              "omega_s = r_g omega_p vs limits.omega_s, omega_l vs limits.omega_l",
-             "primary shaft speed reference (driving motor speed loop)", max_rate=200.0),
+             "primary shaft speed reference (driving motor speed loop)",
+             rate_limits=("speed.omega_p_rate", "speed.omega_p_rate")),
     Setpoint("T_load", "N m", 0.0,
              "|T_l| = |T_load| / load_ratio vs limits.T_l.soft, |T_d| = r_g |T_load| vs "
              "limits.T_d.soft, |T_load omega_s| vs limits.power.soft",
              "load torque at the secondary shaft (paper: T_sec), set by the load motor",
-             max_rate=2000.0),
+             rate_limits=("load.T_load_rate", "load.T_load_rate")),
     Setpoint("T_ms", "N m", 0.0, "0 <= T_ms <= limits.T_ms.soft",
              "open-loop secondary servo torque (clamping force, about 50 kN/N m)",
-             max_rate=5.0),
+             rate_limits=("clamping.rise", "clamping.fall")),
     Setpoint("clamp_mode", "", "open_loop", "one of open_loop, slip",
              "secondary clamping: open-loop T_ms, or slip control to the nu reference",
              choices=("open_loop", "slip"), rampable=False),
-    Setpoint("nu", "-", 0.02, "0 <= nu <= limits.nu.soft",
-             "slip reference of the slip controller (clamp_mode: slip)", max_rate=1.0),
+    Setpoint("nu", "-", 0.02, "0 <= nu <= limits.nu.soft and slip.nu_ref_max (controllers.yaml)",
+             "slip reference of the slip controller (clamp_mode: slip)"),
 )
 SETPOINTS: dict[str, Setpoint] = {row.name: row for row in _ROWS}
 
