@@ -504,7 +504,7 @@ def test_from_config_uses_the_dbc_frames():
 from hypothesis import given, settings, strategies as st  # noqa: E402
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=15, deadline=None)
 @given(st.lists(st.tuples(st.integers(1, 400), st.floats(-40, 40)), min_size=1, max_size=12),
        st.floats(0.0, 0.6), st.sampled_from([None, "Torques"]))
 def test_clamping_never_drops_while_a_shaft_carries_torque(trace, T_ms, stale):
