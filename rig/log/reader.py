@@ -41,6 +41,7 @@ __all__ = ["LogProblem", "Attachment", "LogReader", "read_log", "read_attachment
 
 _HEAD = struct.Struct("<BQ")
 _MSG = struct.Struct("<HIQQ")
+_json_scan = json.JSONDecoder().scan_once           # the C scanner, without loads' wrappers
 _NAMES = {op.value: op.name.lower().replace("_", " ") for op in Opcode}
 
 
@@ -198,25 +199,35 @@ class LogReader:
         except (McapError, zstandard.ZstdError, struct.error, ValueError) as exc:
             self._problem(pos, f"damaged chunk skipped ({exc})")
             return
-        view = memoryview(data)
         i, n = 0, len(data)
+        chan, head, msg_head = self._chan, _HEAD.unpack_from, _MSG.unpack_from
         while i + 9 <= n:
-            op, length = _HEAD.unpack_from(data, i)
+            op, length = head(data, i)
             j = i + 9 + length
             if j > n:
                 self._problem(pos, f"chunk record at {i} overruns its chunk: rest skipped")
                 return
-            if op == Opcode.MESSAGE:
-                if length < _MSG.size:
-                    self._problem(pos, f"short message record at chunk offset {i}")
-                else:
-                    cid, _seq, log_time, _pub = _MSG.unpack_from(data, i + 9)
-                    out = self._decode(pos, ((cid, _seq, log_time, _pub),
-                                             view[i + 9 + _MSG.size:j]), want)
-                    if out is not None:
-                        yield out
+            if op == Opcode.MESSAGE and length >= _MSG.size:
+                cid, _seq, log_time, _pub = msg_head(data, i + 9)
+                ch = chan.get(cid)
+                if ch is None:
+                    self._problem(pos, f"message on unknown channel {cid} skipped")
+                elif want is None or ch.topic in want:
+                    try:
+                        text = data[i + 9 + _MSG.size:j].decode()
+                        msg, end = _json_scan(text, 0)
+                        if end != len(text) or type(msg) is not dict:
+                            raise ValueError("extra data")
+                    except (ValueError, StopIteration, UnicodeDecodeError) as exc:
+                        self._problem(pos, f"{ch.topic}: message at log time {log_time} "
+                                           f"is not a JSON object ({exc})")
+                    else:
+                        self.messages_read += 1
+                        yield ch.topic, log_time, msg
+            elif op == Opcode.MESSAGE:
+                self._problem(pos, f"short message record at chunk offset {i}")
             elif op in (Opcode.SCHEMA, Opcode.CHANNEL):
-                self._parse(pos, op, bytes(view[i + 9:j]))
+                self._parse(pos, op, data[i + 9:j])
             i = j
 
     def _decode(self, pos: int, rec, want):
@@ -228,9 +239,13 @@ class LogReader:
         if want is not None and ch.topic not in want:
             return None
         try:
-            msg = json.loads(bytes(payload))
-        except (ValueError, UnicodeDecodeError) as exc:
-            self._problem(pos, f"{ch.topic}: message at log time {log_time} is not JSON ({exc})")
+            text = bytes(payload).decode()
+            msg, end = _json_scan(text, 0)
+            if end != len(text) or type(msg) is not dict:
+                raise ValueError("extra data")
+        except (ValueError, StopIteration, UnicodeDecodeError) as exc:
+            self._problem(pos, f"{ch.topic}: message at log time {log_time} is not a JSON "
+                               f"object ({exc})")
             return None
         self.messages_read += 1
         return ch.topic, log_time, msg
