@@ -14,6 +14,9 @@ from rig.errors import ConfigError, UserError
 
 # Modules that add subcommands, in the order `rig --help` lists them.
 COMMAND_MODULES = [
+    "rig.commands.run",
+    "rig.commands.sim",
+    "rig.commands.plot",
     "rig.commands.bench",
     "rig.commands.busload",
     "rig.commands.check",

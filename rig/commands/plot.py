@@ -1,0 +1,138 @@
+"""`rig plot LOG [-o PNG]`: the paper's Figure 8 (and Figure 9 for simulated logs).
+
+Figure 8 has six panels: (a) r_g, (b) nu, (c) T_mp, (d) T_ms, (e) input and output
+torque, (f) primary and secondary speed. Measured channels are solid, the plant's truth
+(simulated rig only) dashed, as the paper draws simulation against measurement.
+Figure 9: (a) tension S_0, S_1, (b) compression Q_0, (c) clamping forces F_p, F_s,
+(d) active arcs phi_1, phi_2, from /plant/truth.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from rig.errors import UserError
+
+TOPICS = ("/rig/sensors", "/rig/commands", "/plant/truth", "/rig/setpoints")
+
+
+def register(sub) -> None:
+    p = sub.add_parser("plot", help="plot a log as the paper's Figures 8 and 9")
+    p.add_argument("log", help="MCAP log written by rig run or rig sim")
+    p.add_argument("-o", "--output", help="PNG file (default: LOG with .png); Figure 9 "
+                   "goes beside it as *-fig9.png when the log has /plant/truth")
+    p.set_defaults(func=run)
+
+
+def load_series(path: str, topics=TOPICS, fields: dict | None = None) -> dict:
+    """{topic: {"t": [s], field: [values]}} of the topics asked for, streamed."""
+    import numpy as np
+    from rig.log import read_log
+
+    cols: dict = {}
+    t0 = None
+    for topic, t_ns, msg in read_log(path):
+        if topic not in topics:
+            continue
+        if t0 is None:
+            t0 = t_ns
+        d = cols.setdefault(topic, {"t": []})
+        d["t"].append((t_ns - t0) * 1e-9)
+        keep = fields.get(topic) if fields else None
+        for k, v in msg.items():
+            if keep is not None and k not in keep:
+                continue
+            d.setdefault(k, []).append(np.nan if v is None else v)
+    return {tp: {k: np.asarray(v, dtype=float) for k, v in d.items()
+                 if all(isinstance(x, (int, float)) for x in v[:1])}
+            for tp, d in cols.items()}
+
+
+def figure8(series: dict, out: Path, title: str = "") -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    sen = series.get("/rig/sensors")
+    cmd = series.get("/rig/commands", {})
+    tru = series.get("/plant/truth")
+    if sen is None:
+        raise UserError("the log has no /rig/sensors: nothing to plot")
+    fig, ax = plt.subplots(3, 2, figsize=(11, 9), sharex=True)
+    ax = ax.ravel()
+
+    def line(a, d, key, label, style="-"):
+        if d is not None and key in d:
+            a.plot(d["t"], d[key], style, lw=1, label=label)
+
+    line(ax[0], sen, "r_g", "measured (estimate)")
+    line(ax[0], tru, "r_g", "simulated", "--")
+    ax[0].set_ylabel("r_g [-]")
+    if "nu" in sen:
+        ax[1].plot(sen["t"], sen["nu"] * 100, lw=1, label="measured (estimate)")
+    if tru is not None and "nu" in tru:
+        ax[1].plot(tru["t"], tru["nu"] * 100, "--", lw=1, label="simulated")
+    ax[1].set_ylabel("nu [%]")
+    line(ax[2], sen, "T_mp_act", "T_mp actual")
+    line(ax[2], cmd, "T_mp", "T_mp command", ":")
+    ax[2].set_ylabel("T_mp [N m]")
+    line(ax[3], sen, "T_ms_act", "T_ms actual")
+    line(ax[3], cmd, "T_ms", "T_ms command", ":")
+    ax[3].set_ylabel("T_ms [N m]")
+    line(ax[4], sen, "T_in", "input torque T_in")
+    line(ax[4], sen, "T_s_est", "output torque T_s (from T_ds)")
+    line(ax[4], tru, "T_p", "T_p simulated", "--")
+    line(ax[4], tru, "T_s", "T_s simulated", "--")
+    ax[4].set_ylabel("torque [N m]")
+    line(ax[5], sen, "omega_p", "omega_p")
+    line(ax[5], sen, "omega_s", "omega_s")
+    ax[5].set_ylabel("speed [rad/s]")
+    for i, a in enumerate(ax):
+        a.grid(True, alpha=0.3)
+        a.set_title(f"({'abcdef'[i]})", loc="left", fontsize=9)
+        if a.lines:
+            a.legend(fontsize=7, loc="best")
+    ax[4].set_xlabel("t [s]")
+    ax[5].set_xlabel("t [s]")
+    fig.suptitle(title or "Figure 8: ratio, slip, servo torques, shaft torques and speeds")
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+
+
+def figure9(truth: dict, out: Path, title: str = "") -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    ax = ax.ravel()
+    panels = [(("S_0", "S_1"), "tension [N]"), (("Q_0",), "compression [N]"),
+              (("F_p", "F_s"), "clamping force [N]"), (("phi_1", "phi_2"), "active arc [rad]")]
+    for i, (keys, label) in enumerate(panels):
+        for k in keys:
+            if k in truth:
+                ax[i].plot(truth["t"], truth[k], lw=1, label=k)
+        ax[i].set_ylabel(label)
+        ax[i].grid(True, alpha=0.3)
+        ax[i].set_title(f"({'abcd'[i]})", loc="left", fontsize=9)
+        if ax[i].lines:
+            ax[i].legend(fontsize=8)
+    ax[2].set_xlabel("t [s]")
+    ax[3].set_xlabel("t [s]")
+    fig.suptitle(title or "Figure 9: tension, compression, clamping forces, active arcs")
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+
+
+def run(args) -> int:
+    log = Path(args.log)
+    out = Path(args.output) if args.output else log.with_suffix(".png")
+    series = load_series(str(log))
+    figure8(series, out, f"{log.name}: Figure 8")
+    print(f"wrote {out}")
+    if "/plant/truth" in series:
+        out9 = out.with_name(out.stem + "-fig9.png")
+        figure9(series["/plant/truth"], out9, f"{log.name}: Figure 9")
+        print(f"wrote {out9}")
+    return 0

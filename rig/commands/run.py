@@ -1,0 +1,50 @@
+"""`rig run SEQUENCE`: run a test sequence on the simulated rig (default) or the real one.
+
+Exit 0 when the sequence completes and the rig is SAFE; 1 with a one-line reason on an
+abort or a fault (the safe stop has run); 2 when something was refused before the start.
+"""
+from __future__ import annotations
+
+import sys
+
+from rig.progress import Progress
+
+
+def register(sub) -> None:
+    p = sub.add_parser("run", help="run a test sequence (simulated rig by default)")
+    p.add_argument("sequence", help="sequence YAML, e.g. configs/sequences/smoke.yaml")
+    p.add_argument("--bus", default="sim", metavar="SPEC",
+                   help="sim (default: the plant simulator in this process, lockstep), "
+                        "socketcan:can0, or any python-can INTERFACE:CHANNEL")
+    p.add_argument("--fast", action="store_true",
+                   help="lockstep as fast as the CPU allows (simulated rig only)")
+    p.add_argument("--log", metavar="PATH", help="MCAP log (default logs/<sequence>-<UTC>.mcap)")
+    p.add_argument("--config", metavar="PATH", help="rig configuration (configs/rig.yaml)")
+    p.add_argument("--gains", metavar="PATH", help="controller gains (configs/controllers.yaml)")
+    p.add_argument("--params", metavar="PATH", help="plant parameters (configs/plant/empact.yaml)")
+    p.add_argument("--inject", action="append", default=[], metavar="NAME@SECONDS",
+                   help="inject a fault (list: rig faults) this many seconds after the start")
+    p.add_argument("--quiet", action="store_true", help="no progress display")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from rig.errors import UserError
+    from rig.session import Session
+
+    if args.fast and args.bus != "sim":
+        raise UserError("--fast is for the simulated rig (--bus sim) only: a real rig runs in real time")
+    session = Session(args.sequence, bus=args.bus, fast=args.fast, log=args.log,
+                      config=args.config, gains=args.gains, params=args.params,
+                      inject=args.inject, progress=None if args.quiet else Progress())
+    res = session.run()
+    t = res.timing
+    print(f"rig run {session.seq.name}: {'completed' if res.ok else 'FAILED'}: {res.reason}")
+    print(f"  {res.sim_time:.2f} s of rig time in {res.wall_time:.2f} s wall "
+          f"({res.sim_time / res.wall_time if res.wall_time > 0 else 0:.1f}x), "
+          f"{res.cycles} cycles, overruns {t.get('overruns', 0)}, missed {t.get('missed', 0)}")
+    if res.log:
+        print(f"  log: {res.log}")
+    for text in res.faults[1:4]:
+        print(f"  also: {text}")
+    return 0 if res.ok else 1

@@ -1,0 +1,84 @@
+"""`rig sim --bus SPEC`: the plant simulator as its own process, every device of the rig.
+
+It runs its own fixed-step real-time loop until SIGINT/SIGTERM (or --duration), speaks
+the rig's DBC from the device side and logs /can/rx, /can/tx, /plant/truth and
+/sim/events to MCAP.
+"""
+from __future__ import annotations
+
+import signal
+import sys
+
+
+def register(sub) -> None:
+    p = sub.add_parser("sim", help="run the plant simulator as a CAN node (its own process)")
+    p.add_argument("--bus", required=True, metavar="SPEC",
+                   help="python-can INTERFACE:CHANNEL, e.g. udp_multicast:239.74.163.2 or "
+                        "socketcan:vcan0 (sim is for rig run)")
+    p.add_argument("--log", metavar="PATH", help="MCAP log of the simulator")
+    p.add_argument("--config", metavar="PATH", help="rig configuration (configs/rig.yaml)")
+    p.add_argument("--params", metavar="PATH", help="plant parameters")
+    p.add_argument("--ratio", type=float, default=0.5, help="initial ratio r_g (default 0.5)")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="stop after S seconds (default: until SIGINT/SIGTERM)")
+    p.add_argument("--no-rt", action="store_true", help="do not ask for SCHED_FIFO etc.")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from plant.params import load_params
+    from rig.can.bus import open_bus, parse_bus_spec
+    from rig.can.busload import check_bus_load
+    from rig.devices import Endpoint
+    from rig.errors import UserError
+    from rig.log import LogTap
+    from rig.loop import Loop
+    from rig.rigconfig import load_rig_config
+    from rig.rt import apply_realtime
+    from rig.sim.node import SimNode
+
+    rc = load_rig_config(args.config)
+    params = load_params(args.params)
+    spec = parse_bus_spec(args.bus)
+    if spec.is_sim:
+        raise UserError("--bus sim is the in-process simulator of `rig run`; give `rig sim` "
+                        "a bus another process can reach, e.g. udp_multicast:239.74.163.2")
+    dt = rc.loop.dt
+    check_bus_load(rc.can, dt)
+    bus = open_bus(spec, rc.can.bus, own_ids=Endpoint.devices(rc.can, dt).tx_ids)
+    tap = None
+    if args.log:
+        tap = LogTap(args.log, blocking=False, avoid_cpu=rc.loop.cpu)
+        tap.metadata("sim", {"software": "empact-rig", "bus": spec.text, "dt": repr(dt)})
+        tap.attach("rig.yaml", rc.text, "application/yaml")
+        tap.attach("plant.yaml", params.source_text, "application/yaml")
+    node = SimNode(rc.can, rc.sim, params, bus, dt=dt, r_g0=args.ratio, tap=tap)
+    loop = Loop.from_config(rc.loop, lockstep=False)
+
+    def stop(signum, frame):
+        loop.stop()
+
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, stop)
+    rt = None
+    if not args.no_rt:
+        rt = apply_realtime(rc.loop)
+        for line in rt.messages:
+            print(line, file=sys.stderr)
+    max_cycles = None if args.duration is None else int(round(args.duration / dt))
+    print(f"rig sim: devices on {spec.text}, {1 / dt:.0f} Hz", file=sys.stderr, flush=True)
+    try:
+        stats = loop.run(node.cycle, max_cycles=max_cycles)
+    finally:
+        if rt is not None:
+            rt.restore()
+        bus.close()
+        if tap is not None:
+            tap.close()
+    print(f"rig sim: {stats['cycles']} cycles, lateness p50/p99/max "
+          f"{stats['lateness_us_p50']:.0f}/{stats['lateness_us_p99']:.0f}/"
+          f"{stats['lateness_us_max']:.0f} us, overruns {stats['overruns']}, "
+          f"missed {stats['missed']}", file=sys.stderr)
+    for text in node.events[-5:]:
+        print(f"  {text}", file=sys.stderr)
+    return 0

@@ -1,0 +1,50 @@
+"""configs/rig.yaml, read once: each section by the module that owns it.
+
+bus + frames -> rig/can/config.py; loop -> rig/rt.py; limits, watchdogs, safe_stop ->
+rig/safety; sim -> rig/sim/devices.py. A top-level key nobody reads is an error.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from plant.config import ConfigError, Section
+from rig.can.config import CanConfig
+from rig.rt import LoopConfig
+from rig.safety.limits import Limits
+from rig.safety.settings import SafeStopConfig, WatchdogConfig
+from rig.sim.devices import SimConfig
+
+DEFAULT_PATH = Path(__file__).resolve().parents[1] / "configs" / "rig.yaml"
+
+
+@dataclass(frozen=True)
+class RigConfig:
+    path: str
+    text: str
+    can: CanConfig
+    loop: LoopConfig
+    limits: Limits
+    watchdogs: WatchdogConfig
+    safe_stop: SafeStopConfig
+    sim: SimConfig
+
+
+def load_rig_config(path: str | Path | None = None) -> RigConfig:
+    path = Path(path) if path else DEFAULT_PATH
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"cannot read: {exc.strerror or exc}", str(path)) from None
+    root = Section.from_text(text, str(path))
+    cfg = RigConfig(
+        path=str(path), text=text,
+        can=CanConfig.from_section(root),
+        loop=LoopConfig.from_section(root.section("loop", default_empty=True)),
+        limits=Limits.from_section(root.section("limits")),
+        watchdogs=WatchdogConfig.from_section(root.section("watchdogs")),
+        safe_stop=SafeStopConfig.from_section(root.section("safe_stop")),
+        sim=SimConfig.from_section(root.section("sim", default_empty=True)),
+    )
+    root.done()
+    return cfg

@@ -1,0 +1,138 @@
+"""What the simulated devices do besides physics: enable, limits, watchdogs, sensor noise.
+
+The real amplifiers and inverters switch torque off when their command frame or the
+controller heartbeat stops (a rig whose controller died must not keep driving), report
+their state in a status nibble (bit 0 enabled, bit 1 fault, bit 2 tripped, bit 3
+watchdog: see configs/empact.dbc) and only come back on a fresh enable edge. The sensors
+add noise from configs/rig.yaml `sim.noise`; quantisation is the DBC scaling itself.
+"""
+from __future__ import annotations
+
+import random
+from dataclasses import dataclass, field
+
+from plant.config import Section
+
+ENABLED, FAULT, TRIPPED, WATCHDOG = 1, 2, 4, 8
+
+# device -> (command frame it obeys, enable signal, torque signal)
+DEVICES = {
+    "AMP_P": ("SERVO_CMD", "en_mp", "T_mp"),
+    "AMP_S": ("SERVO_CMD", "en_ms", "T_ms"),
+    "INV_D": ("INV_CMD", "en_d", "T_d"),
+    "INV_L": ("INV_CMD", "en_l", "T_l"),
+}
+HEARTBEAT = "RIG_HEARTBEAT"
+STATUS_SIGNAL = {"AMP_P": "mp_status", "AMP_S": "ms_status", "INV_D": "d_status",
+                 "INV_L": "l_status"}
+NOISY = ("omega_p", "omega_s", "T_in", "T_ds", "T_lm", "omega_mp", "omega_ms", "omega_d",
+         "omega_l", "theta_mp", "theta_ms", "theta_d", "theta_l")
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """configs/rig.yaml `sim:`."""
+    device_watchdog_s: float = 0.020
+    noise: dict = field(default_factory=dict)
+    seed: int = 1
+
+    @classmethod
+    def from_section(cls, sec: Section) -> "SimConfig":
+        wd = sec.number("device_watchdog_ms", unit="ms", min=1, max=1000, default=20.0)
+        noise_sec = sec.section("noise", default_empty=True)
+        noise = {}
+        for key in noise_sec.keys():
+            if key not in NOISY:
+                raise noise_sec.error(key, f"no noise model for '{key}' (known: {', '.join(NOISY)})")
+            noise[key] = noise_sec.number(key, min=0.0)
+        noise_sec.done()
+        seed = sec.integer("seed", min=0, default=1)
+        sec.done()
+        return cls(device_watchdog_s=wd / 1000.0, noise=noise, seed=seed)
+
+
+@dataclass
+class Device:
+    name: str
+    enabled: bool = False
+    tripped: bool = False
+    watchdog: bool = False
+    last_enable_cmd: bool = False
+    enabled_at: float = 0.0       # a device's watchdog runs from its enable
+    torque_ref: float = 0.0
+
+    @property
+    def status(self) -> int:
+        return ((ENABLED if self.enabled else 0) | (FAULT if self.tripped or self.watchdog else 0)
+                | (TRIPPED if self.tripped else 0) | (WATCHDOG if self.watchdog else 0))
+
+
+class SimDevices:
+    """The four drives and the sensors; fed with decoded commands and their arrival times."""
+
+    def __init__(self, cfg: SimConfig):
+        self.cfg = cfg
+        self.devices = {name: Device(name) for name in DEVICES}
+        self.last_valid: dict[str, float] = {}       # frame name -> time of last valid frame
+        self.rng = random.Random(cfg.seed)
+        self.events: list[str] = []                  # drained by the node each cycle
+
+    def command(self, frame: str, values: dict, t: float) -> None:
+        """A valid (checksum and counter passed) command frame arrived at time t."""
+        self.last_valid[frame] = t
+        for dev in self.devices.values():
+            cmd_frame, en_sig, tq_sig = DEVICES[dev.name]
+            if frame != cmd_frame:
+                continue
+            en = bool(values.get(en_sig, 0))
+            if en and not dev.last_enable_cmd:          # enable edge re-arms a device
+                if dev.watchdog or dev.tripped:
+                    self.events.append(f"{dev.name}: re-enabled after "
+                                       f"{'watchdog' if dev.watchdog else 'trip'}")
+                dev.watchdog = dev.tripped = False
+            if en and not dev.last_enable_cmd:
+                dev.enabled_at = t
+            dev.last_enable_cmd = en
+            dev.enabled = en and not (dev.watchdog or dev.tripped)
+            dev.torque_ref = float(values.get(tq_sig, 0.0)) if dev.enabled else 0.0
+
+    def trip(self, name: str, reason: str) -> None:
+        """Hardware protection fired (fault injection: amplifier trip)."""
+        dev = self.devices[name]
+        if not dev.tripped:
+            dev.tripped, dev.enabled, dev.torque_ref = True, False, 0.0
+            self.events.append(f"{name}: tripped ({reason}), torque off")
+
+    def check_watchdogs(self, t: float) -> None:
+        """No valid command or heartbeat for device_watchdog_s: torque off and an event."""
+        limit = self.cfg.device_watchdog_s
+        for dev in self.devices.values():
+            if not dev.enabled:
+                continue
+            cmd_frame = DEVICES[dev.name][0]
+            since = dev.enabled_at
+            hb_age = t - max(self.last_valid.get(HEARTBEAT, since), since)
+            cmd_age = t - max(self.last_valid.get(cmd_frame, since), since)
+            if cmd_age > limit or hb_age > limit:
+                what = cmd_frame if cmd_age > limit else HEARTBEAT
+                age = max(cmd_age, hb_age) if cmd_age > limit and hb_age > limit else (
+                    cmd_age if cmd_age > limit else hb_age)
+                dev.watchdog, dev.enabled, dev.torque_ref = True, False, 0.0
+                self.events.append(f"watchdog: {dev.name} no valid {what} for "
+                                   f"{age * 1e3:.0f} ms (limit {limit * 1e3:.0f} ms), torque off")
+
+    def torques(self) -> tuple[float, float, float, float]:
+        d = self.devices
+        return (d["AMP_P"].torque_ref, d["AMP_S"].torque_ref, d["INV_D"].torque_ref,
+                d["INV_L"].torque_ref)
+
+    def feedback(self, sensors: dict) -> dict:
+        """Sensor values as the devices report them: noise added, status nibbles set."""
+        out = dict(sensors)
+        gauss = self.rng.gauss
+        for key, sigma in self.cfg.noise.items():
+            if sigma > 0.0 and key in out:
+                out[key] += gauss(0.0, sigma)
+        for name, sig in STATUS_SIGNAL.items():
+            out[sig] = self.devices[name].status
+        return out

@@ -1,0 +1,121 @@
+"""The plant simulator as a CAN node: every device of the rig around the plant model.
+
+It speaks the rig's DBC from the device side (``Endpoint.devices``), so the rig cannot
+tell it from the hardware except by the bus it was given. One cycle:
+
+    receive   commands and heartbeat in, device watchdogs judged
+    advance   the plant one step with the torques the devices give
+    publish   the feedback frames due this cycle (noise, status, faults applied)
+
+``rig sim`` runs ``cycle`` on its own real-time loop; ``rig run --bus sim`` interleaves
+``publish`` / rig cycle / ``receive`` + ``advance`` in lockstep in one process.
+"""
+from __future__ import annotations
+
+import math
+
+from plant.model import Actuation, Plant
+from rig.devices import Endpoint
+from rig.log.schema import CAN_FIELDS
+from rig.sim.devices import DEVICES, HEARTBEAT, SimDevices
+
+COMMAND_FRAMES = tuple(sorted({frame for frame, _, _ in DEVICES.values()})) + (HEARTBEAT,)
+
+
+class SimNode:
+    """Devices + plant. ``bus`` is a rig.can.bus.CanBus; ``tap`` an optional LogTap."""
+
+    def __init__(self, can_cfg, sim_cfg, params, bus, dt: float = 1e-3, r_g0: float = 0.5,
+                 tap=None, injector=None, log_truth: bool = True, log_frames: bool = True):
+        self.dt = dt
+        self.bus = bus
+        self.ep = Endpoint.devices(can_cfg, dt)
+        self.devices = SimDevices(sim_cfg)
+        self.plant = Plant(params, dt=dt, r_g=r_g0)
+        self.injector = injector
+        self.k = 0
+        self.t = 0.0
+        self._last_rx = dict.fromkeys(COMMAND_FRAMES, -math.inf)
+        self._traction_scale = 1.0
+        self.tap = tap
+        self.events: list[str] = []
+        self._log_frames = tap is not None and log_frames   # in lockstep the rig logs them
+        if tap is not None:
+            if log_frames:
+                self._ch_rx = tap.channel("/can/rx", CAN_FIELDS)
+                self._ch_tx = tap.channel("/can/tx", CAN_FIELDS)
+            self._ch_ev = tap.channel("/sim/events", ("t", "text:string"))
+            self._truth_keys = tuple(self.plant.truth.keys()) if log_truth else ()
+            self._ch_truth = tap.channel("/plant/truth", self._truth_keys) if log_truth else None
+
+    # -- the three phases ----------------------------------------------------------------
+    def receive(self, t: float) -> None:
+        """Commands in: a device obeys only frames that passed length, checksum and counter."""
+        frames = self.bus.recv_all()
+        ep = self.ep
+        ep.ingest(frames, t)
+        for name in COMMAND_FRAMES:
+            stamp = ep.rx_time[name]
+            if stamp != self._last_rx[name]:
+                self._last_rx[name] = stamp
+                self.devices.command(name, ep.values, t)
+        if self.injector is not None:
+            for dev in self.injector.device_actions(t)["trip"]:
+                self.devices.trip(dev, "injected fault")
+        self.devices.check_watchdogs(t)
+        if self._log_frames and frames:
+            put, t_ns = self._ch_rx.put, round(t * 1e9)
+            for m in frames:
+                put(t_ns, _frame_row(m))
+
+    def advance(self) -> None:
+        """One plant step with the torques the devices give (zero where off)."""
+        if self.injector is not None:
+            scale = self.injector.plant_actions(self.t)["traction_scale"]
+            if scale != self._traction_scale:
+                self._traction_scale = scale
+                self.plant.gross_slip(scale)
+        T_mp, T_ms, T_d, T_l = self.devices.torques()
+        self.plant.step(Actuation(T_mp=T_mp, T_ms=T_ms, T_d=T_d, T_l=T_l))
+        self.k += 1
+        self.t = self.k * self.dt
+
+    def publish(self) -> list:
+        """Feedback frames due this cycle, stamped with the node's clock."""
+        values = self.devices.feedback(self.plant.sensors)
+        if self.injector is not None:
+            values["estop"] = bool(self.injector.device_actions(self.t)["estop"])
+        out = self.ep.encode(values, cycle=self.k, now=self.t)
+        if self.injector is not None:
+            out = self.injector.apply_tx(out, self.t)
+        self.bus.send_all(out)
+        events = self.devices.events + self.ep.events() + self.bus.events()
+        self.devices.events = []
+        if self.tap is not None:
+            t_ns = round(self.t * 1e9)
+            if self._log_frames:
+                put = self._ch_tx.put
+                for m in out:
+                    put(t_ns, _frame_row(m))
+            for text in events:
+                self._ch_ev.put(t_ns, (self.t, text))
+            if self._ch_truth is not None:
+                truth = self.plant.truth
+                self._ch_truth.put(t_ns, tuple(truth[k] for k in self._truth_keys))
+        if events:
+            self.events.extend(events)
+        return out
+
+    def cycle(self, info=None) -> bool:
+        """The real-time node's cycle (rig sim): receive, advance, publish."""
+        self.receive(self.t)
+        self.advance()
+        self.publish()
+        if self.tap is not None:
+            self.tap.tick()
+        return True
+
+
+def _frame_row(m) -> tuple:
+    """A python-can Message as the /can/rx, /can/tx row (rig.log.schema.CAN_FIELDS)."""
+    return (m.timestamp, m.arbitration_id, m.is_extended_id, m.is_fd, m.dlc, m.data)
