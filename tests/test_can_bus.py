@@ -184,6 +184,9 @@ def test_rig_and_simulator_endpoints_over_the_sim_bus():
     assert rig_ep.values["omega_p"] == pytest.approx(150.0)
     assert dev_ep.values["T_mp"] == pytest.approx(1.25)
     assert rig_ep.stale(29e-3) == [] and dev_ep.stale(29e-3) == []
+    # the sim bus keeps the sender's loop time as the frame's stamp (deterministic logs)
+    assert rig_ep.rx_stamp["AMP_P_FB"] == rig_ep.rx_time["AMP_P_FB"] == 29e-3
+    assert rig_ep.rx_stamp["TORQUE"] == pytest.approx((20 + CFG.schedule()["TORQUE"][1]) * 1e-3)
 
 
 # -- SocketCAN (the hardware path) ------------------------------------------------------

@@ -70,6 +70,9 @@ def _bus_kwargs(spec: BusSpec, config: BusConfig) -> dict:
     if spec.interface == "virtual":
         kw.pop("fd")
         kw["protocol"] = can.CanProtocol.CAN_FD if config.fd else can.CanProtocol.CAN_20
+        # keep the sender's stamp (Endpoint.encode sets the loop time): lockstep logs
+        # are then the same from run to run
+        kw["preserve_timestamps"] = True
     kw.update(config.options.get(spec.interface, {}))
     return kw
 
