@@ -43,10 +43,13 @@ def test_shipped_sequences_load(name):
     seq = load_sequence(SEQ_DIR / f"{name}.yaml", LIMITS, PARAMS, gains=GAINS)
     assert seq.name == name and seq.description and seq.aborts
     assert seq.steps and seq.total > 0
-    first, last = seq.steps[0], seq.steps[-1]
-    # from standstill: clamping before any torque or speed, released only at standstill
+    check, first, last = seq.steps[0], seq.steps[1], seq.steps[-1]
+    # the rig must stand at the starting ratio (no shifting at standstill) ...
+    assert check.kind == "wait" and check.until.names == ("r_g",)
+    assert check.until({"r_g": seq.initial["r_g"]}, {}) and not check.until({"r_g": 1.0}, {})
+    # ... then from standstill: clamping before any torque or speed, released at standstill
     assert first.start["omega_p"] == 0 and first.start["T_load"] == 0
-    assert first.targets == {"T_ms": pytest.approx(first.targets["T_ms"])} and first.targets["T_ms"] > 0
+    assert list(first.targets) == ["T_ms"] and first.targets["T_ms"] > 0
     assert last.end["omega_p"] == 0 and last.end["T_load"] == 0
     for s in seq.steps:
         if s.end["T_load"] != 0 or s.end["omega_p"] != 0:
@@ -169,6 +172,9 @@ steps:
      "x.yaml:4: steps[0]: hold.duration: must be >= 0 s, got -1"),
     (HEAD + "steps:\n  - {name: s, set: {T_ms: fast}}\n",
      "x.yaml:4: steps[0] 's': set.T_ms: expected a number N m, got text 'fast'"),
+    (HEAD + "steps:\n  - {name: s, shift: {r_g: 1.0, rate: 2e-3}}\n",
+     "x.yaml:4: steps[0] 's': shift.rate: expected a number m/s, got text '2e-3' "
+     "(YAML reads 2e-3 as text: write it with a dot, e.g. 0.002)"),
     (HEAD + "steps:\n  - {name: s, set: {clamp_mode: tight}}\n",
      "x.yaml:4: steps[0] 's': set.clamp_mode: must be one of open_loop, slip; got 'tight'"),
     (HEAD + "steps:\n  - {name: s, ramp: {r_g: 2, rate: 0.1}}\n",
@@ -308,7 +314,7 @@ def test_rig_check_prints_steps_total_and_ok(capsys):
     assert main(["check", str(SEQ_DIR / "smoke.yaml")]) == 0
     out = capsys.readouterr().out.splitlines()
     assert out[-1] == "OK"
-    assert out[-2].startswith("total about 12.06 s")
+    assert out[-2].startswith("total about 12.56 s")
     assert any("shift r_g 0.5 -> 0.8 at 2 mm/s, about 2.56 s" in line for line in out)
 
 

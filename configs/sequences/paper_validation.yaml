@@ -24,6 +24,9 @@ abort:
 
 steps:
   # -- spin-up: clamp first, then speed, then load ---------------------------------------
+  # the rig must stand at the ratio the sequence starts from (no shifting at standstill)
+  - name: at LOW ratio
+    wait: {until: "r_g > 0.48 and r_g < 0.52", timeout: 0.5}
   - name: clamp
     ramp: {T_ms: 0.2, duration: 0.5}      # F_s about 10 kN before any torque flows
   - name: clamp settle

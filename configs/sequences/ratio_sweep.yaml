@@ -14,6 +14,9 @@ abort:
     reason: "primary speed 20 % over the 150 rad/s of the test"
 
 steps:
+  # the rig must stand at the ratio the sequence starts from (no shifting at standstill)
+  - name: at LOW ratio
+    wait: {until: "r_g > 0.48 and r_g < 0.52", timeout: 0.5}
   - name: clamp
     ramp: {T_ms: 0.3, duration: 0.5}
   - name: clamp settle

@@ -84,7 +84,19 @@ def _within(label: str):
         if e.key is None or e.key == label or e.key.startswith(label):
             raise
         msg = e.message if e.key in e.message else f"{e.key}: {e.message}"
-        raise ConfigError(msg, e.file, e.line, label) from None
+        raise ConfigError(msg + _number_hint(e.message), e.file, e.line, label) from None
+
+
+def _number_hint(message: str) -> str:
+    """YAML 1.1 reads 2e-3 as text: say so where a number was expected."""
+    if "expected a number" not in message or "got text '" not in message:
+        return ""
+    text = message.split("got text '", 1)[1].rstrip("'")
+    try:
+        float(text)
+    except ValueError:
+        return ""
+    return f" (YAML reads {text} as text: write it with a dot, e.g. {float(text)!r})"
 
 
 def _hint(word: str, known) -> str:
