@@ -4,7 +4,8 @@ Medians over repeats of timeit runs, for every frame of the default DBC: encode 
 with counter and checksum), check + decode_into (what Endpoint.ingest does per frame), and
 cantools' own encode (strict, as the database reference) and decode on the same frames.
 The mean and worst frame are reported, and one whole 1 ms rig cycle of the device layer
-(ingest of the device frames due + encode of the commands due, can.Message included).
+(ingest of the device frames due + encode of the commands due, can.Message included;
+the bus itself not counted).
 """
 from __future__ import annotations
 
@@ -51,12 +52,15 @@ def codec() -> dict:
     meas.update(estop=False, mp_status=1, ms_status=1, d_status=1, l_status=1)
     cmds = {k: 0.25 for k in dev.values}
     cmds.update(en_mp=True, en_ms=True, en_d=True, en_l=True, rig_state=2)
+    # 800 cycles of device frames made beforehand (a whole number of alive-counter turns
+    # for every rate, so replaying them keeps the counters consecutive)
+    premade = [dev.encode(meas, k) for k in range(800)]
     cycle = [0]
 
     def rig_cycle():
         k = cycle[0]
         cycle[0] = k + 1
-        rig.ingest(dev.encode(meas, k), k * 1e-3)
+        rig.ingest(premade[k % 800], k * 1e-3)
         rig.encode(cmds, k)
 
     frames_per_cycle = sum(1000 / cfg.timing[n].rate_hz <= 1 for n in cfg.timing)
@@ -67,6 +71,6 @@ def codec() -> dict:
         "can_decode_us_max": round(max(dec), 3),
         "cantools_encode_us_mean": round(statistics.mean(ct_enc), 3),
         "cantools_decode_us_mean": round(statistics.mean(ct_dec), 3),
-        "can_device_cycle_us": round(_median_us(rig_cycle, number=1000), 3),
+        "can_rig_cycle_us": round(_median_us(rig_cycle, number=800), 3),
         "can_frames_1khz": frames_per_cycle,
     }
