@@ -1,8 +1,25 @@
 """Traction coefficient mu(nu, r_g), belt slip and belt torque (paper eqs 16-18, Figure 4).
 
 Why: the belt torque couples the primary and secondary shafts; its slope in slip is the
-belt damping c_br of eq 19 (the root locus of Figure 5) and the stiffness A3's integrator
-must treat implicitly. Parameters: the ``traction:`` section of configs/plant/empact.yaml.
+belt damping c_br of eq 19 (the root locus of Figure 5) and the stiffness that the
+integrator must treat implicitly. Parameters: the ``traction:`` section of
+configs/plant/empact.yaml.
+
+The fit (Figure 4 shows measured curves at LOW 0.4, MED 1.1 and OD 2.26 from Bonsen et
+al. 2003, at omega_p = 225 rad/s; the paper's simulation used look-up tables). Per curve,
+with x = |nu| and t = x / nu_max:
+
+* micro-slip, x <= nu_max: mu = mu_max p(t), p(t) = k t + (3 - 2k) t^2 + (k - 2) t^3,
+  the cubic with p(0) = 0, p'(0) = k (k_micro: slope mu'(0) = k mu_max / nu_max),
+  p(1) = 1, p'(1) = 0; p'(t) = (1 - t)(k + (6 - 3k) t) >= 0 for 1 <= k <= 3, so it rises
+  monotonically to the maximum mu_max at nu_max.
+* macro-slip, x > nu_max: mu = mu_inf + (mu_max - mu_inf) / (1 + u^2), u = (x - nu_max)/nu_w:
+  flat for mu_inf = mu_max (LOW), falling towards mu_inf otherwise (MED, OD: mu' < 0, the
+  unstable region of section 3.4). Slope zero on both sides of nu_max: mu is C1.
+* odd in nu: mu(-nu) = -mu(nu) (traction opposes the sliding), |mu| <= mu_max.
+
+Between curves mu and mu' are interpolated linearly in r_g (clamped outside the first
+and last curve), as a look-up table over ratio would be; mu stays C1 in nu and C0 in r_g.
 """
 from __future__ import annotations
 
@@ -12,7 +29,8 @@ from dataclasses import dataclass
 from plant.config import Section
 from plant.params import param
 
-__all__ = ["TractionCurve", "TractionParams"]
+__all__ = ["TractionCurve", "TractionParams", "mu", "dmu_dnu", "mu_and_slope", "mu_peak",
+           "slip", "slip_partials", "belt_torque"]
 
 
 @dataclass(frozen=True)
@@ -69,3 +87,112 @@ class TractionParams:
                                           f"(r_g {c0.r_g:g})")
         sec.done()
         return cls(curves=curves, omega_eps=omega_eps)
+
+    def __post_init__(self):
+        # Flat float tuples for the per-step path (attribute look-ups cost more than math).
+        rows = tuple((c.r_g, c.mu_max, c.nu_max, c.k_micro, c.mu_inf, c.nu_w)
+                     for c in self.curves)
+        object.__setattr__(self, "_rows", rows)
+        object.__setattr__(self, "_rg", tuple(r[0] for r in rows))
+
+
+def _curve(x: float, row: tuple) -> tuple[float, float]:
+    """(mu, dmu/dx) of one curve at x = |nu| >= 0 (fit in the module docstring)."""
+    _, mu_max, nu_max, k, mu_inf, nu_w = row
+    if x <= nu_max:
+        t = x / nu_max
+        return (mu_max * t * (k + t * ((3.0 - 2.0 * k) + t * (k - 2.0))),
+                mu_max / nu_max * (1.0 - t) * (k + (6.0 - 3.0 * k) * t))
+    u = (x - nu_max) / nu_w
+    g = 1.0 / (1.0 + u * u)
+    drop = mu_max - mu_inf
+    return mu_inf + drop * g, -2.0 * drop * u * g * g / nu_w
+
+
+def mu_and_slope(nu: float, r_g: float, p: TractionParams) -> tuple[float, float]:
+    """(mu, dmu/dnu) [-] at slip nu [-] and ratio r_g [-] (Figure 4 fit, module docstring).
+
+    mu feeds eq 16; dmu/dnu is mu' of eq 19 (c_br) and the Jacobian of the belt torque.
+    """
+    x = nu if nu >= 0.0 else -nu
+    rows, rg = p._rows, p._rg
+    n = len(rows)
+    if r_g <= rg[0] or n == 1:
+        m, d = _curve(x, rows[0])
+    elif r_g >= rg[-1]:
+        m, d = _curve(x, rows[-1])
+    else:
+        i = 1
+        while r_g > rg[i]:
+            i += 1
+        w = (r_g - rg[i - 1]) / (rg[i] - rg[i - 1])
+        m0, d0 = _curve(x, rows[i - 1])
+        m1, d1 = _curve(x, rows[i])
+        m, d = m0 + w * (m1 - m0), d0 + w * (d1 - d0)
+    return (m, d) if nu >= 0.0 else (-m, d)
+
+
+def mu(nu: float, r_g: float, p: TractionParams) -> float:
+    """Traction coefficient mu(nu, r_g) [-] (eq 16, Figure 4)."""
+    return mu_and_slope(nu, r_g, p)[0]
+
+
+def dmu_dnu(nu: float, r_g: float, p: TractionParams) -> float:
+    """Slope of the traction curve mu'(nu, r_g) [-] (eq 19), analytic."""
+    return mu_and_slope(nu, r_g, p)[1]
+
+
+def mu_peak(r_g: float, p: TractionParams) -> float:
+    """mu_max at ratio r_g [-], interpolated like the curves (section 4: mu_2 = max(mu)).
+
+    The maximum of the interpolated curve can lie slightly below this (the curves peak at
+    different slips); the clamping model only needs the element-pulley friction level.
+    """
+    rows, rg = p._rows, p._rg
+    if r_g <= rg[0] or len(rows) == 1:
+        return rows[0][1]
+    if r_g >= rg[-1]:
+        return rows[-1][1]
+    i = 1
+    while r_g > rg[i]:
+        i += 1
+    w = (r_g - rg[i - 1]) / (rg[i] - rg[i - 1])
+    return rows[i - 1][1] + w * (rows[i][1] - rows[i - 1][1])
+
+
+def slip(omega_p: float, omega_s: float, r_g: float, p: TractionParams) -> float:
+    """Belt slip nu [-] (eq 18), regularised near omega_p = 0.
+
+    nu = (r_g omega_p - omega_s) / (r_g D), D = sqrt(omega_p^2 + omega_eps^2) [rad/s].
+    For |omega_p| >> omega_eps this is eq 18, nu = 1 - omega_s / (r_g omega_p), to
+    (omega_eps/omega_p)^2 / 2 relative (2e-5 at 2 rad/s and 300 rad/s). The denominator
+    is the speed magnitude, so the sign of nu is that of the sliding velocity in either
+    running direction, and at standstill the belt acts as a stiff viscous coupling
+    (slope 1/(r_g omega_eps)) instead of a division by zero.
+    """
+    D = math.sqrt(omega_p * omega_p + p.omega_eps * p.omega_eps)
+    return (r_g * omega_p - omega_s) / (r_g * D)
+
+
+def slip_partials(omega_p: float, omega_s: float, r_g: float,
+                  p: TractionParams) -> tuple[float, float, float, float]:
+    """(nu, dnu/domega_p [s/rad], dnu/domega_s [s/rad], dnu/dr_g [-]) of :func:`slip`."""
+    D2 = omega_p * omega_p + p.omega_eps * p.omega_eps
+    D = math.sqrt(D2)
+    rel = r_g * omega_p - omega_s
+    nu = rel / (r_g * D)
+    return nu, 1.0 / D - nu * omega_p / D2, -1.0 / (r_g * D), omega_s / (r_g * r_g * D)
+
+
+def belt_torque(nu: float, r_g: float, F_s: float, R_s: float, beta: float,
+                p: TractionParams) -> tuple[float, float, float]:
+    """(T_s, T_p, dT_s/dnu) [N m]: T_s = 2 mu(nu, r_g) F_s R_s / cos(beta) (eq 16),
+    T_p = r_g T_s (eq 17, variator torque loss neglected as in the paper).
+
+    F_s [N] secondary clamping force, R_s [m] secondary running radius, beta [rad] wedge
+    angle. dT_s/dnu = 2 mu' F_s R_s / cos(beta) gives c_br (eq 19) with dnu/domega.
+    """
+    m, d = mu_and_slope(nu, r_g, p)
+    g = 2.0 * F_s * R_s / math.cos(beta)
+    T_s = g * m
+    return T_s, r_g * T_s, g * d
