@@ -1,4 +1,5 @@
 """Compiled codecs against cantools (the reference), round trips, checksum and counter."""
+import itertools
 import math
 
 import pytest
@@ -15,15 +16,15 @@ SETTINGS = settings(max_examples=80, deadline=None,
                     suppress_health_check=[HealthCheck.too_slow])
 
 
-def values_of(fc, on_grid=False):
-    """A strategy of {signal: physical value}: any float in each signal's [min, max], or
-    with ``on_grid`` exactly a raw value times the scale."""
+def values_of(fc):
+    """A strategy of {signal: physical value}: any float in each signal's [min, max] (off
+    the scale grid too), whole numbers for integer signals."""
     parts = {}
     for s in fc.signals:
         if s.is_bool:
             parts[s.name] = st.booleans()
-        elif s.is_int or on_grid:
-            parts[s.name] = st.integers(s.raw_min, s.raw_max).map(s.phys)
+        elif s.is_int:
+            parts[s.name] = st.integers(s.raw_min, s.raw_max)
         else:
             parts[s.name] = st.floats(s.phys(s.raw_min), s.phys(s.raw_max))
     return st.fixed_dictionaries(parts)
@@ -90,17 +91,19 @@ def test_range_ends_round_trip_exactly(name):
 
 
 @pytest.mark.parametrize("name", FRAMES)
-@SETTINGS
-@given(data=st.data())
-def test_any_corruption_of_one_or_two_bits_is_refused(name, data):
+def test_every_one_and_two_bit_corruption_is_refused(name):
+    """Exhaustive over the payload, checksum byte included (CRC-8 0x1D: Hamming distance 3
+    at these lengths; the bus's own CRC-15 comes first on the wire)."""
     fc = DB.frame(name)
-    payload = bytearray(fc.encode(data.draw(values_of(fc, on_grid=True)), 7))
+    payload = fc.encode(middle(fc), 7)
     nbits = 8 * fc.length
-    flips = data.draw(st.lists(st.integers(0, nbits - 1), min_size=1, max_size=2, unique=True))
-    for bit in flips:
-        payload[bit // 8] ^= 1 << (bit % 8)
-    assert fc.check(payload) == CHECKSUM
-    assert f"frame 0x{fc.frame_id:03X} {name}: checksum" in fc.explain(payload)
+    for flips in itertools.chain(itertools.combinations(range(nbits), 1),
+                                 itertools.combinations(range(nbits), 2)):
+        bad = bytearray(payload)
+        for bit in flips:
+            bad[bit // 8] ^= 1 << (bit % 8)
+        assert fc.check(bad) == CHECKSUM, flips
+    assert f"frame 0x{fc.frame_id:03X} {name}: checksum" in fc.explain(bad)
 
 
 def test_checksum_is_salted_with_the_frame_id():
