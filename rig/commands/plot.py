@@ -24,7 +24,7 @@ def register(sub) -> None:
 
 
 def load_series(path: str, topics=TOPICS, fields: dict | None = None) -> dict:
-    """{topic: {"t": [s], field: [values]}} of the topics asked for, streamed."""
+    """{topic: {"log_t": [s], field: [values]}} of the topics asked for, streamed."""
     import numpy as np
     from rig.log import read_log
 
@@ -35,8 +35,8 @@ def load_series(path: str, topics=TOPICS, fields: dict | None = None) -> dict:
             continue
         if t0 is None:
             t0 = t_ns
-        d = cols.setdefault(topic, {"t": []})
-        d["t"].append((t_ns - t0) * 1e-9)
+        d = cols.setdefault(topic, {"log_t": []})
+        d["log_t"].append((t_ns - t0) * 1e-9)
         keep = fields.get(topic) if fields else None
         for k, v in msg.items():
             if keep is not None and k not in keep:
@@ -62,15 +62,15 @@ def figure8(series: dict, out: Path, title: str = "") -> None:
 
     def line(a, d, key, label, style="-"):
         if d is not None and key in d:
-            a.plot(d["t"], d[key], style, lw=1, label=label)
+            a.plot(d["log_t"], d[key], style, lw=1, label=label)
 
     line(ax[0], sen, "r_g", "measured (estimate)")
     line(ax[0], tru, "r_g", "simulated", "--")
     ax[0].set_ylabel("r_g [-]")
     if "nu" in sen:
-        ax[1].plot(sen["t"], sen["nu"] * 100, lw=1, label="measured (estimate)")
+        ax[1].plot(sen["log_t"], sen["nu"] * 100, lw=1, label="measured (estimate)")
     if tru is not None and "nu" in tru:
-        ax[1].plot(tru["t"], tru["nu"] * 100, "--", lw=1, label="simulated")
+        ax[1].plot(tru["log_t"], tru["nu"] * 100, "--", lw=1, label="simulated")
     ax[1].set_ylabel("nu [%]")
     line(ax[2], sen, "T_mp_act", "T_mp actual")
     line(ax[2], cmd, "T_mp", "T_mp command", ":")
@@ -111,7 +111,7 @@ def figure9(truth: dict, out: Path, title: str = "") -> None:
     for i, (keys, label) in enumerate(panels):
         for k in keys:
             if k in truth:
-                ax[i].plot(truth["t"], truth[k], lw=1, label=k)
+                ax[i].plot(truth["log_t"], truth[k], lw=1, label=k)
         ax[i].set_ylabel(label)
         ax[i].grid(True, alpha=0.3)
         ax[i].set_title(f"({'abcd'[i]})", loc="left", fontsize=9)

@@ -1,0 +1,90 @@
+"""The whole rig on the simulated plant in lockstep: smoke sequence, determinism, refusals."""
+import hashlib
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from rig.cli import main
+from rig.log import read_log
+from rig.session import Session
+
+SMOKE = "configs/sequences/smoke.yaml"
+
+
+def _run(tmp_path, name, **kw):
+    log = tmp_path / f"{name}.mcap"
+    res = Session(SMOKE, fast=True, log=log, **kw).run()
+    return res, log
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("smoke")
+    return _run(tmp, "a")
+
+
+def _stream(log, topics):
+    h = hashlib.sha256()
+    n = 0
+    for topic, t_ns, msg in read_log(log):
+        if topic in topics:
+            h.update(f"{topic}{t_ns}{sorted(msg.items())}".encode())
+            n += 1
+    return h.hexdigest(), n
+
+
+def test_smoke_completes_safely(smoke):
+    res, log = smoke
+    assert res.ok, res.reason
+    assert res.rig.decision.state.name == "SAFE"
+    r_g, nu, wp = [], [], []
+    for topic, t_ns, m in read_log(log):
+        if topic == "/plant/truth":
+            r_g.append(m["r_g"]); nu.append(m["nu"]); wp.append(m["omega_p"])
+    r_g, nu, wp = map(np.asarray, (r_g, nu, wp))
+    assert r_g[0] == pytest.approx(0.5, abs=0.01)
+    assert r_g.max() == pytest.approx(0.8, abs=0.02)        # the shift of the sequence
+    assert np.abs(nu[wp > 20]).max() < 0.05                   # never near gross slip
+
+
+def test_two_lockstep_runs_log_identical_commands(smoke, tmp_path):
+    res_b, log_b = _run(tmp_path, "b")
+    _, log_a = smoke
+    topics = {"/rig/commands", "/can/tx", "/rig/setpoints"}
+    a, na = _stream(log_a, topics)
+    b, nb = _stream(log_b, topics)
+    assert na > 10000 and na == nb
+    assert a == b
+
+
+def test_log_has_every_topic(smoke):
+    _, log = smoke
+    seen = {topic for topic, _, _ in read_log(log)}
+    for t in ("/can/rx", "/can/tx", "/rig/sensors", "/rig/setpoints", "/rig/commands",
+              "/rig/controllers", "/rig/timing", "/rig/events", "/plant/truth"):
+        assert t in seen, t
+
+
+def test_bad_sequence_is_one_line_exit_2(tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\nsteps:\n  - name: a\n    hold: -1\n")
+    assert main(["run", str(bad), "--fast", "--quiet", "--log", str(tmp_path / "x.mcap")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "bad.yaml:4" in err[0]
+
+
+def test_socketcan_bus_refused_clearly_here(tmp_path):
+    """No kernel CAN on these machines: the production path must say so in one line."""
+    import socket
+    try:
+        socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW).close()
+        pytest.skip("this machine has SocketCAN; the refusal is not exercised")
+    except (OSError, AttributeError):
+        pass
+    p = subprocess.run([sys.executable, "-m", "rig.cli", "run", SMOKE, "--bus", "socketcan:can0",
+                        "--quiet", "--log", str(tmp_path / "x.mcap")],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2
+    assert "socketcan" in p.stderr and "Traceback" not in p.stderr
