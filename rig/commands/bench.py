@@ -19,6 +19,8 @@ BENCHES: dict[str, str] = {
     "log": "rig.log.bench:bench_log",
     "safety": "rig.safety.bench:supervisor_cycle",
     "sequence": "rig.sequence.bench:run",
+    "variator": "plant.variator:bench",
+    "friction": "plant.friction:bench",
 }
 
 
