@@ -314,7 +314,7 @@ def test_rig_check_prints_steps_total_and_ok(capsys):
     assert main(["check", str(SEQ_DIR / "smoke.yaml")]) == 0
     out = capsys.readouterr().out.splitlines()
     assert out[-1] == "OK"
-    assert out[-2].startswith("total about 12.56 s")
+    assert out[-2].startswith("total about 13.06 s")
     assert any("shift r_g 0.5 -> 0.8 at 2 mm/s, about 2.56 s" in line for line in out)
 
 

@@ -48,5 +48,3 @@ steps:
     ramp: {omega_p: 0, rate: 30}
   - name: standstill
     wait: {until: "abs(omega_p) < 2", timeout: 5}
-  - name: release clamp
-    ramp: {T_ms: 0, duration: 0.5}

@@ -6,7 +6,8 @@ description: >
   10 kN) shift r_g from 0.5 to 2.0 at 2 mm/s primary sheave speed, raise T_ms to 0.4 N m
   (F_s about 18 kN, not 20, because of the actuation friction), raise the load to 90 N m,
   shift back to 0.5 and raise the load to 200 N m. A spin-up from standstill comes first
-  (clamping before any torque), a controlled stop last (load off, then speed down).
+  (clamping before any torque), a controlled stop last (load off, then speed down; the
+  rig's stop releases the clamping once the shafts carry no torque).
 
 initial:
   r_g: 0.5                  # the ratio the run starts from (the rig stands at LOW)
@@ -60,12 +61,11 @@ steps:
   - name: settle at 200 N m
     hold: 4.0
 
-  # -- controlled stop: load off, then speed down, then release -----------------------------
+  # -- controlled stop: load off, then speed down; the clamping stays on: the rig's stop
+  #    releases it once the shafts carry no torque (rig/safety) -------------------------------
   - name: load off
     ramp: {T_load: 0, rate: 100}          # N m/s: 2 s
   - name: spin down
     ramp: {omega_p: 0, rate: 30}          # 5 s
   - name: standstill
     wait: {until: "abs(omega_p) < 2", timeout: 5}
-  - name: release clamp
-    ramp: {T_ms: 0, duration: 0.5}

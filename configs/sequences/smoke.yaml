@@ -1,9 +1,10 @@
 # Quick check of the whole chain: spin-up, a short shift, a load step, a controlled stop.
-# At most 15 s of rig time including spin-up (about 12 s expected, 13.5 s at worst).
+# At most 15 s of rig time including spin-up (about 12 s expected, 14.5 s at worst).
 name: smoke
 description: >
   Clamp at T_ms = 0.2 N m, spin up to 100 rad/s, 20 N m load, shift r_g 0.5 -> 0.8 at
-  2 mm/s, a 20 N m load step, then load off, speed down and release.
+  2 mm/s, a 20 N m load step, then load off and speed down (the rig's stop releases
+  the clamping once the shafts carry no torque).
 
 initial: {r_g: 0.5, shift_rate: 0.002, clamp_mode: open_loop, omega_p: 0, T_load: 0, T_ms: 0}
 
@@ -39,5 +40,5 @@ steps:
     ramp: {T_load: 0, rate: 100}
   - name: spin down
     ramp: {omega_p: 0, rate: 50}
-  - name: release clamp
-    ramp: {T_ms: 0, duration: 0.3}
+  - name: standstill
+    wait: {until: "abs(omega_p) < 2", timeout: 0.8}
