@@ -138,6 +138,15 @@ class ThetaStep:
             return out[: 2 * self.n], out.tolist()
         return out, out.tolist()
 
+    def correct(self, y: np.ndarray, r):
+        """A Newton correction of the last step: dv += (A/h)^-1 r, q+ += h theta (that);
+        r is the residual of the theta step in the units of f [SI]. Returns (y+, out)."""
+        d, info = lapack.dgetrs(self._lu, self._piv, np.asarray(r, dtype=float), overwrite_b=1)
+        out = y + self._Gam[: 2 * self.n] @ d
+        if self.n_out:
+            raise NotImplementedError("correct() with out_rows")
+        return out, out.tolist()
+
     def step(self, y: np.ndarray, f, vals=None):
         """factor(vals) then solve(y, f): one step with fresh tangents."""
         self.factor(vals)

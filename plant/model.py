@@ -46,7 +46,7 @@ from plant.actuators import ActuatorParams, Inverter, ServoAmp, actuator_params
 from plant.integrator import DEFAULT_THETA, ThetaStep
 from plant.kinematics import IDX, N_Q, Q_NAMES, Kinematics
 from plant.linear import assemble
-from plant.traction import belt_torque, slip_partials
+from plant.traction import belt_torque, mu as mu_of, slip_partials
 from plant.variator import VariatorModel, clamping_forces
 from plant.friction import lugre_update
 
@@ -54,6 +54,7 @@ __all__ = ["Actuation", "Plant"]
 
 _TP, _TMP, _ARP, _XP, _TS, _TMS, _ARS, _XS, _TD, _TL, _BP, _BS = range(N_Q)
 _CLAMP = (_XP, _BP, _XS, _BS)          # the coordinates the clamping forces act on
+_B6 = (_TP, _TS) + _CLAMP              # the belt and variator couple these six
 
 
 @dataclass(frozen=True, slots=True)
@@ -79,6 +80,10 @@ _FRICTION_ROWS = {
     "bearings_s": ("shaft_s", 0),
 }
 _TANGENT_TOL = 0.02     # refactorise when a tangent moved by 2 % of its weight (see step)
+_NEWTON_MAX = 4         # Newton corrections of a step at most (see step)
+_NEWTON_TOL_F = 5.0     # N: a clamping force this far off its linear prediction ...
+_NEWTON_TOL_T = 0.05    # N m: ... or the belt torque this far (plus _NEWTON_REL of it)
+_NEWTON_REL = 1e-3
 
 
 class _Friction:
@@ -129,6 +134,7 @@ class Plant:
         k_belt, g_belt = lin.springs["belt"]
         c_belt, _ = lin.dampers["belt"]
         self._tau_belt = c_belt / k_belt
+        self._cosb = math.cos(self._beta)
         K = lin.K - k_belt * np.outer(g_belt, g_belt)
         D = lin.D_a - c_belt * np.outer(g_belt, g_belt)
         self.M, self.K, self.D = lin.M, K, D
@@ -151,9 +157,8 @@ class Plant:
                 fe.ds = 1.0 / (e.sigma0 + e.sigma1 / h)
                 self.friction.append(fe)
 
-        # per-step tangent entries: belt slip block, 4x4 clamping block, friction c c^T
-        entries = [(_TP, _TP), (_TP, _TS), (_TS, _TP), (_TS, _TS)]
-        entries += [(i, j) for i in _CLAMP for j in _CLAMP]
+        # per-step tangent entries: the 6x6 belt/variator block, then friction c c^T
+        entries = [(i, j) for i in _B6 for j in _B6]
         pos = {e: k for k, e in enumerate(entries)}
         self._fr_pos = []
         for fe in self.friction:
@@ -178,34 +183,39 @@ class Plant:
         self._set_initial(float(r_g), float(omega_p))
         self._init_tolerances(st)
         self._tan0 = None               # tangents of the current factorisation
+        self._E = None                  # belt evaluation at the current state (see step)
+        self._Jw = None                 # the belt tangent in the factorised matrix
+        self.n_newton = 0               # Newton corrections so far (diagnostics)
         self._last = None
 
     def _init_tolerances(self, st: ThetaStep) -> None:
-        """Weights kappa = v^T A0^-1 u of each rank-one tangent term (Sherman-Morrison):
-        a change d of its coefficient moves the step by about d kappa / (1 + x0 kappa), so
+        """Weights kappa = v^T A0^-1 u of the rank-one tangent terms (Sherman-Morrison):
+        a change d of a coefficient moves the step by about d kappa / (1 + x0 kappa), so
         the factorisation is renewed when |d| > tol (|x0| + 1/kappa)."""
         n = N_Q
         q = self._q
-        R_p, R_s = self.kin.radii(q[_XP], q[_XS], q[_BP], q[_BS])
+        kin = self.kin
+        R_p, R_s = kin.radii(q[_XP], q[_XS], q[_BP], q[_BS])
         r_g = R_p / R_s
         e = np.eye(n)
         u_b = r_g * e[_TP] - e[_TS]
-        Rp_x, Rp_b = self.kin.radius_gradient(q[_XP], q[_BP])
-        Rs_x, Rs_b = self.kin.radius_gradient(q[_XS], q[_BS])
-        L_p, L_s = (float(x) for x in self.kin.length_gradient(R_p, R_s))
+        Rp_x, Rp_b = kin.radius_gradient(q[_XP], q[_BP])
+        Rs_x, Rs_b = kin.radius_gradient(q[_XS], q[_BS])
+        L_p, L_s = (float(x) for x in kin.length_gradient(R_p, R_s))
         ell = L_p * (Rp_x * e[_XP] + Rp_b * e[_BP]) + L_s * (Rs_x * e[_XS] + Rs_b * e[_BS])
         g_p = self._2tb * (Rp_x * e[_XP] + Rp_b * e[_BP])
         g_s = self._2tb * (Rs_x * e[_XS] + Rs_b * e[_BS])
         c = st.wk + st.wd * self._tau_belt
-        kap = [st.wd * st.compliance(u_b, e[_TP]), st.wd * st.compliance(u_b, e[_TS]),
-               c * st.compliance(g_p, ell), c * st.compliance(g_s, ell)]
+        kap = (st.wd * st.compliance(u_b, e[_TS]), st.wd * st.compliance(u_b, e[_TP]) / r_g,
+               c * st.compliance(g_p, ell), c * st.compliance(g_s, ell))
+        # floors of (c_br, a_p, dF_p/d dL, dF_s/d dL, dF_p/dT_p, dF_s/dT_p, T_s, r_g)
+        self._floor = tuple(1.0 / max(abs(k), 1e-300) for k in kap) + (1.0, 1.0, 1.0, 0.0)
         for fe in self.friction:
             row = np.zeros(n)
             row[fe.i0] += fe.c0
             row[fe.i1] += fe.c1
             fe.kappa = st.wd * st.compliance(row, row)
             fe.inv_kappa = 1.0 / max(abs(fe.kappa), 1e-300)
-        self._kappa = [abs(k) if abs(k) > 1e-300 else 1e-300 for k in kap]
 
     # -- state ------------------------------------------------------------------------
     def _set_initial(self, r_g: float, omega_p: float) -> None:
@@ -233,26 +243,142 @@ class Plant:
         self._gross = factor
 
     # -- one step ---------------------------------------------------------------------
-    def _refactor(self, a_p, a_s, r_g, kp, ks, up, ell) -> None:
-        """New LU of the step matrix with the current tangents (see _init_tolerances);
-        the friction elements contribute their matrix values fe.m."""
+    def _refactor(self, tan, x) -> None:
+        """New LU of the step matrix with the belt/variator tangent ``tan`` (see _belt)
+        and the friction elements' matrix values fe.m. ``x`` are the tangent scalars
+        compared each step (None: keep the previous reference, e.g. a Newton pass)."""
         st = self._stepper
         wd = st.wd
-        vals = [wd * r_g * a_p, wd * r_g * a_s, -wd * a_p, -wd * a_s]
-        for u in up:
-            vals += (u * ell[0], u * ell[1], u * ell[2], u * ell[3])
-        vals += [0.0] * (self._n_entries - len(vals))
+        vals = self._block(wd, st.wk, *tan) + [0.0] * (self._n_entries - 36)
         for lst, fe in zip(self._fr_pos, self.friction):
             for k, w in lst:
                 vals[k] += wd * fe.m * w
         st.factor(vals)
-        x0 = (a_p, a_s, kp, ks)
-        tol = _TANGENT_TOL
-        self._tan0 = x0 + (r_g,)
-        self._tsc = tuple(tol * (abs(x) + 1.0 / k) for x, k in zip(x0, self._kappa)) + (0.01 * r_g,)
+        self._Jw = tan
+        if x is not None:
+            tol = _TANGENT_TOL
+            self._tan0 = x
+            self._tsc = tuple(tol * (abs(xi) + fl) for xi, fl in zip(x[:-1], self._floor)) \
+                + (0.01 * x[-1],)
+
+    def _belt(self, q, v, T_pred: float) -> tuple:
+        """Belt and variator at (q, v): generalised forces on (theta_p, theta_s, x_p,
+        theta_bp, x_s, theta_bs) and their tangents (eqs 11-18, 24-31).
+
+        T_pred is the primary torque the variator is evaluated at (the previous step's);
+        one linear pass of the fixed point T_p = r_g T_s(F_s(T_p)) with the variator's
+        dF/dT_p then makes F_p, F_s, T_s, T_p consistent without a second evaluation.
+        Returns (fb, tan, out): fb the six forces, tan the tangent scalars for _block,
+        out = (vs, nu, T_s, T_p, F_p, F_s, r_g, R_p, R_s, dL) for logging.
+        """
+        kin = self.kin
+        # variator geometry (eqs 11-12)
+        x_p, x_s, b_p, b_s = q[_XP], q[_XS], q[_BP], q[_BS]
+        R_p, R_s = kin.radii(x_p, x_s, b_p, b_s)
+        dL = float(kin.belt_length(R_p, R_s)) - self._L0
+        L_p, L_s = kin.length_gradient(R_p, R_s)
+        L_p, L_s = float(L_p), float(L_s)
+        Rp_x, Rp_b = kin.radius_gradient(x_p, b_p)
+        Rs_x, Rs_b = kin.radius_gradient(x_s, b_s)
+        r_g = R_p / R_s
+
+        # clamping forces (section 4) at the torque predicted from the previous step, then
+        # one linear pass of the fixed point T_p = r_g T_s(F_s(T_p)) (dF/dT_p of the
+        # variator; no second evaluation)
+        w_p, w_s = v[_TP], v[_TS]
+        vs = clamping_forces(R_p, R_s, dL, T_pred, w_p, self.var)
+        kp, ks = vs.dF_p_ddL, vs.dF_s_ddL
+        sp, ss = vs.dF_p_dT_p, vs.dF_s_dT_p
+
+        # belt torque (eqs 16-18): T_s = B F_s with B = 2 mu R_s / cos(beta)
+        nu, nu_p, nu_s, nu_r = slip_partials(w_p, w_s, r_g, self._tp)
+        T_s0, _, A = belt_torque(nu, r_g, vs.F_s, R_s, self._beta, self._tp)
+        gr = self._gross
+        Fs0 = vs.F_s
+        B = T_s0 / Fs0 if Fs0 > 0.0 else 2.0 * R_s / self._cosb * mu_of(nu, r_g, self._tp)
+        B *= gr
+        A *= gr
+        G = 1.0 / (1.0 - B * ss * r_g)               # the T_p -> F_s -> T_s loop
+        T_s = G * B * (Fs0 - ss * T_pred)
+        T_p = r_g * T_s
+        F_p = vs.F_p + sp * (T_p - T_pred)
+        F_s = Fs0 + ss * (T_p - T_pred)
+        if F_p < 0.0:
+            F_p = 0.0
+        if F_s < 0.0:
+            F_s = 0.0
+
+        # tangents of the block (theta_p, theta_s, x_p, theta_bp, x_s, theta_bs):
+        # dT_s = G (A dnu + B dF_s|_T + B ss T_s dr_g + T_s/R_s dR_s), dnu from eq 18
+        tb = self._2tb
+        g = (tb * Rp_x, tb * Rp_b, 0.0, 0.0)          # primary force direction on CLAMP
+        gs = (0.0, 0.0, tb * Rs_x, tb * Rs_b)
+        ell = (L_p * Rp_x, L_p * Rp_b, L_s * Rs_x, L_s * Rs_b)     # d(dL)/dq
+        iRs = 1.0 / R_s
+        rho = (Rp_x * iRs, Rp_b * iRs, -r_g * Rs_x * iRs, -r_g * Rs_b * iRs)  # dr_g/dq
+        sig = (0.0, 0.0, Rs_x, Rs_b)                   # dR_s/dq
+        GA = G * A
+        dTw_p, dTw_s = GA * nu_p, GA * nu_s            # dT_s/domega_p, dT_s/domega_s
+        cq = G * (A * nu_r + B * ss * T_s)
+        ck = G * B * ks
+        cR = G * T_s * iRs
+        dTq = [cq * rho[k] + ck * ell[k] + cR * sig[k] for k in range(4)]   # dT_s/dq
+        dTpq = [r_g * dTq[k] + T_s * rho[k] for k in range(4)]              # dT_p/dq
+        dLdot = ell[0] * v[_XP] + ell[1] * v[_BP] + ell[2] * v[_XS] + ell[3] * v[_BS]
+        tau = self._tau_belt
+        # clamping force on the sheaves incl. the belt's internal damping tau dF/d dL
+        Fp_d = F_p + tau * kp * dLdot
+        Fs_d = F_s + tau * ks * dLdot
+        fb = (-T_p, T_s, -g[0] * Fp_d, -g[1] * Fp_d, -gs[2] * Fs_d, -gs[3] * Fs_d)
+        tan = (r_g, dTw_p, dTw_s, dTq, dTpq, kp, ks, sp, ss, g, gs, ell, tau)
+        return fb, tan, (vs, nu, T_s, T_p, F_p, F_s, r_g, R_p, R_s, dL)
+
+    @staticmethod
+    def _block(wd, wk, r_g, dTw_p, dTw_s, dTq, dTpq, kp, ks, sp, ss, g, gs, ell, tau) -> list:
+        """The 36 weighted tangent values of the block (theta_p, theta_s, x_p, theta_bp,
+        x_s, theta_bs), row-major: wd C (columns theta_p, theta_s: belt slip) and
+        wk K + wd C_belt (columns x_p .. theta_bs: clamping stiffness, slip geometry,
+        the belt's internal damping tau dF/d dL)."""
+        wkd = wk + wd * tau
+        rows = []
+        # theta_p: f = -T_p = -r_g T_s;  theta_s: f = T_s
+        rows.append([wd * r_g * dTw_p, wd * r_g * dTw_s] + [wk * d for d in dTpq])
+        rows.append([-wd * dTw_p, -wd * dTw_s] + [-wk * d for d in dTq])
+        # sheaves: f = -g_p F_p - g_s F_s, dF = k d(dL) + s dT_p
+        cw = (r_g * dTw_p, r_g * dTw_s)                 # dT_p/domega
+        for i in range(4):
+            gp_i, gs_i = g[i], gs[i]
+            a = gp_i * sp + gs_i * ss
+            b = gp_i * kp + gs_i * ks
+            rows.append([wd * a * cw[0], wd * a * cw[1]]
+                        + [wkd * b * ell[k] + wk * a * dTpq[k] for k in range(4)])
+        return [x for r in rows for x in r]
+
+    @staticmethod
+    def _predict(E, J, dq, dv) -> tuple:
+        """(T_s, F_p, F_s) at a state moved by dq, dv (block coordinates) from the belt
+        evaluation E, linearised with the tangent J (the one in the step matrix)."""
+        r_g, dTw_p, dTw_s, dTq, dTpq, kp, ks, sp, ss = J[:9]
+        ell = J[11]
+        o = E[2]
+        dq0, dq1, dq2, dq3 = dq[2], dq[3], dq[4], dq[5]
+        dw = dTw_p * dv[0] + dTw_s * dv[1]
+        dTs = dw + dTq[0] * dq0 + dTq[1] * dq1 + dTq[2] * dq2 + dTq[3] * dq3
+        dTp = r_g * dw + dTpq[0] * dq0 + dTpq[1] * dq1 + dTpq[2] * dq2 + dTpq[3] * dq3
+        ddL = ell[0] * dq0 + ell[1] * dq1 + ell[2] * dq2 + ell[3] * dq3
+        return o[2] + dTs, o[4] + kp * ddL + sp * dTp, o[5] + ks * ddL + ss * dTp
 
     def step(self, a: Actuation) -> None:
-        """Advance by dt with the commanded torques ``a`` held over the step."""
+        """Advance by dt with the commanded torques ``a`` held over the step.
+
+        One linearly implicit step (plant/integrator.py) with the exact tangents; then
+        the belt and variator are evaluated at the new state (the next step's start
+        values, so this costs nothing) and compared with their linear prediction. Where
+        the variator's force law has a kink inside the step (a slack belt closing,
+        macro-slip saturation of Q_0, a D/R switch) the prediction misses and the step
+        continues as Newton's method on the implicit theta step (the belt forces
+        re-linearised at the iterate), at most _NEWTON_MAX corrections.
+        """
         h = self.h
         q, v = self._q, self._v
         st = self._stepper
@@ -265,52 +391,18 @@ class Plant:
         T_d = self.inv_d.step(a.T_d, v[_TD])
         T_l = self.inv_l.step(a.T_l, v[_TL])
 
-        # variator geometry (eqs 11-12)
-        x_p, x_s, b_p, b_s = q[_XP], q[_XS], q[_BP], q[_BS]
-        R_p, R_s = kin.radii(x_p, x_s, b_p, b_s)
-        dL = float(kin.belt_length(R_p, R_s)) - self._L0
-        L_p, L_s = kin.length_gradient(R_p, R_s)
-        L_p, L_s = float(L_p), float(L_s)
-        Rp_x, Rp_b = kin.radius_gradient(x_p, b_p)
-        Rs_x, Rs_b = kin.radius_gradient(x_s, b_s)
-        r_g = R_p / R_s
-        # d(dL)/dq on (x_p, theta_bp, x_s, theta_bs) and the force directions 2 tan b dR/dq
-        l0, l1, l2, l3 = L_p * Rp_x, L_p * Rp_b, L_s * Rs_x, L_s * Rs_b
-        tb = self._2tb
-        g0, g1, g2, g3 = tb * Rp_x, tb * Rp_b, tb * Rs_x, tb * Rs_b
-        dLdot = l0 * v[_XP] + l1 * v[_BP] + l2 * v[_XS] + l3 * v[_BS]
-
-        # clamping forces (section 4) with the torque of the previous step
+        E = self._E
+        if E is None:
+            E = self._belt(q, v, self._T_p)
+        fb, tan, out_b = E
+        r_g, dTw_p, dTw_s, dTq, dTpq, kp, ks, sp, ss, g, gs, ell, tau = tan
+        T_s, T_p = out_b[2], out_b[3]
+        F_p, F_s = out_b[4], out_b[5]
         w_p, w_s = v[_TP], v[_TS]
-        vs = clamping_forces(R_p, R_s, dL, self._T_p, w_p, self.var)
-        F_p, F_s = vs.F_p, vs.F_s
-        kp, ks = vs.dF_p_ddL, vs.dF_s_ddL
-        tau = self._tau_belt
-        Fp_eff = F_p + (tau + wkv) * kp * dLdot      # + belt damping + tangent correction
-        Fs_eff = F_s + (tau + wkv) * ks * dLdot
-
-        # belt torque (eqs 16-18)
-        nu, dnu_p, dnu_s, _ = slip_partials(w_p, w_s, r_g, self._tp)
-        T_s, T_p, dT_dnu = belt_torque(nu, r_g, F_s, R_s, self._beta, self._tp)
-        gr = self._gross
-        if gr != 1.0:
-            T_s, T_p, dT_dnu = T_s * gr, T_p * gr, dT_dnu * gr
-        a_p, a_s = dT_dnu * dnu_p, dT_dnu * dnu_s     # dT_s/domega_p, dT_s/domega_s
-
-        f = [0.0] * N_Q
-        f[_TP] = -T_p
-        f[_TS] = T_s
-        f[_TMP] = T_mp
-        f[_TMS] = T_ms
-        f[_TD] = T_d
-        f[_TL] = T_l
-        f[_XP] = -g0 * Fp_eff
-        f[_BP] = -g1 * Fp_eff
-        f[_XS] = -g2 * Fs_eff
-        f[_BS] = -g3 * Fs_eff
 
         # LuGre friction at the velocity at the start of the step, linearised in the step;
         # loads (the levels grow with them) from the friction-free statics of eqs 9-10
+        f = [0.0] * N_Q
         fric = self.friction
         if fric:
             T_ring = kin.c_p * F_p - kin.c_s * F_s               # on the ratio ring
@@ -332,14 +424,17 @@ class Plant:
         # tangent jumps with the sign of a near-zero velocity while sticking (0 or twice
         # the bristle stiffness sigma0 h + sigma1): its matrix value fe.m follows the
         # upper envelope at once, and comes down only after 3 steps below half of it.
+        x = (-dTw_s, dTw_p, kp, ks, sp, ss, T_s, r_g)
         t0 = self._tan0
         if t0 is None:
             refresh = True
         else:
             sc = self._tsc
-            refresh = (abs(a_p - t0[0]) > sc[0] or abs(a_s - t0[1]) > sc[1]
-                       or abs(kp - t0[2]) > sc[2] or abs(ks - t0[3]) > sc[3]
-                       or abs(r_g - t0[4]) > sc[4])
+            refresh = False
+            for xi, x0, s_ in zip(x, t0, sc):
+                if xi - x0 > s_ or x0 - xi > s_:
+                    refresh = True
+                    break
         for fe, o in zip(fric, fr_out):
             dF = o[1]
             m = fe.m
@@ -354,13 +449,73 @@ class Plant:
             else:
                 fe.low = 0
         if refresh:
-            c = wk + wd * tau
-            self._refactor(a_p, a_s, r_g, kp, ks,
-                           (c * kp * g0, c * kp * g1, c * ks * g2, c * ks * g3),
-                           (l0, l1, l2, l3))
+            self._refactor(tan, x)
+        J = self._Jw          # the tangent in the matrix (within tolerance of tan)
+        _, _, _, dTq, dTpq, kp, ks, sp, ss, g, gs, ell, _ = J
+
+        f[_TP] += fb[0]
+        f[_TS] += fb[1]
+        f[_XP] += fb[2]
+        f[_BP] += fb[3]
+        f[_XS] += fb[4]
+        f[_BS] += fb[5]
+        f[_TMP] += T_mp
+        f[_TMS] += T_ms
+        f[_TD] += T_d
+        f[_TL] += T_l
+        # stiffness-tangent correction - h theta K_W v of the W-method (block rows)
+        vq = (v[_XP], v[_BP], v[_XS], v[_BS])
+        dLdot = ell[0] * vq[0] + ell[1] * vq[1] + ell[2] * vq[2] + ell[3] * vq[3]
+        dTs_dt = dTq[0] * vq[0] + dTq[1] * vq[1] + dTq[2] * vq[2] + dTq[3] * vq[3]
+        dTp_dt = dTpq[0] * vq[0] + dTpq[1] * vq[1] + dTpq[2] * vq[2] + dTpq[3] * vq[3]
+        dFp = kp * dLdot + sp * dTp_dt
+        dFs = ks * dLdot + ss * dTp_dt
+        f[_TP] -= wkv * dTp_dt
+        f[_TS] += wkv * dTs_dt
+        f[_XP] -= wkv * g[0] * dFp
+        f[_BP] -= wkv * g[1] * dFp
+        f[_XS] -= wkv * gs[2] * dFs
+        f[_BS] -= wkv * gs[3] * dFs
 
         y, out = st.solve(self._y, f)
-        q1, v1 = out[:N_Q], out[N_Q:2 * N_Q]
+
+        # belt and variator at the new state; Newton corrections where they are off
+        qb, vb = q, v                      # the iterate the prediction starts from
+        Eb = E
+        for it in range(_NEWTON_MAX + 1):
+            q1, v1 = out[:N_Q], out[N_Q:2 * N_Q]
+            E1 = self._belt(q1, v1, T_p)
+            o1 = E1[2]
+            dq = [q1[i] - qb[i] for i in _B6]
+            dv = [v1[i] - vb[i] for i in _B6]
+            Ts_p, Fp_p, Fs_p = self._predict(Eb, J, dq, dv)
+            eT, eP, eS = o1[2] - Ts_p, o1[4] - Fp_p, o1[5] - Fs_p
+            tolF = _NEWTON_TOL_F + _NEWTON_REL * (o1[4] if o1[4] > o1[5] else o1[5])
+            tolT = _NEWTON_TOL_T + _NEWTON_REL * (o1[2] if o1[2] > -o1[2] else -o1[2])
+            if (-tolT < eT < tolT and -tolF < eP < tolF and -tolF < eS < tolF) or it == _NEWTON_MAX:
+                break
+            # residual of the theta step on the block rows: theta (f_B(new) - prediction)
+            fb1, fbb = E1[0], Eb[0]
+            Jr = J
+            rg, dTw_p, dTw_s, dTq, dTpq, kp, ks, sp, ss, g, gs, ell, tau = Jr
+            dw = dTw_p * dv[0] + dTw_s * dv[1]
+            dTs = dw + dTq[0] * dq[2] + dTq[1] * dq[3] + dTq[2] * dq[4] + dTq[3] * dq[5]
+            dTp = rg * dw + dTpq[0] * dq[2] + dTpq[1] * dq[3] + dTpq[2] * dq[4] + dTpq[3] * dq[5]
+            ddL = ell[0] * dq[2] + ell[1] * dq[3] + ell[2] * dq[4] + ell[3] * dq[5]
+            ddLdot = ell[0] * dv[2] + ell[1] * dv[3] + ell[2] * dv[4] + ell[3] * dv[5]
+            dFpd = kp * ddL + sp * dTp + tau * kp * ddLdot
+            dFsd = ks * ddL + ss * dTp + tau * ks * ddLdot
+            pred = (fbb[0] - dTp, fbb[1] + dTs, fbb[2] - g[0] * dFpd, fbb[3] - g[1] * dFpd,
+                    fbb[4] - gs[2] * dFsd, fbb[5] - gs[3] * dFsd)
+            th = st.theta
+            r = [0.0] * N_Q
+            for k, i in enumerate(_B6):
+                r[i] = th * (fb1[k] - pred[k])
+            self._refactor(E1[1], None)      # Newton: the tangent at the iterate
+            J = self._Jw
+            y, out = st.correct(y, r)
+            qb, vb, Eb = q1, v1, E1
+            self.n_newton += 1
         if fric:
             # bristles: exact update at the start velocity, corrected to first order for
             # the mean velocity over the step (the force used), within |z| <= g_max/sigma0
@@ -372,6 +527,7 @@ class Plant:
                 fe.z = zm if z > zm else (-zm if z < -zm else z)
         self._y = y
         self._q, self._v = q1, v1
+        self._E = E1
         self._T_p = T_p
         self.W_slip += abs(T_s * (r_g * w_p - w_s)) * h
         self.t += h
