@@ -73,7 +73,7 @@ class Session:
         self.rc = load_rig_config(config)
         self.params = load_params(params)
         self.gains = load_gains(gains)
-        self.seq = load_sequence(sequence, self.rc.limits, self.params)
+        self.seq = load_sequence(sequence, self.rc.limits, self.params, gains=self.gains)
         self.spec = parse_bus_spec(bus)
         self.fast = fast
         self.dt = self.rc.loop.dt
