@@ -155,3 +155,14 @@ def test_cli_plots(capsys, tmp_path):
         png = tmp_path / f"{what}.png"
         code, _, _ = _cli(capsys, "plant", what, "--plot", str(png))
         assert code == 0 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.slow
+def test_fit_reproduces_the_yaml_values():
+    """plant/fit.py is the provenance of the fitted values: rerunning it gives them."""
+    from plant.fit import FREE, fit
+    values, figures = fit()
+    for name, value in values.items():
+        section = getattr(P, FREE[name][0])
+        assert getattr(section, name) == pytest.approx(value, rel=2e-3), name
+    assert figures["rigid"] == 3 and figures["high"] == 4
