@@ -34,10 +34,10 @@ amplification R(z) = (1 + (1 - theta) z) / (1 - theta z), z = h lambda:
 The step is exact for forces held constant over the step (actuator torques are passed
 as their exact mean over the step) and stable for h = 0.25 ... 2 ms with no sub-steps.
 
-Cost per step: one rhs matvec, one 12x12 triangular solve with a kept LU factorisation
-(LAPACK dgetrs, ~1 us), one output matvec; a new factorisation (dgetrf, ~3 us) only when
-the caller's tangents have moved (:meth:`factor`); everything else the caller does with
-floats.
+Cost per step: one (24 x 36) matrix-vector product (the step is affine in state and
+force once the matrix is factorised); a new factorisation (LAPACK dgetrf + dgetri and two
+small products, ~6 us) only when the caller's tangents have moved (:meth:`factor`);
+everything else the caller does with floats.
 """
 from __future__ import annotations
 
@@ -55,17 +55,20 @@ class ThetaStep:
     M, D, K   constant mass, damping and stiffness matrices (n x n) [SI]
     h         step [s];  theta in [0.5, 1]
     entries   (i, j) positions of the matrix that per-step tangent terms may touch
-    out_rows  extra linear outputs: a matrix (m x n) W; :meth:`step` then also returns
-              W @ vbar, with vbar = (q+ - q_n)/h the mean velocity over the step, and
-              W @ v+ (e.g. the relative velocities of friction elements).
 
-    The per-step values passed to :meth:`step` are in units of the scaled matrix
+    The state y = [q; v] lives here (:meth:`set_state`, :attr:`y`). The per-step values
+    passed to :meth:`factor` are in units of the scaled matrix
     A/h = M/h + theta C + h theta^2 K: a damping tangent c contributes ``wd * c``, a
     stiffness tangent k contributes ``wk * k`` and its force correction is
     ``- wkv * (k @ v_n)`` (both supplied by the caller, who knows the sparsity).
+
+    With the factorisation, the step is affine in (y, f): y+ = P y + Q f with
+    P = Phi - Gam (A/h)^-1 B and Q = Gam (A/h)^-1 (Phi, Gam: q+ = q + h v + h theta dv,
+    v+ = v + dv; B y: the linear force), formed once per factorisation, so a step is a
+    single (2n x 3n) matrix-vector product.
     """
 
-    def __init__(self, M, D, K, h: float, theta: float = DEFAULT_THETA, entries=(), out_rows=None):
+    def __init__(self, M, D, K, h: float, theta: float = DEFAULT_THETA, entries=()):
         M, D, K = (np.asarray(X, dtype=float) for X in (M, D, K))
         n = M.shape[0]
         if not (0.5 <= theta <= 1.0):
@@ -78,26 +81,32 @@ class ThetaStep:
         self.wk = h * theta * theta      # weight of a stiffness tangent
         self.wkv = h * theta             # weight of K_t v_n in the force
         A0 = M / h + theta * D + h * theta * theta * K
-        # A is assembled transposed in C order, so that A0t.reshape(n, n).T is A in
-        # Fortran order and dgesv takes it without a copy.
-        self._A0t = np.ascontiguousarray(A0.T).ravel()
-        self._A = self._A0t.copy()
-        self._idx = np.array([j * n + i for i, j in entries], dtype=np.intp)
+        self._A0 = A0
+        self._A = np.empty((n, n), order="F")
+        self._idx = np.array([j * n + i for i, j in entries], dtype=np.intp)   # F order
         if len(set(self._idx.tolist())) != len(self._idx):
             raise ValueError("entries must be unique")
-        self._Af = self._A.reshape(n, n).T
+        self._Aflat = self._A.reshape(-1, order="F")       # a view (F-contiguous)
         # rhs = f - B @ y with y = [q; v]: the linear force -K q - (D + h theta K) v
         self._B = np.hstack([K, D + h * theta * K])
-        W = np.zeros((0, n)) if out_rows is None else np.asarray(out_rows, dtype=float)
-        m = W.shape[0]
-        # out = Phi @ y + Gam @ dv = [q+, v+, W vbar, W v+]
         I, Z = np.eye(n), np.zeros((n, n))
-        self._Phi = np.vstack([np.hstack([I, h * I]), np.hstack([Z, I]),
-                               np.hstack([np.zeros((m, n)), W]), np.hstack([np.zeros((m, n)), W])])
-        self._Gam = np.vstack([h * theta * I, I, theta * W, W])
-        self.n_out = m
+        self._Phi = np.vstack([np.hstack([I, h * I]), np.hstack([Z, I])])
+        self._Gam = np.vstack([h * theta * I, I])
+        self._PQ = np.zeros((2 * n, 3 * n))
+        self._Q = self._PQ[:, 2 * n:]           # a view: Q = Gam (A/h)^-1
+        self._buf = np.zeros(3 * n)                        # [y; f]
         self.n_factor = 0
-        self._lu = self._piv = None
+        self._factored = False
+
+    # -- state ------------------------------------------------------------------------
+    def set_state(self, y) -> None:
+        """Set y = [q; v] [SI]."""
+        self._buf[: 2 * self.n] = y
+
+    @property
+    def y(self) -> np.ndarray:
+        """A copy of the state [q; v] [SI]."""
+        return self._buf[: 2 * self.n].copy()
 
     def linear_force(self, y) -> np.ndarray:
         """-K q - D v at y = [q; v] (for diagnostics and tests) [SI]."""
@@ -108,46 +117,57 @@ class ThetaStep:
         """v^T A0^{-1} u with A0 = M/h + theta D + h theta^2 K (no tangents): how much a
         rank-one term u v^T of the scaled matrix changes a step; a change d of its
         coefficient matters when d * compliance is not small (Sherman-Morrison)."""
-        A0 = self._A0t.reshape(self.n, self.n).T
-        return float(np.asarray(v, dtype=float) @ np.linalg.solve(A0, np.asarray(u, dtype=float)))
+        return float(np.asarray(v, dtype=float) @ np.linalg.solve(self._A0, np.asarray(u, dtype=float)))
 
+    # -- steps ------------------------------------------------------------------------
     def factor(self, vals=None) -> None:
-        """LU-factorise A/h = A0/h + (vals at entries); kept until the next call."""
+        """Factorise A/h = A0/h + (vals at entries) and form P, Q; kept until the next call."""
         A = self._A
-        A[:] = self._A0t
+        A[...] = self._A0
         if vals is not None and len(self._idx):
-            A[self._idx] += vals
-        lu, piv, info = lapack.dgetrf(self._Af, overwrite_a=1)
+            self._Aflat[self._idx] += vals
+        lu, piv, info = lapack.dgetrf(A, overwrite_a=1)
+        if info == 0:
+            Ainv, info = lapack.dgetri(lu, piv, overwrite_lu=1)
         if info != 0:
-            raise FloatingPointError(f"implicit step matrix is singular (dgetrf info {info})")
-        self._lu, self._piv = lu, piv
+            raise FloatingPointError(f"implicit step matrix is singular (LAPACK info {info})")
+        # Q = Gam Ainv = [h theta Ainv; Ainv], P = Phi - Q B
+        n = self.n
+        AB = Ainv @ self._B
+        PQ, ht = self._PQ, self.h * self.theta
+        np.subtract(self._Phi[:n], ht * AB, out=PQ[:n, : 2 * n])
+        np.subtract(self._Phi[n:], AB, out=PQ[n:, : 2 * n])
+        np.multiply(Ainv, ht, out=PQ[:n, 2 * n:])
+        PQ[n:, 2 * n:] = Ainv
         self.n_factor += 1
+        self._factored = True
 
-    def solve(self, y: np.ndarray, f):
-        """Advance y = [q; v] by h with the last factorisation.
+    def solve(self, f) -> list:
+        """Advance the state by h with the last factorisation; returns [q+, v+] as floats.
 
         f  the rest of the generalised force at the start of the step (n floats):
            everything except -K q - D v, with any stiffness-tangent correction
            - wkv K_t v already included.
-        Returns (y+, out) with out = [q+, v+, W vbar, W v+] as a list of floats.
         """
-        rhs = np.asarray(f, dtype=float) - self._B @ y
-        dv, info = lapack.dgetrs(self._lu, self._piv, rhs, overwrite_b=1)
-        out = self._Phi @ y + self._Gam @ dv
-        if self.n_out:
-            return out[: 2 * self.n], out.tolist()
-        return out, out.tolist()
+        buf = self._buf
+        n2 = 2 * self.n
+        buf[n2:] = f
+        out = self._PQ @ buf
+        buf[:n2] = out
+        return out.tolist()
 
-    def correct(self, y: np.ndarray, r):
+    def correct(self, r) -> list:
         """A Newton correction of the last step: dv += (A/h)^-1 r, q+ += h theta (that);
-        r is the residual of the theta step in the units of f [SI]. Returns (y+, out)."""
-        d, info = lapack.dgetrs(self._lu, self._piv, np.asarray(r, dtype=float), overwrite_b=1)
-        out = y + self._Gam[: 2 * self.n] @ d
-        if self.n_out:
-            raise NotImplementedError("correct() with out_rows")
-        return out, out.tolist()
+        r is the residual of the theta step in the units of f [SI]. Returns [q+, v+]."""
+        n2 = 2 * self.n
+        buf = self._buf
+        buf[:n2] += self._Q @ np.asarray(r, dtype=float)
+        return buf[:n2].tolist()
 
-    def step(self, y: np.ndarray, f, vals=None):
-        """factor(vals) then solve(y, f): one step with fresh tangents."""
+    def step(self, y, f, vals=None):
+        """set_state(y), factor(vals), solve(f): one step with fresh tangents.
+        Returns (y+ as an array, [q+, v+] as floats)."""
+        self.set_state(y)
         self.factor(vals)
-        return self.solve(y, f)
+        out = self.solve(f)
+        return self.y, out

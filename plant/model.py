@@ -180,6 +180,10 @@ class Plant:
         self.t = 0.0
         self.W_slip = 0.0
         self._T_p = 0.0                 # belt torque of the previous step (variator input)
+        self._sensed = {name: (lin.springs[name][0], lin.dampers[name][0],
+                               [(int(i), float(lin.springs[name][1][i]))
+                                for i in np.flatnonzero(lin.springs[name][1])])
+                        for name in ("converter", "driveshaft")}
         self._set_initial(float(r_g), float(omega_p))
         self._init_tolerances(st)
         self._tan0 = None               # tangents of the current factorisation
@@ -232,7 +236,7 @@ class Plant:
         v[_TP] = v[_TD] = omega_p
         v[_TS] = omega_p * R_p / R_s
         v[_TL] = v[_TS] * dl.fixed_gear_ratio / dl.final_drive_ratio
-        self._y = np.array(q + v)
+        self._stepper.set_state(q + v)
         self._q, self._v = q, v
 
     def gross_slip(self, factor: float) -> None:
@@ -309,21 +313,25 @@ class Plant:
             F_s = 0.0
 
         # tangents of the block (theta_p, theta_s, x_p, theta_bp, x_s, theta_bs):
-        # dT_s = G (A dnu + B dF_s|_T + B ss T_s dr_g + T_s/R_s dR_s), dnu from eq 18
+        # dT_s = G (A dnu + B dF_s|_T + B ss T_s dr_g + T_s/R_s dR_s), dnu from eq 18;
+        # on CLAMP: dL/dq = ell, dr_g/dq = rho, dR_s/dq = sig, force directions g, gs
         tb = self._2tb
-        g = (tb * Rp_x, tb * Rp_b, 0.0, 0.0)          # primary force direction on CLAMP
+        g = (tb * Rp_x, tb * Rp_b, 0.0, 0.0)
         gs = (0.0, 0.0, tb * Rs_x, tb * Rs_b)
-        ell = (L_p * Rp_x, L_p * Rp_b, L_s * Rs_x, L_s * Rs_b)     # d(dL)/dq
+        ell = (L_p * Rp_x, L_p * Rp_b, L_s * Rs_x, L_s * Rs_b)
         iRs = 1.0 / R_s
-        rho = (Rp_x * iRs, Rp_b * iRs, -r_g * Rs_x * iRs, -r_g * Rs_b * iRs)  # dr_g/dq
-        sig = (0.0, 0.0, Rs_x, Rs_b)                   # dR_s/dq
         GA = G * A
         dTw_p, dTw_s = GA * nu_p, GA * nu_s            # dT_s/domega_p, dT_s/domega_s
-        cq = G * (A * nu_r + B * ss * T_s)
+        cq = G * (A * nu_r + B * ss * T_s) * iRs       # times (Rp_x, Rp_b, -r_g Rs_x, ...)
         ck = G * B * ks
         cR = G * T_s * iRs
-        dTq = [cq * rho[k] + ck * ell[k] + cR * sig[k] for k in range(4)]   # dT_s/dq
-        dTpq = [r_g * dTq[k] + T_s * rho[k] for k in range(4)]              # dT_p/dq
+        cs = cR - cq * r_g
+        dTq = (cq * Rp_x + ck * ell[0], cq * Rp_b + ck * ell[1],
+               cs * Rs_x + ck * ell[2], cs * Rs_b + ck * ell[3])                # dT_s/dq
+        ti = T_s * iRs
+        tr = ti * r_g
+        dTpq = (r_g * dTq[0] + ti * Rp_x, r_g * dTq[1] + ti * Rp_b,
+                r_g * dTq[2] - tr * Rs_x, r_g * dTq[3] - tr * Rs_b)             # dT_p/dq
         dLdot = ell[0] * v[_XP] + ell[1] * v[_BP] + ell[2] * v[_XS] + ell[3] * v[_BS]
         tau = self._tau_belt
         # clamping force on the sheaves incl. the belt's internal damping tau dF/d dL
@@ -424,17 +432,20 @@ class Plant:
         # tangent jumps with the sign of a near-zero velocity while sticking (0 or twice
         # the bristle stiffness sigma0 h + sigma1): its matrix value fe.m follows the
         # upper envelope at once, and comes down only after 3 steps below half of it.
-        x = (-dTw_s, dTw_p, kp, ks, sp, ss, T_s, r_g)
         t0 = self._tan0
         if t0 is None:
             refresh = True
         else:
             sc = self._tsc
-            refresh = False
-            for xi, x0, s_ in zip(x, t0, sc):
-                if xi - x0 > s_ or x0 - xi > s_:
-                    refresh = True
-                    break
+            c_br = -dTw_s
+            refresh = (c_br - t0[0] > sc[0] or t0[0] - c_br > sc[0]
+                       or dTw_p - t0[1] > sc[1] or t0[1] - dTw_p > sc[1]
+                       or kp - t0[2] > sc[2] or t0[2] - kp > sc[2]
+                       or ks - t0[3] > sc[3] or t0[3] - ks > sc[3]
+                       or sp - t0[4] > sc[4] or t0[4] - sp > sc[4]
+                       or ss - t0[5] > sc[5] or t0[5] - ss > sc[5]
+                       or T_s - t0[6] > sc[6] or t0[6] - T_s > sc[6]
+                       or r_g - t0[7] > sc[7] or t0[7] - r_g > sc[7])
         for fe, o in zip(fric, fr_out):
             dF = o[1]
             m = fe.m
@@ -446,10 +457,10 @@ class Plant:
                 if fe.low >= 3:
                     fe.m, fe.low = dF, 0
                     refresh = True
-            else:
+            elif fe.low:
                 fe.low = 0
         if refresh:
-            self._refactor(tan, x)
+            self._refactor(tan, (-dTw_s, dTw_p, kp, ks, sp, ss, T_s, r_g))
         J = self._Jw          # the tangent in the matrix (within tolerance of tan)
         _, _, _, dTq, dTpq, kp, ks, sp, ss, g, gs, ell, _ = J
 
@@ -477,7 +488,7 @@ class Plant:
         f[_XS] -= wkv * gs[2] * dFs
         f[_BS] -= wkv * gs[3] * dFs
 
-        y, out = st.solve(self._y, f)
+        out = st.solve(f)
 
         # belt and variator at the new state; Newton corrections where they are off
         qb, vb = q, v                      # the iterate the prediction starts from
@@ -513,7 +524,7 @@ class Plant:
                 r[i] = th * (fb1[k] - pred[k])
             self._refactor(E1[1], None)      # Newton: the tangent at the iterate
             J = self._Jw
-            y, out = st.correct(y, r)
+            out = st.correct(r)
             qb, vb, Eb = q1, v1, E1
             self.n_newton += 1
         if fric:
@@ -525,7 +536,6 @@ class Plant:
                 z = zn + (dF - fe.p.sigma2) * fe.ds * (wbar - w)
                 zm = fe.z_max0 + fe.z_max1 * N
                 fe.z = zm if z > zm else (-zm if z < -zm else z)
-        self._y = y
         self._q, self._v = q1, v1
         self._E = E1
         self._T_p = T_p
@@ -534,10 +544,10 @@ class Plant:
 
     # -- outputs ----------------------------------------------------------------------
     def _spring_torque(self, name: str) -> float:
-        k, g = self.lin.springs[name]
-        c, _ = self.lin.dampers[name]
-        y = self._y
-        return float(k * (g @ y[:N_Q]) + c * (g @ y[N_Q:]))
+        """Spring + damper torque k g.q + c g.qd of a named spring of eq 14 [N m]."""
+        k, c, row = self._sensed[name]
+        q, v = self._q, self._v
+        return sum((k * q[i] + c * v[i]) * gi for i, gi in row)
 
     @property
     def sensors(self) -> dict:

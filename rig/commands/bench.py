@@ -21,6 +21,7 @@ BENCHES: dict[str, str] = {
     "sequence": "rig.sequence.bench:run",
     "variator": "plant.variator:bench",
     "friction": "plant.friction:bench",
+    "plant": "plant.bench:run",
 }
 
 

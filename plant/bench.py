@@ -1,0 +1,81 @@
+"""`rig bench plant`: simulated seconds per wall-clock second of the plant alone at 1 ms.
+
+Why a recorded command sequence: the figure is the plant's own cost, so the commands of
+a closed-loop run like the paper's validation run (section 5.2: 150 rad/s, 20 N m load,
+T_ms = 0.2 N m, shift from r_g = 0.5 at 2 mm/s of primary sheave speed) are recorded
+once with a small loop, then replayed open loop into fresh plants; the replay gives the
+same trajectory (the plant is deterministic) without the loop's cost. The process is
+pinned to one core where the OS allows it. The figure is the median over repeats.
+"""
+from __future__ import annotations
+
+import os
+import statistics
+import time
+
+__all__ = ["run", "record_commands"]
+
+_DT = 1e-3
+
+
+def record_commands(params, seconds: float = 6.0, dt: float = _DT) -> list:
+    """Actuation of a closed loop like the paper's run: clamp to T_ms = 0.2 N m with
+    20 N m load at 150 rad/s (1 s), then shift up at x_p rate 2 mm/s."""
+    from plant.model import Actuation, Plant
+    pl = Plant(params, dt=dt, r_g=0.5, omega_p=150.0)
+    kin = pl.kin
+    dl = params.driveline
+    T_l = -20.0 * dl.final_drive_ratio / dl.fixed_gear_ratio
+    s = pl.sensors
+    theta_ref, i_w, acts = s["theta_mp"], 0.0, []
+    rate = -kin.w / kin.c_p * 0.002                       # theta_mp rate at 2 mm/s
+    n = int(round(seconds / dt))
+    n_clamp = int(round(1.0 / dt))
+    for k in range(n):
+        s = pl.sensors
+        shifting = k >= n_clamp
+        if shifting:
+            theta_ref += rate * dt
+        w_ms_ref = kin.shift_rates(pl.truth["r_g"], 0.002)[2] if shifting and k % 10 == 0 else \
+            (w_ms_ref if shifting else 0.0)
+        T_ms = min(0.2, 0.2 * (k + 1) * dt / 0.2) - 0.005 * (s["omega_ms"] - w_ms_ref)
+        T_mp = 5.0 * (theta_ref - s["theta_mp"]) + 0.02 * ((rate if shifting else 0.0) - s["omega_mp"])
+        e = 150.0 - s["omega_d"]
+        i_w += 50.0 * e * dt
+        a = Actuation(T_mp=T_mp, T_ms=T_ms, T_d=5.0 * e + i_w, T_l=T_l)
+        acts.append(a)
+        pl.step(a)
+    return acts
+
+
+def _pin_one_core() -> None:
+    try:
+        cpus = sorted(os.sched_getaffinity(0))
+        os.sched_setaffinity(0, {cpus[-1]})
+    except (AttributeError, OSError):
+        pass
+
+
+def run(repeats: int = 5) -> dict:
+    """{"plant_rt_factor": median simulated s per wall s, "plant_step_us": median us per
+    step, "plant_newton_per_1000": Newton corrections per 1000 steps, "plant_lu_per_1000":
+    LU factorisations per 1000 steps}."""
+    from plant.model import Plant
+    from plant.params import load_params
+    _pin_one_core()
+    params = load_params()
+    acts = record_commands(params)
+    times, pl = [], None
+    for _ in range(repeats):
+        pl = Plant(params, dt=_DT, r_g=0.5, omega_p=150.0)
+        step = pl.step
+        t0 = time.perf_counter()
+        for a in acts:
+            step(a)
+        times.append(time.perf_counter() - t0)
+    wall = statistics.median(times)
+    n = len(acts)
+    return {"plant_rt_factor": round(n * _DT / wall, 1),
+            "plant_step_us": round(wall / n * 1e6, 2),
+            "plant_newton_per_1000": round(1000.0 * pl.n_newton / n, 2),
+            "plant_lu_per_1000": round(1000.0 * pl._stepper.n_factor / n, 1)}
