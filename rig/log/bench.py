@@ -1,5 +1,9 @@
 """`rig bench log`: writer throughput and the loop-side cost of the tap.
 
+``log_msgs_per_s`` is end to end (first put to footer written, wall time): on a
+shared 2-vCPU machine it falls when other processes take the writer's core;
+``log_writer_msgs_per_cpu_s`` is the writer's own cost.
+
 The message mix is one lockstep cycle of the rig as the issue describes it: about
 13 messages per 1 ms cycle, seven raw CAN frames (CiA 402-style, platform.md), the /rig/* channels and a
 /plant/truth of 40 fields. Values vary per cycle (full-precision floats, the worst
@@ -104,6 +108,8 @@ def bench_log(repeats: int = 3, cycles: int = 20_000) -> dict:
     return {
         "log_msgs_per_s": round(statistics.median(r[0] for r in runs)),
         "log_writer_cpu_us_per_msg": round(statistics.median(r[1] for r in runs), 3),
+        # what the writer sustains when it has a core to itself (CPU time, not wall)
+        "log_writer_msgs_per_cpu_s": round(1e6 / statistics.median(r[1] for r in runs)),
         "tap_put_us": round(statistics.median(p[0] for p in puts), 3),
         "tap_handover_us_per_msg": round(statistics.median(p[1] for p in puts), 3),
     }
