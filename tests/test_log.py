@@ -181,8 +181,12 @@ def test_nan_inf_none_and_bad_values_give_valid_json(tmp_path):
         ch2.put(4, (math.nan, 1e308 * 10))
         ch2.put(5, [1.0, 2.0])                           # a list works too
         ch2.put(6, (True, 2))                            # bool and int into numbers
+        ch.put(7, (1.0, 2.0, 3, False, "lone \udc80 surrogate", b""))
+        ch2.put(-8, (1.0, 2.0))                          # a negative time is clamped to 0
+        ch2.put(None, (1.0, 2.0))                        # no time at all: dropped, counted
     summary = tap.summary
-    assert summary["messages"] == 7 and summary["bad_values"] > 0
+    assert summary["messages"] == 9 and summary["bad_values"] > 0
+    assert summary["dropped"] == 1
     got = [d for _, _, d in read_log(path)]
     assert got[0] == {"a": None, "b": None, "n": 3, "ok": True, "s": "x", "h": "01"}
     assert got[1] == {"a": None, "b": 1.5, "n": None, "ok": None, "s": None, "h": "ab"}
@@ -191,6 +195,8 @@ def test_nan_inf_none_and_bad_values_give_valid_json(tmp_path):
     assert got[4] == {"x": None, "y": None}
     assert got[5] == {"x": 1.0, "y": 2.0}
     assert got[6] == {"x": 1, "y": 2}
+    assert got[7]["s"] == "lone \udc80 surrogate" and got[7]["h"] == ""
+    assert got[8] == {"x": 1.0, "y": 2.0}
 
 
 def _wait_file_complete(path, timeout=30.0):

@@ -166,14 +166,14 @@ class McapFile:
                     bad += b
                 n = len(d)
                 app(pack(5, 22 + n, cid, 0, t, t))
-            except (struct.error, IndexError, TypeError):
+            except Exception:              # noqa: BLE001 - bad time, channel or value
                 try:
                     t = max(0, int(t))
                     if d is None or not 0 < cid < len(index):
                         raise IndexError
                     n = len(d)
                     app(pack(5, 22 + n, cid, 0, t, t))
-                except (ValueError, TypeError, OverflowError, IndexError, struct.error):
+                except Exception:          # noqa: BLE001 - never lose the writer over one
                     dropped += 1
                     continue
             app(d)

@@ -23,6 +23,7 @@ import json
 import math
 from dataclasses import dataclass
 from json.encoder import encode_basestring as _json_str
+from json.encoder import encode_basestring_ascii as _json_ascii
 
 __all__ = ["Field", "parse_fields", "json_schema", "make_formatter", "CAN_FIELDS",
            "CAN_SCHEMA_NAME", "FIELD_TYPES"]
@@ -180,9 +181,9 @@ def make_formatter(fields: tuple[Field, ...], digits: int = 14):
                 elif f.type == "boolean":
                     s = _BOOL[bool(x)]
                 elif f.type == "string":
-                    s = _json_str(str(x))
+                    s = _json_ascii(str(x))          # \u escapes: even a lone surrogate
                 elif isinstance(x, str):
-                    s = _json_str(x)
+                    s = _json_ascii(x)
                 else:
                     s = '"%s"' % memoryview(x).hex()
             except (TypeError, ValueError, OverflowError):
