@@ -1,0 +1,85 @@
+"""Fixed-step integration of the nonlinear plant at the rig's steps (issue 2, item 9):
+no blow-up at 0.5, 1 and 2 ms through clamping from a slack belt, load steps and a
+shift, and 1 ms agreeing with a 0.25 ms reference; drives' limits seen in the plant."""
+import math
+
+import pytest
+
+from plant.model import Actuation, Plant
+from test_model import PARAMS, Loop, clamp_up
+
+
+def _scenario(dt, seconds=10.0, every=0.1):
+    """Clamp up from a slack belt with the load already on, then load steps 20 -> 90 ->
+    20 N m and a stretch of shift up and back; samples of truth every ``every`` s."""
+    pl, loop = clamp_up(T_ms=0.2, T_load=20.0, dt=dt, ramp=0.2)
+    out = [pl.truth]
+    kin = pl.kin
+    plan = [(1.0, 20.0, 0.0), (1.5, 90.0, 0.0), (1.5, 20.0, 1.0), (1.5, 20.0, -1.0),
+            (seconds - 6.5, 20.0, 0.0)]
+    for length, load, shift in plan:
+        loop.T_load = load
+        loop.theta_rate = -kin.w / kin.c_p * 0.002 * shift
+        n = int(round(length / every))
+        for _ in range(n):
+            r_g = pl.truth["r_g"]
+            loop.omega_ms_ref = kin.shift_rates(r_g, 0.002 * shift)[2] if shift else 0.0
+            loop.run(every)
+            out.append(pl.truth)
+    return pl, out
+
+
+@pytest.mark.parametrize("dt", [0.5e-3, 1e-3, 2e-3])
+def test_no_blow_up_over_10_s_with_load_steps(dt):
+    pl, out = _scenario(dt)
+    for tr in out:
+        assert all(math.isfinite(x) for x in tr.values() if isinstance(x, float))
+    late = out[10:]
+    assert max(abs(t["nu"]) for t in late) < 0.03
+    assert min(t["F_s"] for t in late) > 6e3 and max(t["F_s"] for t in late) < 14e3
+    assert abs(pl.sensors["omega_p"] - 150.0) < 3.0
+
+
+@pytest.mark.slow
+def test_1ms_agrees_with_a_quarter_ms_reference():
+    _, ref = _scenario(0.25e-3, seconds=6.5, every=0.25)
+    _, got = _scenario(1e-3, seconds=6.5, every=0.25)
+    for a, b in zip(ref[4:], got[4:]):
+        assert b["F_s"] == pytest.approx(a["F_s"], rel=0.03)
+        assert b["F_p"] == pytest.approx(a["F_p"], rel=0.03)
+        assert b["r_g"] == pytest.approx(a["r_g"], rel=0.005)
+        assert b["omega_s"] == pytest.approx(a["omega_s"], rel=0.01)
+        assert b["T_s"] == pytest.approx(a["T_s"], rel=0.05, abs=1.0)
+
+
+def test_servo_torque_is_clamped_at_the_amplifier_peak():
+    pl, loop = clamp_up(T_ms=0.2)
+    for _ in range(20):
+        a = loop.act()
+        pl.step(Actuation(T_mp=100.0, T_ms=a.T_ms, T_d=a.T_d, T_l=a.T_l))
+    assert pl.sensors["T_mp_act"] == pytest.approx(pl.amp_mp.p.T_peak, rel=1e-3)
+    assert pl.amp_mp.limited
+
+
+def test_inverter_power_limit_and_overspeed_in_the_plant():
+    pl = Plant(PARAMS, r_g=1.0, omega_p=450.0)
+    for _ in range(30):
+        pl.step(Actuation(T_d=267.0))
+    s = pl.sensors
+    assert s["T_d_act"] <= 81e3 / 450.0 * 1.001 and s["T_d_act"] > 150.0
+    # free primary side (belt unclamped): full torque would pass 525 rad/s quickly
+    pl = Plant(PARAMS, r_g=1.0, omega_p=515.0)
+    top = 0.0
+    for _ in range(500):
+        pl.step(Actuation(T_d=100.0))
+        top = max(top, pl.sensors["omega_d"])
+    assert 525.0 < top < 537.0
+
+
+def test_bad_commands_give_no_torque_and_no_crash():
+    pl = Plant(PARAMS, r_g=1.0, omega_p=100.0)
+    for _ in range(10):
+        pl.step(Actuation(T_mp=float("nan"), T_ms=float("inf"), T_d=None, T_l=-float("inf")))
+    s = pl.sensors
+    assert s["T_mp_act"] == 0.0 and s["T_ms_act"] == 0.0 and s["T_d_act"] == 0.0
+    assert all(math.isfinite(x) for x in s.values())
