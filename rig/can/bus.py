@@ -84,7 +84,13 @@ def open_bus(spec: BusSpec | str, config: BusConfig | None = None, own_ids=(),
         spec = parse_bus_spec(spec)
     config = config or BusConfig()
     try:
-        bus = can.Bus(interface=spec.interface, channel=spec.channel, **_bus_kwargs(spec, config))
+        if spec.is_sim:   # in-process lockstep: python-can's virtual bus minus its deepcopy
+            from rig.can.fastvirtual import FastVirtualBus
+            kw = _bus_kwargs(spec, config)
+            kw.pop("bitrate", None)
+            bus = FastVirtualBus(channel=spec.channel, **kw)
+        else:
+            bus = can.Bus(interface=spec.interface, channel=spec.channel, **_bus_kwargs(spec, config))
     except Exception as exc:  # every interface fails its own way: one line for the operator
         raise UserError(f"--bus {spec.text}: cannot open {spec.interface} channel "
                         f"{spec.channel!r}: {_reason(exc, spec)}") from None
@@ -145,10 +151,17 @@ class CanBus:
         """Frames waiting now (at most ``limit`` or ``max_drain``), own echoes and error
         frames removed; never blocks, never raises."""
         out: list[can.Message] = []
-        own = self.own_ids
-        counts = self.counts
+        limit = limit or self.max_drain
+        drain = getattr(self.bus, "drain", None)
+        if drain is not None:               # FastVirtualBus: take the queue in one call
+            frames = drain(limit)
+            if frames:
+                self._sort(frames, out)
+            return out
         recv = self.bus.recv
-        for _ in range(limit or self.max_drain):
+        counts = self.counts
+        frames = []
+        for _ in range(limit):
             try:
                 msg = recv(0.0)
             except Exception as exc:  # can.CanOperationError, OSError, a garbled datagram
@@ -159,6 +172,16 @@ class CanBus:
                 break
             if msg is None:
                 break
+            frames.append(msg)
+        if frames:
+            self._sort(frames, out)
+        return out
+
+    def _sort(self, frames, out: list) -> None:
+        """Device frames to ``out``; error frames and own echoes counted."""
+        own = self.own_ids
+        counts = self.counts
+        for msg in frames:
             if msg.is_error_frame:
                 counts["error_frames"] += 1
                 if msg.arbitration_id & CAN_ERR_BUSOFF:
@@ -173,7 +196,6 @@ class CanBus:
                 continue
             counts["rx"] += 1
             out.append(msg)
-        return out
 
     def events(self) -> list[str]:
         """The bus events since the last call, one line each (for the log)."""
