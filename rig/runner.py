@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import time
+from operator import itemgetter
 
 from controllers.rig_controllers import INTERNAL_KEYS
 from rig.log.schema import CAN_FIELDS
@@ -52,11 +53,20 @@ class RigCycle:
         self.finished = False
         self.ok = False
         self.abort_reason: str | None = None
-        self._rx_names = tuple(n for n in endpoint.rx_frames if endpoint.limit(n) > 0)
+        # frames whose age the watchdogs judge (an e-stop frame is sent only when pressed)
+        self._rx_limits = tuple((n, endpoint.limit(n)) for n in endpoint.rx_frames
+                                if endpoint.limit(n) > 0)
+        self._rejected = dict.fromkeys(("length", "checksum", "counter", "decode"), 0)
+        self._health = {"rejected": self._rejected, "unknown_ids": 0, "bus_errors": 0,
+                        "bus_off": False, "overruns": 0, "stall_s": 0.0}
+        self._get_sensors = itemgetter(*(SENSOR_KEYS + STATUS_KEYS))
+        self._get_est = itemgetter(*ESTIMATE_KEYS)
+        self._get_cmd = itemgetter(*(COMMAND_KEYS + ENABLE_KEYS))
+        self._get_ctl = itemgetter(*INTERNAL_KEYS)
         self._seq_done = False
         self._seq_abort = None
         self._bus_off = False
-        self._sp_keys = tuple(SETPOINTS)
+        self._get_sp = itemgetter(*SETPOINTS)
         self.tap = tap
         if tap is not None:
             self._ch_rx = tap.channel("/can/rx", CAN_FIELDS)
@@ -108,24 +118,22 @@ class RigCycle:
                  "T_p_est": est.T_p, "T_s_est": est.T_s}
 
         # safety
-        ages = {name: (t - ep.rx_time[name], ep.limit(name)) for name in self._rx_names}
-        stats = ep.stats
-        health = {"rejected": {r: stats[r] for r in ("length", "checksum", "counter", "decode")},
-                  "unknown_ids": stats["unknown_id"],
-                  "bus_errors": self.bus.counts["rx_errors"] + self.bus.counts["tx_errors"]
-                  + self.bus.counts["error_frames"],
-                  "bus_off": self._bus_off or self.bus.counts["bus_off"] > 0,
-                  "overruns": info.overruns, "stall_s": info.stall_us * 1e-6}
+        rx_time = ep.rx_time
+        ages = {name: (t - rx_time[name], lim) for name, lim in self._rx_limits}
+        stats, bc, health, rej = ep.stats, self.bus.counts, self._health, self._rejected
+        for r in rej:
+            rej[r] = stats[r]
+        health["unknown_ids"] = stats["unknown_id"]
+        health["bus_errors"] = bc["rx_errors"] + bc["tx_errors"] + bc["error_frames"]
+        health["bus_off"] = self._bus_off or bc["bus_off"] > 0
+        health["overruns"] = info.overruns
+        health["stall_s"] = info.stall_us * 1e-6
         req = self.requests
         req["done"] = self._seq_done
         req["abort"] = self._seq_abort
         d = self.sup.update(t, meas, est_d, ages, health, req)
         req["start"] = False
         self.decision = d
-        for ev in d.events:
-            self.event(t, ev.level, ev.text)
-            if ev.level == "fault":
-                self.faults.append(ev.text)
 
         # sequence (its clock starts when the rig runs)
         state = d.state
@@ -160,6 +168,10 @@ class RigCycle:
         cmd = self.sup.commands(d, ctrl, meas)
         cmd["rig_state"] = self.sup.rig_state()   # the heartbeat's content; its rate is the DBC's
         self.commands = cmd
+        for ev in d.events:                       # after commands(): it adds clamp warnings
+            self.event(t, ev.level, ev.text)
+            if ev.level == "fault":
+                self.faults.append(ev.text)
 
         # encode, frames out
         out = ep.encode(cmd, cycle=info.cycle, now=t)
@@ -185,15 +197,13 @@ class RigCycle:
         put = self._ch_tx.put
         for m in out:
             put(t_ns, (m.timestamp, m.arbitration_id, m.is_extended_id, m.is_fd, m.dlc, m.data))
-        self._ch_sen.put(t_ns, tuple(meas[k] for k in SENSOR_KEYS)
-                         + tuple(est_d[k] for k in ESTIMATE_KEYS)
-                         + tuple(meas[k] for k in STATUS_KEYS))
+        s = self._get_sensors(meas)
+        self._ch_sen.put(t_ns, s[:-4] + self._get_est(est_d) + s[-4:])
         if sp:
-            self._ch_sp.put(t_ns, tuple(sp[k] for k in self._sp_keys))
-        self._ch_cmd.put(t_ns, tuple(cmd[k] for k in COMMAND_KEYS)
-                         + tuple(cmd[k] for k in ENABLE_KEYS) + (d.state.name,))
+            self._ch_sp.put(t_ns, self._get_sp(sp))
+        self._ch_cmd.put(t_ns, self._get_cmd(cmd) + (d.state.name,))
         if d.passthrough or ctrl_ran(d):
-            self._ch_ctl.put(t_ns, tuple(self.internals[k] for k in INTERNAL_KEYS))
+            self._ch_ctl.put(t_ns, self._get_ctl(self.internals))
         self._ch_tim.put(t_ns, (info.cycle, info.lateness_us, info.compute_us, info.overruns,
                                 info.missed, info.stall_us))
 
