@@ -17,6 +17,10 @@ ratio:                       # controllers/ratio.py: PID theta_mp -> T_mp (paper
                              # carries it)
   ff_eps: 2.0                # rad/s, Coulomb ff ramps in over |omega_mp_ref| < ff_eps
   shift_rate_max: 0.01       # m/s, cap on the setpoint shift_rate (paper uses 0.002)
+  trim_rate: 2.0             # 1/s, trim of theta_mp_ref on r_g_ref - r_g_est while not
+                             # shifting (belt stretch, worm and bearing give): time
+                             # constant 0.5 s, far below the 5 Hz servo loop
+  trim_max: 0.1              # -, at most 10 % of ratio (r_g 2, 0.4 N m, 90 N m needs 4 %)
 
 clamping:                    # controllers/clamping.py (paper 5.1)
   K_v: 0.003                 # N m s/rad on omega_ms_ref - omega_ms: 10 rad/s lag -> 0.03 Nm
@@ -40,21 +44,28 @@ slip:                        # controllers/slip.py: clamp_mode "slip" (conclusio
   # kp_rel keeps the loop gain there small; the notch takes out what is left.
   crossover_hz: 1.0          # Hz, integral crossover of the slip loop
   kp_rel: 0.1                # -, proportional loop gain (HF): 0.1 at and above 6.9 Hz
+  up_factor: 3.0             # -, 3x faster while nu > nu_ref: the slip must not run over
+                             # the maximum while the loop catches up (friction makes F_s
+                             # fall in steps)
   g_min: 0.005               # -, g below this is taken as g_min (references < 0.5 %)
-  g_max: 0.08                # -, the slip reference is limited to where mu/mu' <= 0.08:
-                             # there a 10 % drop of F_s costs 0.8 %-points of slip
-                             # (stable side of the traction maximum, paper 3.4)
+  g_max: 0.05                # -, the slip reference is limited to where mu/mu' <= 0.05:
+                             # there a 10 % drop of F_s costs 0.5 %-points of slip, mu is
+                             # about 90 % of its maximum (stable side, paper 3.4): 1.5 %
+                             # at r_g 0.5, 1.8 % at 1, 2.2 % at 2 (plant traction curves)
   u_min: -0.6                # -, the loop may lower T_ms to 40 % of the feed-forward
   u_max: 1.0                 # -, and raise it to 200 %
   fall: 0.5                  # N m/s, slowest release: 0.2 Nm (10 kN) in 0.4 s at most
-  safety_factor: 1.3         # -, the feed-forward alone keeps mu at mu_max/1.3 (stable side)
+  safety_factor: 1.5         # -, the feed-forward alone keeps mu at mu_max/1.5 (stable
+                             # side), with the actuation friction (up to 20 % of F_s at low
+                             # torque on the simulated rig) still below mu_max
   torque_source: max         # sensor | setpoint | max: T_s estimate from T_ds (sensor),
                              # the T_load setpoint, or the larger of the two
-  tau_T: 0.01                # s, low-pass of the torque estimate (sensor noise)
+  tau_T: 0.05                # s, low-pass of the torque estimate (sensor noise and the
+                             # driveline modes in T_ds: the ff must not flicker)
   tau_nu: 0.005              # s, low-pass of nu (32 Hz: 2 deg of phase at 1 Hz)
   notch_hz: 6.9              # Hz, lowest actuation resonance (paper 3.3); 0 = off
   notch_q: 0.7               # -, wide: the resonance moves with ratio and friction
-  F_s_min: 3000              # N, clamping force floor in slip mode (0.06 Nm)
+  F_s_min: 4000              # N, clamping force floor in slip mode (0.08 Nm)
   nu_ref_max: 0.03           # -, slip references above this are clamped
   nu_gross: 0.035            # -, gross-slip guard: T_ms jumps to the open-loop value
   nu_release: 0.02           # -, the guard lets go once nu < 2 % ...

@@ -42,6 +42,8 @@ class RatioGains:
     ff_coulomb: float    # N m, in the direction of omega_mp_ref
     ff_eps: float        # rad/s, |omega_mp_ref| at which the Coulomb term is complete
     shift_rate_max: float  # m/s, cap on the setpoint shift_rate (primary sheave speed)
+    trim_rate: float     # 1/s, integral trim of theta_mp_ref on r_g_ref - r_g_est (0 = off)
+    trim_max: float      # -, largest trim, in ratio
 
     @classmethod
     def from_section(cls, sec: Section) -> "RatioGains":
@@ -55,7 +57,9 @@ class RatioGains:
                 ff_coulomb=sec.number("ff_coulomb", unit="N m", min=0.0, max=5.0),
                 ff_eps=sec.number("ff_eps", unit="rad/s", positive=True),
                 shift_rate_max=sec.number("shift_rate_max", unit="m/s", positive=True,
-                                          max=0.1))
+                                          max=0.1),
+                trim_rate=sec.number("trim_rate", unit="1/s", min=0.0, max=20.0),
+                trim_max=sec.number("trim_max", unit="-", min=0.0, max=0.2))
         sec.done()
         return g
 
@@ -98,6 +102,7 @@ class SlipGains:
     """controllers/slip.py: clamping mode 'slip' (PI on nu around a torque feed-forward)."""
     crossover_hz: float  # Hz, slip loop crossover (integral action, scheduled on mu/mu')
     kp_rel: float        # -, proportional part as a loop gain (kp mu/mu'): small at 6.9 Hz
+    up_factor: float     # -, the PI acts this much faster while nu > nu_ref (clamp up fast)
     g_min: float         # -, bounds of the scheduling variable g = mu/mu' ...
     g_max: float         # -, ... and the slip reference is limited to where g <= g_max
     u_min: float         # -, least relative correction (T_ms >= (1 + u_min) T_base)
@@ -121,6 +126,7 @@ class SlipGains:
     def from_section(cls, sec: Section) -> "SlipGains":
         g = cls(crossover_hz=sec.number("crossover_hz", unit="Hz", positive=True, max=5.0),
                 kp_rel=sec.number("kp_rel", unit="-", min=0.0, max=1.0),
+                up_factor=sec.number("up_factor", unit="-", min=1.0, max=10.0),
                 g_min=sec.number("g_min", unit="-", positive=True, max=1.0),
                 g_max=sec.number("g_max", unit="-", positive=True, max=1.0),
                 u_min=sec.number("u_min", unit="-", min=-0.95, max=0.0),

@@ -14,7 +14,7 @@ from plant.kinematics import Kinematics
 from controllers.gains import RatioGains
 from controllers.pid import PID
 
-__all__ = ["RatioReference", "RatioController"]
+__all__ = ["RatioReference", "RatioTrim", "RatioController"]
 
 
 class RatioReference:
@@ -85,6 +85,43 @@ class RatioReference:
         self.theta_ms_ref = theta_ms
         self.r_g_ref = r
         return r
+
+
+class RatioTrim:
+    """Slow integral trim of theta_mp_ref so that the ESTIMATED ratio meets r_g_ref.
+
+    Why: theta_mp_ref comes from the rigid, unloaded geometry (paper 5.1), but the belt
+    stretches by 0.1-0.6 mm under the clamping force and the worm and bearings give, so
+    at r_g 2 and 0.4 N m the true ratio sits 1.4 % below a perfectly held servo angle. The
+    estimate from both servo angles (controllers/estimate.py) sees it; this loop closes
+    it: d theta_trim/dt = trim_rate * (r_g_ref - r_g_est) * dtheta_mp/dr_g, limited to
+    +-trim_max of ratio. It runs only while the reference is at rest (a shift's tracking
+    lag is the servo loop's business, and integrating it would overshoot at the end).
+    """
+
+    __slots__ = ("kin", "dt", "rate", "trim_max", "theta", "_r", "_dth")
+
+    def __init__(self, kin: Kinematics, rate: float, trim_max: float, dt: float):
+        self.kin, self.dt = kin, float(dt)
+        self.rate, self.trim_max = float(rate), float(trim_max)
+        self.theta = 0.0
+        self._r = -1.0
+        self._dth = 1.0
+
+    def reset(self, theta: float = 0.0) -> None:
+        self.theta = float(theta)
+
+    def update(self, r_g_ref: float, r_g_est: float, at_rest: bool, valid: bool) -> float:
+        """-> theta_trim [rad] to add to theta_mp_ref."""
+        if not -1e-3 < r_g_ref - self._r < 1e-3:
+            self._dth = float(self.kin.dtheta_mp_dr(r_g_ref))
+            self._r = r_g_ref
+        if at_rest and valid and self.rate > 0.0:
+            dth = self._dth
+            th = self.theta + self.rate * self.dt * (r_g_ref - r_g_est) * dth
+            lim = self.trim_max * (dth if dth > 0.0 else -dth)
+            self.theta = lim if th > lim else (-lim if th < -lim else th)
+        return self.theta
 
 
 class RatioController:

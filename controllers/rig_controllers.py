@@ -18,7 +18,7 @@ from plant.kinematics import Kinematics
 from controllers.clamping import ClampingController
 from controllers.estimate import Estimator
 from controllers.gains import Gains
-from controllers.ratio import RatioController, RatioReference
+from controllers.ratio import RatioController, RatioReference, RatioTrim
 from controllers.speed import LoadController, SpeedController
 
 __all__ = ["RigControllers", "COMMAND_KEYS", "INTERNAL_KEYS"]
@@ -35,6 +35,7 @@ class RigControllers:
         self.est = Estimator(kin, params)
         self.ref = RatioReference(kin, dt, gains.ratio.shift_rate_max)
         self.ratio = RatioController(gains.ratio, dt)
+        self.trim = RatioTrim(kin, gains.ratio.trim_rate, gains.ratio.trim_max, dt)
         self.clamp = ClampingController(gains.clamping, gains.slip, kin, params, dt)
         self.speed = SpeedController(gains.speed, dt)
         self.load = LoadController(gains.load, params.driveline.load_ratio, dt)
@@ -44,7 +45,8 @@ class RigControllers:
         """Bumpless start from the present state of the rig (a Measurements dict)."""
         est = self.est.update(meas)
         self.ref.reset(est.r_g)
-        self.ratio.reset(meas["T_mp_act"], meas["theta_mp"], self.ref.theta_mp_ref)
+        self.trim.reset(meas["theta_mp"] - self.ref.theta_mp_ref)  # what the rig holds now
+        self.ratio.reset(meas["T_mp_act"], meas["theta_mp"], meas["theta_mp"])
         self.clamp.reset(meas["T_ms_act"], est.nu, est.T_s)
         self.load.reset(meas["T_l_act"])
         self.speed.reset(meas["T_d_act"], meas["omega_p"], self.ref.r_g_ref, self.load.T_load)
@@ -57,8 +59,9 @@ class RigControllers:
         est = self.est.update(meas)
         ref = self.ref
         ref.update(sp["r_g"], sp["shift_rate"])
+        trim = self.trim.update(ref.r_g_ref, est.r_g, ref.r_g_dot_ref == 0.0, est.valid)
         ratio = self.ratio
-        T_mp = ratio.update(ref.theta_mp_ref, ref.omega_mp_ref, meas["theta_mp"],
+        T_mp = ratio.update(ref.theta_mp_ref + trim, ref.omega_mp_ref, meas["theta_mp"],
                             meas["omega_mp"])
         load = self.load
         T_load_sp = sp["T_load"]
@@ -78,7 +81,8 @@ class RigControllers:
             "T_s_est": est.T_s, "est_valid": 1.0 if est.valid else 0.0,
             "r_g_ref": ref.r_g_ref, "r_g_dot_ref": ref.r_g_dot_ref,
             "x_p_dot_ref": ref.x_p_dot_ref,
-            "theta_mp_ref": ref.theta_mp_ref, "omega_mp_ref": ref.omega_mp_ref,
+            "theta_mp_ref": ref.theta_mp_ref + trim, "theta_mp_trim": trim,
+            "omega_mp_ref": ref.omega_mp_ref,
             "omega_ms_ref": ref.omega_ms_ref,
             "ratio_e": rp.e, "ratio_p": rp.p, "ratio_i": rp.i, "ratio_d": rp.d,
             "ratio_ff": ratio.T_ff, "ratio_sat": 1.0 if rp.saturated else 0.0,
@@ -98,7 +102,7 @@ class RigControllers:
 
 
 INTERNAL_KEYS = ("r_g_est", "nu_est", "F_s_est", "T_s_est", "est_valid", "r_g_ref",
-                 "r_g_dot_ref", "x_p_dot_ref", "theta_mp_ref", "omega_mp_ref",
+                 "r_g_dot_ref", "x_p_dot_ref", "theta_mp_ref", "theta_mp_trim", "omega_mp_ref",
                  "omega_ms_ref", "ratio_e", "ratio_p", "ratio_i", "ratio_d", "ratio_ff",
                  "ratio_sat", "clamp_mode", "T_ms_ol", "clamp_base", "clamp_fb",
                  "clamp_fric", "clamp_sat", "nu_ref", "nu_f", "slip_e", "slip_p", "slip_i",

@@ -6,6 +6,7 @@ Law (relative correction around a torque feed-forward)::
     T_ff   = sf * F_s(T_s_est) / clamp_gain,  F_s = |T_s| cos(beta) / (2 mu_max R_s)  (eq 16)
     T_base = max(T_ff, F_s_min / clamp_gain)                           (clamping floor)
     u      = PI((nu - nu_ref) / g), limited to [u_min, u_max];  g = mu/mu' at (nu_ref, r_g)
+             (the error counts up_factor times when positive: clamp up fast, release slowly)
     T_ms   = T_base * (1 + notch(u)), limited to [floor, T_ms_max]
 
 Why multiplicative: with the load holding T_s, mu F_s is constant, so
@@ -78,7 +79,7 @@ class SlipLoop:
 
     __slots__ = ("g", "kin", "traction", "beta", "clamp_gain", "T_floor", "pid", "lp_nu",
                  "lp_T", "notch", "T_ff", "T_base", "u_n", "nu_f", "T_s_est", "_r", "_Rs",
-                 "_mu", "nu_lim", "gs", "nu_ref", "_sched", "_table")
+                 "_mu", "nu_lim", "gs", "nu_ref", "_sched", "_table", "_i_before", "_T_target")
 
     def __init__(self, gains: SlipGains, kin: Kinematics, params, dt: float):
         if params.traction is None:
@@ -102,6 +103,8 @@ class SlipLoop:
         self.gs = gains.g_max
         self.nu_ref = 0.0
         self._sched = (-1.0, -1.0)
+        self._i_before = 0.0
+        self._T_target = 0.0
 
     def torque_estimate(self, T_s_sensor: float, T_load_sp: float) -> float:
         """|T_s| [N m] from the configured source, low-passed (runs every cycle)."""
@@ -154,25 +157,41 @@ class SlipLoop:
         g = self.g
         u0 = T_ms_now / self.T_base - 1.0
         u0 = g.u_max if u0 > g.u_max else (g.u_min if u0 < g.u_min else u0)
-        self.pid.reset(u0=u0, y=-self.nu_f / self.gs, r=-nu_ref / self.gs)
+        self.pid.reset(u0=u0, y=0.0, r=0.0)
         self.notch.reset(u0)
         self.u_n = u0
 
     def target(self, nu_ref: float, T_ms_max: float) -> float:
         """One PI step; the T_ms [N m] the loop asks for (before the rate limit)."""
-        # e = r - y = (nu - nu_ref) / g: more slip than wanted -> more clamping
-        gs = self.gs
-        u = self.pid.update(-nu_ref / gs, -self.nu_f / gs)
+        # e = (nu - nu_ref) / g, up_factor times larger when positive: more slip than
+        # wanted -> more clamping, quickly; less -> release slowly
+        e = (self.nu_f - nu_ref) / self.gs
+        if e > 0.0:
+            e *= self.g.up_factor
+        self._i_before = self.pid.i
+        u = self.pid.update(0.0, -e)
         self.u_n = un = self.notch.update(u)
         T = self.T_base * (1.0 + un)
         lo = self.T_floor
-        return lo if T < lo else (T_ms_max if T > T_ms_max else T)
+        T = lo if T < lo else (T_ms_max if T > T_ms_max else T)
+        self._T_target = T
+        return T
 
     def track(self, T_applied: float) -> None:
-        """Anti-windup against the floor, T_ms_max and the fall-rate limit."""
-        u_app = T_applied / self.T_base - 1.0
-        if abs(u_app - self.u_n) > 1e-12:
-            self.pid.track(u_app)
+        """Conditional anti-windup against the floor, T_ms_max and the rate limits: while
+        the applied torque is held above the target (floor, fall rate) the integrator may
+        not run further down, while held below it (T_ms_max, rise rate) not further up.
+
+        Why not back-calculation to the applied value: the feed-forward flickers with the
+        torque estimate; tracking the slowly falling applied value after each dip would
+        ratchet the integrator upwards (more clamping than the slip asks for)."""
+        pid = self.pid
+        if T_applied > self._T_target:
+            if pid.i < self._i_before:
+                pid.i = self._i_before
+        elif T_applied < self._T_target:
+            if pid.i > self._i_before:
+                pid.i = self._i_before
 
     def guard_torque(self, T_open_loop: float, T_now: float) -> float:
         """T_ms [N m] the gross-slip guard jumps to: at least the open-loop value, the top

@@ -84,10 +84,17 @@ def test_shift_rate_cap_and_hold(kin):
 def test_estimator_formulas(kin):
     p = plant_params()
     est = Estimator(kin, p)
+    # worm and chain compliance at their servo: 1/k_worm and 64^2/k_chain [rad/(N m)]
+    assert est.c_mp == pytest.approx(1.0 / p.stiffness.k_worm, rel=1e-12)
+    assert est.c_ms == pytest.approx(kin.n_ms ** 2 / p.stiffness.k_chain, rel=1e-12)
     m = still_meas(r_g=1.7, omega_p=200.0, nu=0.02, T_ms=0.3, T_ds=320.0, T_lm=80.0,
-                   T_in=95.0, kin=kin)
+                   T_in=95.0, T_mp_act=1.5, kin=kin)
+    m["theta_mp"] += est.c_mp * 1.5            # the servos stand beyond the rigid angles
+    m["theta_ms"] += est.c_ms * 0.3            # by the spring deflections
     est.update(m)
     assert est.r_g == pytest.approx(1.7, abs=1e-10)
+    # the rigid angles alone would read the ratio off (here by 0.9 %)
+    assert abs(est.ratio(m["theta_mp"], m["theta_ms"]) / 1.7 - 1) > 0.005
     # eq 18 at 200 rad/s, regularisation (omega_eps/omega_p)^2/2 relative
     assert est.nu == pytest.approx(0.02, rel=1e-4)
     assert est.F_s == pytest.approx(0.3 * 64 / (kin.s * kin.z), rel=1e-12)
@@ -111,8 +118,10 @@ def test_slip_estimate_regularised_at_standstill(kin):
 def test_estimator_holds_ratio_on_bad_encoder(kin):
     est = Estimator(kin, plant_params())
     est.update(still_meas(r_g=1.3, kin=kin))
+    good = est.r_g
+    assert est.valid and good == pytest.approx(1.3, rel=2e-3)
     est.update(still_meas(r_g=1.3, theta_mp=1e6, kin=kin))
-    assert not est.valid and est.r_g == pytest.approx(1.3, abs=1e-10)
+    assert not est.valid and est.r_g == good
 
 
 def test_clamp_for_torque_inverts_eq16():
@@ -204,7 +213,7 @@ def test_slip_pi_direction_and_windup_bound(kin):
     t = 0
     while clamp_step(c, nu=0.03, T_load=40.0) <= low + 0.01:
         t += 1
-        assert t < 200                        # within 0.2 s (a wound-up PI: many s)
+        assert t < 500        # within 0.5 s: the 1 Hz integral rate (a wound-up PI: many s)
     # and keeps rising while the slip stays high
     before = c.T_ms
     for _ in range(200):
@@ -295,9 +304,11 @@ def test_slip_reference_limited_to_stable_side_of_the_maximum(kin, r_g):
     assert c.nu_ref == 0.01 and c.slip.gs == pytest.approx(m / d, rel=1e-12)
 
 
-def test_slip_loop_scheduling_gives_the_same_crossover(kin):
-    """The integral rate of the correction per slip error is 2 pi f_c / g: the loop
-    gain g * that rate is the same at LOW and OD."""
+@pytest.mark.parametrize("d_nu", [-0.001, 0.001])
+def test_slip_loop_scheduling_gives_the_same_crossover(kin, d_nu):
+    """The integral rate of the correction per slip error is 2 pi f_c / g (up_factor
+    times that while the slip is too high): the loop gain g * rate is the same at LOW
+    and OD."""
     sg = gains().slip
     rates = []
     for r_g in (0.5, 2.0):
@@ -306,10 +317,11 @@ def test_slip_loop_scheduling_gives_the_same_crossover(kin):
             clamp_step(c, nu=0.01, nu_ref=0.01, r_g=r_g, T_load=100.0)
         assert not c.base.limited
         i0 = c.slip.pid.i
-        clamp_step(c, nu=0.011, nu_ref=0.01, r_g=r_g, T_load=100.0)
-        rate = (c.slip.pid.i - i0) / DT / 0.001            # du/dt per unit slip error
+        clamp_step(c, nu=0.01 + d_nu, nu_ref=0.01, r_g=r_g, T_load=100.0)
+        rate = (c.slip.pid.i - i0) / DT / d_nu              # du/dt per unit slip error
         rates.append(rate * c.slip.gs)
-    assert rates[0] == pytest.approx(2 * math.pi * sg.crossover_hz, rel=1e-9)
+    expected = 2 * math.pi * sg.crossover_hz * (sg.up_factor if d_nu > 0 else 1.0)
+    assert rates[0] == pytest.approx(expected, rel=1e-9)
     assert rates[1] == pytest.approx(rates[0], rel=1e-9)
 
 
@@ -366,7 +378,9 @@ def test_rig_controllers_bumpless_start_and_internals(kin):
     rc = RigControllers(gains(), plant_params(), DT)
     m = still_meas(r_g=0.5, T_ms=0.2, T_mp_act=0.3, T_d_act=10.0, T_l_act=-20.0, kin=kin)
     rc.reset(m)
-    cmd, it = rc.update(m, setpoints(r_g=0.5, T_load=20.0, T_ms=0.2))
+    # setpoints at what the rig holds (the estimate corrects the angles for the spring
+    # deflections, so it is not exactly 0.5 here)
+    cmd, it = rc.update(m, setpoints(r_g=rc.est.r_g, T_load=20.0, T_ms=0.2))
     assert set(cmd) == {"T_mp", "T_ms", "T_d", "T_l"}
     assert cmd["T_mp"] == pytest.approx(0.3, abs=1e-6)
     assert cmd["T_ms"] == pytest.approx(0.2, abs=1e-9)
