@@ -22,6 +22,8 @@ BENCHES: dict[str, str] = {
     "variator": "plant.variator:bench",
     "friction": "plant.friction:bench",
     "plant": "plant.bench:run",
+    "lockstep": "rig.bench:lockstep",
+    "loop": "rig.bench:loop",
 }
 
 

@@ -25,6 +25,8 @@ def register(sub) -> None:
     p.add_argument("--inject", action="append", default=[], metavar="NAME@SECONDS",
                    help="inject a fault (list: rig faults) this many seconds after the start")
     p.add_argument("--quiet", action="store_true", help="no progress display")
+    p.add_argument("--json", action="store_true",
+                   help="print the summary as one JSON object (ok, reason, times, loop timing)")
     p.set_defaults(func=run)
 
 
@@ -39,6 +41,13 @@ def run(args) -> int:
                       inject=args.inject, progress=None if args.quiet else Progress())
     res = session.run()
     t = res.timing
+    if args.json:
+        import json
+        print(json.dumps({"sequence": session.seq.name, "ok": res.ok, "reason": res.reason,
+                          "rig_time_s": res.sim_time, "wall_time_s": res.wall_time,
+                          "cycles": res.cycles, "faults": res.faults, "log": res.log,
+                          "timing": t}))
+        return 0 if res.ok else 1
     print(f"rig run {session.seq.name}: {'completed' if res.ok else 'FAILED'}: {res.reason}")
     print(f"  {res.sim_time:.2f} s of rig time in {res.wall_time:.2f} s wall "
           f"({res.sim_time / res.wall_time if res.wall_time > 0 else 0:.1f}x), "

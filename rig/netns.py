@@ -1,0 +1,42 @@
+"""A private network namespace for cross-process runs on machines without kernel CAN.
+
+python-can's udp_multicast carries the frames between `rig sim` and `rig run`; inside a
+namespace made for the purpose, loopback is the only link, so no frame can leave the
+machine. As root ``unshare -n`` keeps the real-time permissions (SCHED_FIFO, mlockall);
+otherwise ``unshare -rn`` maps the user to root in a new user namespace (no SCHED_FIFO).
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+
+SETUP = ("ip link set lo up && ip link set lo multicast on && "
+         "ip route add 224.0.0.0/4 dev lo")
+GROUP = "239.74.163.2"
+BUS = f"udp_multicast:{GROUP}"
+
+
+def unshare_argv() -> list[str]:
+    return ["unshare", "-n"] if os.geteuid() == 0 else ["unshare", "-rn"]
+
+
+def available() -> tuple[bool, str]:
+    """(usable, reason): can this machine make a namespace with multicast on loopback?"""
+    for tool in ("unshare", "ip"):
+        if shutil.which(tool) is None:
+            return False, f"'{tool}' is not installed (util-linux / iproute2)"
+    try:
+        p = subprocess.run(unshare_argv() + ["sh", "-c", SETUP], capture_output=True,
+                           text=True, timeout=20)
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        return False, f"cannot run unshare: {exc}"
+    if p.returncode != 0:
+        return False, f"private network namespace refused: {p.stderr.strip()[:200]}"
+    return True, ""
+
+
+def run(script: str, timeout: float, cwd: str | None = None) -> subprocess.CompletedProcess:
+    """Run a shell script inside a fresh namespace with multicast loopback set up."""
+    return subprocess.run(unshare_argv() + ["sh", "-c", f"{SETUP} && {script}"],
+                          capture_output=True, text=True, timeout=timeout, cwd=cwd)
