@@ -4,12 +4,15 @@ Why a recorded command sequence: the figure is the plant's own cost, so the comm
 a closed-loop run like the paper's validation run (section 5.2: 150 rad/s, 20 N m load,
 T_ms = 0.2 N m, shift from r_g = 0.5 at 2 mm/s of primary sheave speed) are recorded
 once with a small loop, then replayed open loop into fresh plants; the replay gives the
-same trajectory (the plant is deterministic) without the loop's cost. The process is
-pinned to one core where the OS allows it. The figure is the median over repeats.
+same trajectory (the plant is deterministic) without the loop's cost. The plant is
+single-threaded Python (numpy on 12 x 12 and 24 x 36 arrays does not start threads), so
+it runs on one core; the process is not pinned, since on a shared machine pinning only
+queues it behind the other work on that core. The figures are medians over repeats:
+wall clock (the figure asked for) and process CPU time (less sensitive to a loaded
+machine).
 """
 from __future__ import annotations
 
-import os
 import statistics
 import time
 
@@ -48,34 +51,28 @@ def record_commands(params, seconds: float = 6.0, dt: float = _DT) -> list:
     return acts
 
 
-def _pin_one_core() -> None:
-    try:
-        cpus = sorted(os.sched_getaffinity(0))
-        os.sched_setaffinity(0, {cpus[-1]})
-    except (AttributeError, OSError):
-        pass
-
-
 def run(repeats: int = 5) -> dict:
-    """{"plant_rt_factor": median simulated s per wall s, "plant_step_us": median us per
+    """{"plant_rt_factor": median simulated s per wall s, "plant_rt_factor_cpu": the same
+    per CPU second of this process, "plant_step_us": median wall us per
     step, "plant_newton_per_1000": Newton corrections per 1000 steps, "plant_lu_per_1000":
     LU factorisations per 1000 steps}."""
     from plant.model import Plant
     from plant.params import load_params
-    _pin_one_core()
     params = load_params()
     acts = record_commands(params)
-    times, pl = [], None
+    times, cpu, pl = [], [], None
     for _ in range(repeats):
         pl = Plant(params, dt=_DT, r_g=0.5, omega_p=150.0)
         step = pl.step
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for a in acts:
             step(a)
         times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
     wall = statistics.median(times)
     n = len(acts)
     return {"plant_rt_factor": round(n * _DT / wall, 1),
+            "plant_rt_factor_cpu": round(n * _DT / statistics.median(cpu), 1),
             "plant_step_us": round(wall / n * 1e6, 2),
             "plant_newton_per_1000": round(1000.0 * pl.n_newton / n, 2),
             "plant_lu_per_1000": round(1000.0 * pl._stepper.n_factor / n, 1)}

@@ -84,12 +84,14 @@ _NEWTON_MAX = 4         # Newton corrections of a step at most (see step)
 _NEWTON_TOL_F = 5.0     # N: a clamping force this far off its linear prediction ...
 _NEWTON_TOL_T = 0.05    # N m: ... or the belt torque this far (plus _NEWTON_REL of it)
 _NEWTON_REL = 1e-3
+_SKIP_FRAC = 0.25       # a prediction this good lets the next step skip the evaluation,
+_SKIP_MIN_F = 500.0     # N: if the belt is clamped (a slack belt may close in a step)
 
 
 class _Friction:
-    """One LuGre element placed on the model: sparse row, parameters, bristle state."""
-    __slots__ = ("name", "p", "i0", "c0", "i1", "c1", "z", "z_max0", "z_max1", "ds", "kappa",
-                 "inv_kappa", "m", "low", "load")
+    """One LuGre element placed on the model: sparse row, parameters, load kind."""
+    __slots__ = ("name", "p", "i0", "c0", "i1", "c1", "z_max0", "z_max1", "ds", "kappa",
+                 "inv_kappa", "load")
 
     def __init__(self, p, row: np.ndarray):
         nz = [(int(i), float(row[i])) for i in np.flatnonzero(row)]
@@ -97,12 +99,10 @@ class _Friction:
             raise ValueError(f"friction element {p.name}: a row on 1 or 2 coordinates expected")
         self.name, self.p = p.name, p
         (self.i0, self.c0), (self.i1, self.c1) = nz[0], (nz[1] if len(nz) == 2 else (nz[0][0], 0.0))
-        self.z = 0.0
         # bristle deflection bound sgn(v) g(v)/sigma0 <= (Fs + load_s |N|)/sigma0
         self.z_max0, self.z_max1 = p.Fs / p.sigma0, p.load_s / p.sigma0
         self.ds = 1.0 / (p.sigma0 + 0.0)   # set per dt in Plant: 1/(sigma0 + sigma1/h)
         self.kappa = self.inv_kappa = 0.0
-        self.m, self.low = 0.0, 0        # tangent in the factorised matrix, steps below it
 
 
 class Plant:
@@ -186,10 +186,20 @@ class Plant:
                         for name in ("converter", "driveshaft")}
         self._set_initial(float(r_g), float(omega_p))
         self._init_tolerances(st)
+        # friction elements as flat tuples for the step loop, states in lists
+        self._fric = [(fe.i0, fe.c0, fe.i1, fe.c1, fe.load, fe.p, fe.inv_kappa, fe.ds,
+                       fe.z_max0, fe.z_max1, fe.p.sigma0 * h, fe.p.Fs, fe.p.load_s)
+                      for fe in self.friction]
+        self._fcache = [None] * len(self._fric)  # last exact update while sliding (step)
+        self._z = [0.0] * len(self._fric)       # bristle states [m or rad]
+        self._m = [0.0] * len(self._fric)       # tangents in the factorised matrix
+        self._low = [0] * len(self._fric)       # steps the tangent stayed below half of m
+        self._c_p, self._c_s = kin.c_p, kin.c_s
         self._tan0 = None               # tangents of the current factorisation
         self._E = None                  # belt evaluation at the current state (see step)
         self._Jw = None                 # the belt tangent in the factorised matrix
         self.n_newton = 0               # Newton corrections so far (diagnostics)
+        self._skip_ok = self._skipped = False
         self._last = None
 
     def _init_tolerances(self, st: ThetaStep) -> None:
@@ -249,14 +259,14 @@ class Plant:
     # -- one step ---------------------------------------------------------------------
     def _refactor(self, tan, x) -> None:
         """New LU of the step matrix with the belt/variator tangent ``tan`` (see _belt)
-        and the friction elements' matrix values fe.m. ``x`` are the tangent scalars
+        and the friction elements' matrix values self._m. ``x`` are the tangent scalars
         compared each step (None: keep the previous reference, e.g. a Newton pass)."""
         st = self._stepper
         wd = st.wd
         vals = self._block(wd, st.wk, *tan) + [0.0] * (self._n_entries - 36)
-        for lst, fe in zip(self._fr_pos, self.friction):
+        for lst, m in zip(self._fr_pos, self._m):
             for k, w in lst:
-                vals[k] += wd * fe.m * w
+                vals[k] += wd * m * w
         st.factor(vals)
         self._Jw = tan
         if x is not None:
@@ -362,20 +372,6 @@ class Plant:
                         + [wkd * b * ell[k] + wk * a * dTpq[k] for k in range(4)])
         return [x for r in rows for x in r]
 
-    @staticmethod
-    def _predict(E, J, dq, dv) -> tuple:
-        """(T_s, F_p, F_s) at a state moved by dq, dv (block coordinates) from the belt
-        evaluation E, linearised with the tangent J (the one in the step matrix)."""
-        r_g, dTw_p, dTw_s, dTq, dTpq, kp, ks, sp, ss = J[:9]
-        ell = J[11]
-        o = E[2]
-        dq0, dq1, dq2, dq3 = dq[2], dq[3], dq[4], dq[5]
-        dw = dTw_p * dv[0] + dTw_s * dv[1]
-        dTs = dw + dTq[0] * dq0 + dTq[1] * dq1 + dTq[2] * dq2 + dTq[3] * dq3
-        dTp = r_g * dw + dTpq[0] * dq0 + dTpq[1] * dq1 + dTpq[2] * dq2 + dTpq[3] * dq3
-        ddL = ell[0] * dq0 + ell[1] * dq1 + ell[2] * dq2 + ell[3] * dq3
-        return o[2] + dTs, o[4] + kp * ddL + sp * dTp, o[5] + ks * ddL + ss * dTp
-
     def step(self, a: Actuation) -> None:
         """Advance by dt with the commanded torques ``a`` held over the step.
 
@@ -390,8 +386,7 @@ class Plant:
         h = self.h
         q, v = self._q, self._v
         st = self._stepper
-        kin = self.kin
-        wd, wk, wkv = st.wd, st.wk, st.wkv
+        wkv = st.wkv
 
         # drives: mean torque over the step
         T_mp = self.amp_mp.step(a.T_mp)
@@ -403,35 +398,11 @@ class Plant:
         if E is None:
             E = self._belt(q, v, self._T_p)
         fb, tan, out_b = E
-        r_g, dTw_p, dTw_s, dTq, dTpq, kp, ks, sp, ss, g, gs, ell, tau = tan
-        T_s, T_p = out_b[2], out_b[3]
-        F_p, F_s = out_b[4], out_b[5]
-        w_p, w_s = v[_TP], v[_TS]
-
-        # LuGre friction at the velocity at the start of the step, linearised in the step;
-        # loads (the levels grow with them) from the friction-free statics of eqs 9-10
-        f = [0.0] * N_Q
-        fric = self.friction
-        if fric:
-            T_ring = kin.c_p * F_p - kin.c_s * F_s               # on the ratio ring
-            loads = (0.0, (T_ring if T_ring >= 0.0 else -T_ring) * self._inv_w, F_p, F_s,
-                     F_s * self._inv_gain)
-            fr_out = []
-            for fe in fric:
-                w = fe.c0 * v[fe.i0] + fe.c1 * v[fe.i1]
-                N = loads[fe.load]
-                zn, F, dF = lugre_update(fe.z, w, h, N, fe.p)
-                f[fe.i0] -= fe.c0 * F
-                f[fe.i1] -= fe.c1 * F
-                fr_out.append((zn, dF, w, N))
-        else:
-            fr_out = ()
+        r_g, dTw_p, dTw_s, _, _, kp, ks, sp, ss = tan[:9]
+        T_s, T_p, F_p, F_s = out_b[2], out_b[3], out_b[4], out_b[5]
 
         # renew the factorisation only when a tangent has moved (exact tangents keep the
-        # W-method stable; see plant/integrator.py and _init_tolerances). The LuGre
-        # tangent jumps with the sign of a near-zero velocity while sticking (0 or twice
-        # the bristle stiffness sigma0 h + sigma1): its matrix value fe.m follows the
-        # upper envelope at once, and comes down only after 3 steps below half of it.
+        # W-method stable; see plant/integrator.py and _init_tolerances)
         t0 = self._tan0
         if t0 is None:
             refresh = True
@@ -446,82 +417,130 @@ class Plant:
                        or ss - t0[5] > sc[5] or t0[5] - ss > sc[5]
                        or T_s - t0[6] > sc[6] or t0[6] - T_s > sc[6]
                        or r_g - t0[7] > sc[7] or t0[7] - r_g > sc[7])
-        for fe, o in zip(fric, fr_out):
-            dF = o[1]
-            m = fe.m
-            if dF > m + _TANGENT_TOL * (m + fe.inv_kappa):
-                fe.m, fe.low = dF, 0
-                refresh = True
-            elif dF < 0.5 * m - _TANGENT_TOL * fe.inv_kappa:
-                fe.low += 1
-                if fe.low >= 3:
-                    fe.m, fe.low = dF, 0
+
+        f = [fb[0], T_mp, 0.0, fb[2], fb[1], T_ms, 0.0, fb[4], T_d, T_l, fb[3], fb[5]]
+
+        # LuGre friction at the velocity at the start of the step, linearised in the step;
+        # loads (the levels grow with them) from the friction-free statics of eqs 9-10.
+        # Its tangent jumps with the sign of a near-zero velocity while sticking (0 or
+        # twice the bristle stiffness sigma0 h + sigma1): the matrix value m follows the
+        # upper envelope at once, and comes down only after 3 steps below half of it.
+        fric = self._fric
+        if fric:
+            T_ring = self._c_p * F_p - self._c_s * F_s           # on the ratio ring
+            loads = (0.0, (T_ring if T_ring >= 0.0 else -T_ring) * self._inv_w, F_p, F_s,
+                     F_s * self._inv_gain)
+            zs, ms, lows = self._z, self._m, self._low
+            fr_out = []
+            k = 0
+            cache = self._fcache
+            for i0, c0, i1, c1, load, p, inv_kappa, _, _, _, s0h, gs0, gs1 in fric:
+                w = c0 * v[i0] + c1 * v[i1]
+                N = loads[load]
+                # deep in steady sliding (sigma0 |v| h / g > 50: the bristle is at its
+                # steady state z_ss after every step) at nearly the same speed and load,
+                # the last exact update, moved along its slope, is that update to 1e-6
+                c = cache[k]
+                if (c is not None and w * c[0] > 0.0 and s0h * (w if w > 0.0 else -w) > 50.0 * (gs0 + gs1 * N)
+                        and -1e-3 < (w - c[0]) / c[0] < 1e-3 and -1e-3 < (N - c[1]) / (c[1] + 1.0) < 1e-3):
+                    zn, dF = c[2], c[4]
+                    F = c[3] + dF * (w - c[0])
+                else:
+                    zn, F, dF = lugre_update(zs[k], w, h, N, p)
+                    cache[k] = (w, N, zn, F, dF)
+                f[i0] -= c0 * F
+                if c1:
+                    f[i1] -= c1 * F
+                fr_out.append((zn, dF, w, N))
+                m = ms[k]
+                if dF > m + _TANGENT_TOL * (m + inv_kappa):
+                    ms[k], lows[k] = dF, 0
                     refresh = True
-            elif fe.low:
-                fe.low = 0
+                elif dF < 0.5 * m - _TANGENT_TOL * inv_kappa:
+                    lows[k] += 1
+                    if lows[k] >= 3:
+                        ms[k], lows[k] = dF, 0
+                        refresh = True
+                elif lows[k]:
+                    lows[k] = 0
+                k += 1
         if refresh:
             self._refactor(tan, (-dTw_s, dTw_p, kp, ks, sp, ss, T_s, r_g))
         J = self._Jw          # the tangent in the matrix (within tolerance of tan)
-        _, _, _, dTq, dTpq, kp, ks, sp, ss, g, gs, ell, _ = J
+        rg, Jw_p, Jw_s, dTq, dTpq, kp, ks, sp, ss, g, gs, ell, tau = J
 
-        f[_TP] += fb[0]
-        f[_TS] += fb[1]
-        f[_XP] += fb[2]
-        f[_BP] += fb[3]
-        f[_XS] += fb[4]
-        f[_BS] += fb[5]
-        f[_TMP] += T_mp
-        f[_TMS] += T_ms
-        f[_TD] += T_d
-        f[_TL] += T_l
         # stiffness-tangent correction - h theta K_W v of the W-method (block rows)
-        vq = (v[_XP], v[_BP], v[_XS], v[_BS])
-        dLdot = ell[0] * vq[0] + ell[1] * vq[1] + ell[2] * vq[2] + ell[3] * vq[3]
-        dTs_dt = dTq[0] * vq[0] + dTq[1] * vq[1] + dTq[2] * vq[2] + dTq[3] * vq[3]
-        dTp_dt = dTpq[0] * vq[0] + dTpq[1] * vq[1] + dTpq[2] * vq[2] + dTpq[3] * vq[3]
-        dFp = kp * dLdot + sp * dTp_dt
-        dFs = ks * dLdot + ss * dTp_dt
+        v0, v1_, v2, v3 = v[_XP], v[_BP], v[_XS], v[_BS]
+        dLdot = ell[0] * v0 + ell[1] * v1_ + ell[2] * v2 + ell[3] * v3
+        dTs_dt = dTq[0] * v0 + dTq[1] * v1_ + dTq[2] * v2 + dTq[3] * v3
+        dTp_dt = dTpq[0] * v0 + dTpq[1] * v1_ + dTpq[2] * v2 + dTpq[3] * v3
+        dFp = wkv * (kp * dLdot + sp * dTp_dt)
+        dFs = wkv * (ks * dLdot + ss * dTp_dt)
         f[_TP] -= wkv * dTp_dt
         f[_TS] += wkv * dTs_dt
-        f[_XP] -= wkv * g[0] * dFp
-        f[_BP] -= wkv * g[1] * dFp
-        f[_XS] -= wkv * gs[2] * dFs
-        f[_BS] -= wkv * gs[3] * dFs
+        f[_XP] -= g[0] * dFp
+        f[_BP] -= g[1] * dFp
+        f[_XS] -= gs[2] * dFs
+        f[_BS] -= gs[3] * dFs
 
         out = st.solve(f)
 
-        # belt and variator at the new state; Newton corrections where they are off
-        qb, vb = q, v                      # the iterate the prediction starts from
-        Eb = E
+        # belt and variator at the new state; Newton corrections where they are off.
+        # After a step whose prediction was within _SKIP_FRAC of the tolerances the next
+        # evaluation is skipped (every other step at most): the new state's belt forces
+        # are then their linear prediction, and the evaluation after it checks both steps.
+        qb, vb, Eb = q, v, E               # the iterate the prediction starts from
+        skip = self._skip_ok and not self._skipped
         for it in range(_NEWTON_MAX + 1):
-            q1, v1 = out[:N_Q], out[N_Q:2 * N_Q]
+            q1, v1 = out[:N_Q], out[N_Q:]
+            # linear prediction of T_s, F_p, F_s from Eb with the matrix tangent J
+            rg, Jw_p, Jw_s, dTq, dTpq, kp, ks, sp, ss, g, gs, ell, tau = J
+            d0, d1, d2, d3 = q1[_XP] - qb[_XP], q1[_BP] - qb[_BP], q1[_XS] - qb[_XS], q1[_BS] - qb[_BS]
+            dw = Jw_p * (v1[_TP] - vb[_TP]) + Jw_s * (v1[_TS] - vb[_TS])
+            dTs = dw + dTq[0] * d0 + dTq[1] * d1 + dTq[2] * d2 + dTq[3] * d3
+            dTp = rg * dw + dTpq[0] * d0 + dTpq[1] * d1 + dTpq[2] * d2 + dTpq[3] * d3
+            ddL = ell[0] * d0 + ell[1] * d1 + ell[2] * d2 + ell[3] * d3
+            ob = Eb[2]
+            if skip:
+                Ts1, Tp1 = ob[2] + dTs, ob[3] + dTp
+                Fp1, Fs1 = ob[4] + kp * ddL + sp * dTp, ob[5] + ks * ddL + ss * dTp
+                dLd = ell[0] * v1[_XP] + ell[1] * v1[_BP] + ell[2] * v1[_XS] + ell[3] * v1[_BS]
+                Fpd, Fsd = Fp1 + tau * kp * dLd, Fs1 + tau * ks * dLd
+                E1 = ((-Tp1, Ts1, -g[0] * Fpd, -g[1] * Fpd, -gs[2] * Fsd, -gs[3] * Fsd), Eb[1],
+                      (ob[0], ob[1], Ts1, Tp1, Fp1, Fs1) + ob[6:])
+                self._skipped = True
+                break
             E1 = self._belt(q1, v1, T_p)
             o1 = E1[2]
-            dq = [q1[i] - qb[i] for i in _B6]
-            dv = [v1[i] - vb[i] for i in _B6]
-            Ts_p, Fp_p, Fs_p = self._predict(Eb, J, dq, dv)
-            eT, eP, eS = o1[2] - Ts_p, o1[4] - Fp_p, o1[5] - Fs_p
-            tolF = _NEWTON_TOL_F + _NEWTON_REL * (o1[4] if o1[4] > o1[5] else o1[5])
+            eT = o1[2] - ob[2] - dTs
+            eP = o1[4] - ob[4] - kp * ddL - sp * dTp
+            eS = o1[5] - ob[5] - ks * ddL - ss * dTp
+            Fm = o1[4] if o1[4] > o1[5] else o1[5]
+            tolF = _NEWTON_TOL_F + _NEWTON_REL * Fm
             tolT = _NEWTON_TOL_T + _NEWTON_REL * (o1[2] if o1[2] > -o1[2] else -o1[2])
-            if (-tolT < eT < tolT and -tolF < eP < tolF and -tolF < eS < tolF) or it == _NEWTON_MAX:
+            self._skipped = False
+            if -tolT < eT < tolT and -tolF < eP < tolF and -tolF < eS < tolF:
+                sF, sT = _SKIP_FRAC * tolF, _SKIP_FRAC * tolT
+                self._skip_ok = (it == 0 and -sT < eT < sT and -sF < eP < sF and -sF < eS < sF
+                                 and o1[4] > _SKIP_MIN_F and o1[5] > _SKIP_MIN_F)
+                break
+            self._skip_ok = False
+            if it == _NEWTON_MAX:
                 break
             # residual of the theta step on the block rows: theta (f_B(new) - prediction)
-            fb1, fbb = E1[0], Eb[0]
-            Jr = J
-            rg, dTw_p, dTw_s, dTq, dTpq, kp, ks, sp, ss, g, gs, ell, tau = Jr
-            dw = dTw_p * dv[0] + dTw_s * dv[1]
-            dTs = dw + dTq[0] * dq[2] + dTq[1] * dq[3] + dTq[2] * dq[4] + dTq[3] * dq[5]
-            dTp = rg * dw + dTpq[0] * dq[2] + dTpq[1] * dq[3] + dTpq[2] * dq[4] + dTpq[3] * dq[5]
-            ddL = ell[0] * dq[2] + ell[1] * dq[3] + ell[2] * dq[4] + ell[3] * dq[5]
-            ddLdot = ell[0] * dv[2] + ell[1] * dv[3] + ell[2] * dv[4] + ell[3] * dv[5]
+            ddLdot = (ell[0] * (v1[_XP] - vb[_XP]) + ell[1] * (v1[_BP] - vb[_BP])
+                      + ell[2] * (v1[_XS] - vb[_XS]) + ell[3] * (v1[_BS] - vb[_BS]))
             dFpd = kp * ddL + sp * dTp + tau * kp * ddLdot
             dFsd = ks * ddL + ss * dTp + tau * ks * ddLdot
-            pred = (fbb[0] - dTp, fbb[1] + dTs, fbb[2] - g[0] * dFpd, fbb[3] - g[1] * dFpd,
-                    fbb[4] - gs[2] * dFsd, fbb[5] - gs[3] * dFsd)
+            fb1, fbb = E1[0], Eb[0]
             th = st.theta
             r = [0.0] * N_Q
-            for k, i in enumerate(_B6):
-                r[i] = th * (fb1[k] - pred[k])
+            r[_TP] = th * (fb1[0] - fbb[0] + dTp)
+            r[_TS] = th * (fb1[1] - fbb[1] - dTs)
+            r[_XP] = th * (fb1[2] - fbb[2] + g[0] * dFpd)
+            r[_BP] = th * (fb1[3] - fbb[3] + g[1] * dFpd)
+            r[_XS] = th * (fb1[4] - fbb[4] + gs[2] * dFsd)
+            r[_BS] = th * (fb1[5] - fbb[5] + gs[3] * dFsd)
             self._refactor(E1[1], None)      # Newton: the tangent at the iterate
             J = self._Jw
             out = st.correct(r)
@@ -530,16 +549,18 @@ class Plant:
         if fric:
             # bristles: exact update at the start velocity, corrected to first order for
             # the mean velocity over the step (the force used), within |z| <= g_max/sigma0
-            for fe, (zn, dF, w, N) in zip(fric, fr_out):
-                i0, i1 = fe.i0, fe.i1
-                wbar = (fe.c0 * (q1[i0] - q[i0]) + fe.c1 * (q1[i1] - q[i1])) / h
-                z = zn + (dF - fe.p.sigma2) * fe.ds * (wbar - w)
-                zm = fe.z_max0 + fe.z_max1 * N
-                fe.z = zm if z > zm else (-zm if z < -zm else z)
+            ih = 1.0 / h
+            k = 0
+            for (i0, c0, i1, c1, _, p, _, ds, zm0, zm1, _, _, _), (zn, dF, w, N) in zip(fric, fr_out):
+                wbar = (c0 * (q1[i0] - q[i0]) + c1 * (q1[i1] - q[i1])) * ih
+                z = zn + (dF - p.sigma2) * ds * (wbar - w)
+                zm = zm0 + zm1 * N
+                zs[k] = zm if z > zm else (-zm if z < -zm else z)
+                k += 1
         self._q, self._v = q1, v1
         self._E = E1
         self._T_p = T_p
-        self.W_slip += abs(T_s * (r_g * w_p - w_s)) * h
+        self.W_slip += abs(T_s * (r_g * v[_TP] - v[_TS])) * h
         self.t += h
 
     # -- outputs ----------------------------------------------------------------------
