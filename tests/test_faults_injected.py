@@ -1,0 +1,131 @@
+"""Every catalogue fault injected into the simulated rig (rig/faultsuite.py), one lockstep
+run each through configs/sequences/faults.yaml (150 rad/s, 80 N m, T_ms 0.3 N m).
+
+'stop' faults: detected within bound_ms, exit non-zero, FAULT through the safe stop (done,
+amplifiers disabled), plant-truth |nu| < 5 % from the injection on (gross slip excepted,
+where nu must exceed it). 'tolerate' faults: the run completes, the fault is counted and
+logged within its bound. The suite runs once per session (the runs are deterministic),
+one run per CPU at a time.
+"""
+import json
+
+import pytest
+
+from rig.cli import main
+from rig.faultsuite import (INJECT_AT_S, NU_MAX, deadline_s, default_jobs, device_problems,
+                            judge, markdown_table, run_suite)
+from rig.safety.faults import catalogue
+
+pytestmark = pytest.mark.slow
+
+FAULTS = catalogue()
+STOP = [f.name for f in FAULTS if f.outcome == "stop"]
+TOLERATE = [f.name for f in FAULTS if f.outcome == "tolerate"]
+
+# The devices' own watchdog (20 ms without heartbeat/commands) takes torque off all four
+# devices at once, the secondary clamping servo included: the belt is unclamped within
+# ~40 ms while the driveline torsion still passes through it, then freewheels (|nu| ~17 %
+# at F_s = 0; ~3 % at most while F_s > 1 kN; slip work ~1 J against ~2 J of a normal
+# stop). The rig's commands cannot reach the devices in these faults, so no rig-side
+# stop can prevent it; the fix belongs to rig/sim/devices.py SimDevices.check_watchdogs
+# (e.g. keep the clamping servo at its last torque until the inverters are torque-free
+# and the driveline has settled) or to the requirement for device-owned stops.
+DEVICE_WATCHDOG_UNCLAMPS = pytest.mark.xfail(strict=True, reason=(
+    "rig/sim/devices.py SimDevices.check_watchdogs drops the clamping servo AMP_S together "
+    "with the inverters: the unclamped belt freewheels at |nu| > 5 %"))
+NU_XFAIL = {"heartbeat_loss", "bus_off", "stall_long"}
+
+
+@pytest.fixture(scope="session")
+def suite(tmp_path_factory):
+    recs = run_suite(jobs=min(2, default_jobs()))
+    return {r["name"]: r for r in recs}
+
+
+def test_suite_covers_the_catalogue(suite):
+    assert list(suite) == [f.name for f in FAULTS]
+    for r in suite.values():
+        assert r["inject_s"] == INJECT_AT_S
+        assert not r["faults_before_injection"], r["faults_before_injection"]
+
+
+@pytest.mark.parametrize("name", STOP)
+def test_stop_fault_detected_within_bound(suite, name):
+    r = suite[name]
+    assert r["detected_s"] is not None, f"{name} not detected: {r['reason']}"
+    assert r["detection_ms"] >= 0
+    # the bound runs from the injection (a stuck sensor: from when the catalogue's
+    # condition first held, if that is later)
+    assert r["detected_s"] <= deadline_s(r) + 1e-6, (r["detection_ms"], r["first_fault"])
+    if not r["stuck_signal"]:
+        assert r["detection_ms"] <= r["bound_ms"] + 1e-6
+
+
+@pytest.mark.parametrize("name", STOP)
+def test_stop_fault_ends_nonzero_through_the_safe_stop(suite, name):
+    r = suite[name]
+    assert not r["ok"] and r["exit"] != 0, r["reason"]
+    assert r["final_state"] == "FAULT"
+    assert r["stop_reason"] == r["first_fault"]        # the stop began on this fault
+    assert r["stop_done"]
+    assert r["rig_disabled"]                           # last commands: all amplifiers off
+
+
+@pytest.mark.parametrize("name", [pytest.param(n, marks=DEVICE_WATCHDOG_UNCLAMPS)
+                                  if n in NU_XFAIL else n for n in STOP])
+def test_stop_fault_keeps_the_belt_from_slipping(suite, name):
+    r = suite[name]
+    if r["gross_slip"]:             # the fault is the slip: it must show, and be stopped
+        assert r["max_nu"] > NU_MAX
+        assert r["detection_ms"] <= r["bound_ms"]
+    else:
+        assert r["max_nu"] < NU_MAX, f"max |nu| {r['max_nu']:.4f}"
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "rig/runner.py RigCycle.cycle ends the run in the cycle the safe stop is done; the "
+    "200 Hz INV_CMD carrying en_d = en_l = 0 is sent only if due in that cycle, so the "
+    "inverters stay enabled (torque 0) until their own watchdog"))
+def test_devices_disabled_at_the_end_of_every_stop(suite):
+    left = {n: device_problems(suite[n]) for n in STOP if device_problems(suite[n])}
+    assert not left
+
+
+@pytest.mark.parametrize("name", TOLERATE)
+def test_tolerated_fault_completes_and_is_counted(suite, name):
+    r = suite[name]
+    assert r["ok"] and r["exit"] == 0 and r["final_state"] == "SAFE", r["reason"]
+    assert r["detected_s"] is None, r["first_fault"]
+    assert r["max_nu"] < NU_MAX
+    if r["bound_ms"] is not None:   # something has to notice it: a warning and a counter
+        assert r["first_warning"] and r["warning_ms"] <= r["bound_ms"], r["first_warning"]
+        assert sum(r["counts"].values()) > 0
+    assert judge(r) == []
+
+
+def test_counts_name_what_was_tolerated(suite):
+    assert suite["corrupt_single"]["counts"]["rejected"] == 1
+    assert suite["stall_short"]["counts"]["stalls"] == 1
+
+
+def test_table_has_every_fault_with_bound_and_measurement(suite, tmp_path, capsys):
+    path = tmp_path / "suite.json"
+    path.write_text(json.dumps(list(suite.values())))
+    assert main(["faults", "--table", str(path)]) == 0
+    table = capsys.readouterr().out
+    assert table == markdown_table(list(suite.values())) + "\n"
+    rows = [line for line in table.splitlines() if line.startswith("| `")]
+    assert len(rows) == len(FAULTS)
+    for f, row in zip(FAULTS, rows):
+        cells = [c.strip() for c in row.strip("|").split(" | ")]
+        assert cells[0] == f"`{f.name}`"
+        assert cells[3] == ("-" if f.bound_ms is None else f"{f.bound_ms:g}")
+        r = suite[f.name]
+        if f.outcome == "stop":
+            assert cells[4].split()[0] == f"{r['detection_ms']:.0f}"
+        assert cells[5].startswith(f"{100 * r['max_nu']:.2f} %")
+
+
+def test_suite_cli_refuses_unknown_names(capsys):
+    assert main(["faults", "--suite", "--only", "loss_TORQE"]) == 2
+    assert "did you mean loss_TORQUE" in capsys.readouterr().err
