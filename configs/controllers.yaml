@@ -26,6 +26,8 @@ clamping:                    # controllers/clamping.py (paper 5.1)
   K_v: 0.003                 # N m s/rad on omega_ms_ref - omega_ms: 10 rad/s lag -> 0.03 Nm
                              # (1.5 kN); damps the 6.9 Hz mode (J ~ 7e-5 kg m^2 at M_s:
                              # zeta ~ K_v / (2 J w) = 0.5), keeps M_s from sticking
+  fb_margin: 3.0             # rad/s: the feedback takes at most K_v (|omega_ms_ref| + 3)
+                             # away (0.01 N m at rest): a jump of M_s must not unclamp
   T_fric: 0.04               # N m: paper 5.2, 0.4 Nm gives 18 kN not 20 kN -> 2 kN of
                              # friction / 50 kN/Nm
   fric_eps: 2.0              # rad/s, friction ff ramps in over |omega_ms_ref| < fric_eps
@@ -74,8 +76,10 @@ slip:                        # controllers/slip.py: clamp_mode "slip" (conclusio
   omega_p_hyst: 10.0         # rad/s, and takes over again above 40 rad/s
 
 speed:                       # controllers/speed.py: PI omega_p -> T_d (paper 5.1)
-  kp: 6.0                    # N m s/rad: J_p ~ 0.25 kg m^2 -> about 4 Hz, below 24.9 Hz mode
-  ki: 30.0                   # N m/rad: integral zero at 5 rad/s
+  kp: 6.0                    # N m s/rad on the MOTOR speed omega_d (collocated: damps the
+                             # 24.9 Hz converter mode; on omega_p it went unstable at 26.7 Hz):
+                             # J 0.3-1.1 kg m^2 seen by the motor -> 1-3 Hz
+  ki: 30.0                   # N m/rad on the primary speed omega_p: integral zero at 5 rad/s
   T_d_max: 267               # N m, driving motor maximum (paper section 2)
   T_d_rate: 5000             # N m/s
   omega_p_rate: 50           # rad/s^2, ramp of the speed setpoint (0 -> 150 rad/s in 3 s)

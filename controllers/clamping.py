@@ -8,7 +8,11 @@ T_ms = T_base + K_v (omega_ms_ref - omega_ms) + T_fric sat(omega_ms_ref / fric_e
   force until nu reaches its reference.
 * Velocity feedback: omega_ms_ref = dtheta_ms/dr_g * dr_g_ref/dt from the ratio reference;
   it moves M_s along with the unequal secondary sheave travel while shifting and keeps
-  the actuator from sticking (paper 5.1); it also damps the 6.9 Hz chain mode.
+  the actuator from sticking (paper 5.1); it also damps the 6.9 Hz chain mode. Its
+  negative side is bounded at -K_v (|omega_ms_ref| + fb_margin): it may take away the
+  torque the reference motion needs, but not cut the clamping force because M_s jumped
+  (on the simulated rig a spindle stick-slip at 7 kN, 90 N m made M_s jump at 23 rad/s,
+  the unbounded term cut T_ms from 0.13 to 0.06 N m and the belt slipped away).
 * Friction feed-forward: the Coulomb level of spindle and chain in the direction of the
   reference velocity (complete above fric_eps, linear below so it does not chatter).
 
@@ -109,8 +113,10 @@ class ClampingController:
             base = self.base.update(T_ol)
         x = omega_ms_ref / g.fric_eps
         self.fric = g.T_fric * (1.0 if x > 1.0 else (-1.0 if x < -1.0 else x))
-        self.fb = g.K_v * (omega_ms_ref - omega_ms)
-        T = base + self.fb + self.fric
+        fb = g.K_v * (omega_ms_ref - omega_ms)
+        lo = -g.K_v * ((omega_ms_ref if omega_ms_ref >= 0.0 else -omega_ms_ref) + g.fb_margin)
+        self.fb = fb = lo if fb < lo else fb
+        T = base + fb + self.fric
         self.T_ms = T_out = self._clip(T)
         self.saturated = T_out != T
         return T_out

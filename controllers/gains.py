@@ -72,6 +72,7 @@ class RatioGains:
 class ClampingGains:
     """controllers/clamping.py: open-loop T_ms + velocity feedback + friction ff."""
     K_v: float           # N m s/rad, T_ms += K_v (omega_ms_ref - omega_ms)
+    fb_margin: float     # rad/s, that term >= -K_v (|omega_ms_ref| + fb_margin)
     T_fric: float        # N m, Coulomb friction ff in the direction of omega_ms_ref
     fric_eps: float      # rad/s, |omega_ms_ref| at which the friction ff is complete
     T_ms_min: float      # N m, least command (keeps the belt clamped)
@@ -82,6 +83,7 @@ class ClampingGains:
     @classmethod
     def from_section(cls, sec: Section) -> "ClampingGains":
         g = cls(K_v=sec.number("K_v", unit="N m s/rad", min=0.0, max=1.0),
+                fb_margin=sec.number("fb_margin", unit="rad/s", min=0.0, max=1000.0),
                 T_fric=sec.number("T_fric", unit="N m", min=0.0, max=0.6),
                 fric_eps=sec.number("fric_eps", unit="rad/s", positive=True),
                 T_ms_min=sec.number("T_ms_min", unit="N m", min=0.0, max=0.6),
@@ -165,8 +167,8 @@ class SlipGains:
 @dataclass(frozen=True)
 class SpeedGains:
     """controllers/speed.py: PI omega_p -> T_d with a load feed-forward."""
-    kp: float            # N m s/rad
-    ki: float            # N m/rad
+    kp: float            # N m s/rad, on the motor speed omega_d (collocated)
+    ki: float            # N m/rad, on the primary speed omega_p
     T_d_max: float       # N m
     T_d_rate: float      # N m/s
     omega_p_rate: float  # rad/s^2, ramp of the speed reference
@@ -184,7 +186,9 @@ class SpeedGains:
         return g
 
     def pid(self) -> PIDGains:
-        return PIDGains(kp=self.kp, ki=self.ki, u_min=-self.T_d_max, u_max=self.T_d_max,
+        """The integral part (on omega_p); the proportional part acts on omega_d
+        (controllers/speed.py)."""
+        return PIDGains(kp=0.0, ki=self.ki, u_min=-self.T_d_max, u_max=self.T_d_max,
                         rate_max=self.T_d_rate)
 
 

@@ -49,7 +49,8 @@ class RigControllers:
         self.ratio.reset(meas["T_mp_act"], meas["theta_mp"], meas["theta_mp"])
         self.clamp.reset(meas["T_ms_act"], est.nu, est.T_s)
         self.load.reset(meas["T_l_act"])
-        self.speed.reset(meas["T_d_act"], meas["omega_p"], self.ref.r_g_ref, self.load.T_load)
+        self.speed.reset(meas["T_d_act"], meas["omega_p"], self.ref.r_g_ref, self.load.T_load,
+                         meas["omega_d"])
         self._started = True
 
     def update(self, meas: dict, sp: dict) -> tuple[dict, dict]:
@@ -73,7 +74,7 @@ class RigControllers:
                             ref.r_g_ref, est.T_s,
                             T_load_sp if abs(T_load_sp) > abs(T_load) else T_load)
         speed = self.speed
-        T_d = speed.update(sp["omega_p"], meas["omega_p"], ref.r_g_ref, T_load)
+        T_d = speed.update(sp["omega_p"], meas["omega_p"], ref.r_g_ref, T_load, meas["omega_d"])
         rp, sl, sp_pid = ratio.pid, clamp.slip, speed.pid
         slp = sl.pid
         internals = {

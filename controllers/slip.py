@@ -172,10 +172,9 @@ class SlipLoop:
         u = self.pid.update(0.0, -e)
         self.u_n = un = self.notch.update(u)
         T = self.T_base * (1.0 + un)
+        self._T_target = T              # unclipped: track() sees the floor as a limit too
         lo = self.T_floor
-        T = lo if T < lo else (T_ms_max if T > T_ms_max else T)
-        self._T_target = T
-        return T
+        return lo if T < lo else (T_ms_max if T > T_ms_max else T)
 
     def track(self, T_applied: float) -> None:
         """Conditional anti-windup against the floor, T_ms_max and the rate limits: while

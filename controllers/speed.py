@@ -1,10 +1,19 @@
 """Driveline loops: primary shaft speed with the driving motor, load torque with the load
 motor (paper 5.1: "the primary shaft velocity is controlled using a PI controller").
 
-Speed: the setpoint omega_p is ramped (omega_p_rate), a PI with conditional anti-windup
-gives T_d within +-T_d_max, plus a feed-forward load_ff * r_g * T_load (eq 17, the primary
-torque that holds the speed against the ramped load, lossless) so that a load step hardly
-moves the speed.
+Speed: the setpoint omega_p is ramped (omega_p_rate); T_d within +-T_d_max (conditional
+anti-windup) is a PI split over two sensors plus a feed-forward:
+
+    T_d = kp (omega_ref - omega_d) + ki int(omega_ref - omega_p) + load_ff r_g T_load
+
+Why the split: T_d acts on the motor, and the primary shaft sits behind the torque
+converter spring (the 24.9 Hz mode, paper 3.3). Proportional action on omega_p is
+non-collocated and with kp = 6 N m s/rad it drove that mode unstable on the simulated
+rig (26.7 Hz, +-4 rad/s at r_g 0.5); on the motor speed omega_d (collocated) it damps
+it. In lock-up omega_d = omega_p at steady state, and the integral acts on omega_p, so the
+primary shaft speed is what is held (paper 5.1). The feed-forward (eq 17, lossless:
+the primary torque that holds the speed against the ramped load) makes a load step
+hardly move the speed.
 
 Load: the setpoint T_load is the load torque at the SECONDARY shaft (the paper's T_sec),
 ramped at T_load_rate. The load motor sits behind the final drive and the fixed gear:
@@ -34,17 +43,25 @@ class SpeedController:
     def feed_forward(self, r_g: float, T_load: float) -> float:
         return self.g.load_ff * r_g * T_load
 
-    def reset(self, T_d_act: float, omega_p: float, r_g: float, T_load: float) -> None:
+    def reset(self, T_d_act: float, omega_p: float, r_g: float, T_load: float,
+              omega_d: float | None = None) -> None:
         self.ref.reset(omega_p)
-        self.T_ff = ff = self.feed_forward(r_g, T_load)
+        w_d = omega_p if omega_d is None else omega_d
+        self.T_ff = ff = self.feed_forward(r_g, T_load) + self.g.kp * (omega_p - w_d)
         self.pid.reset(u0=T_d_act, y=omega_p, r=omega_p, ff=ff)
 
-    def update(self, omega_p_sp: float, omega_p: float, r_g: float, T_load: float) -> float:
-        """omega_p_sp, omega_p [rad/s], r_g [-], T_load [N m, ramped] -> T_d [N m]."""
+    def update(self, omega_p_sp: float, omega_p: float, r_g: float, T_load: float,
+               omega_d: float | None = None) -> float:
+        """omega_p_sp, omega_p, omega_d [rad/s] (omega_d None: omega_p), r_g [-],
+        T_load [N m, ramped] -> T_d [N m]."""
         if omega_p_sp == omega_p_sp:                 # a NaN setpoint holds the ramp
             self.ref.update(omega_p_sp)
+        w_ref = self.ref.y
+        w_d = omega_p if omega_d is None else omega_d
         self.T_ff = ff = self.feed_forward(r_g, T_load)
-        return self.pid.update(self.ref.y, omega_p, ff=ff)
+        # the PID carries the integral (on omega_p); the proportional part on omega_d
+        # enters as a feed-forward so that limits and anti-windup see the whole output
+        return self.pid.update(w_ref, omega_p, ff=ff + self.g.kp * (w_ref - w_d))
 
 
 class LoadController:
