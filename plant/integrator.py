@@ -55,6 +55,9 @@ class ThetaStep:
     M, D, K   constant mass, damping and stiffness matrices (n x n) [SI]
     h         step [s];  theta in [0.5, 1]
     entries   (i, j) positions of the matrix that per-step tangent terms may touch
+    out_rows  optional (m x n) rows W: each step also returns W vbar, with
+              vbar = (q+ - q)/h the mean velocity over the step, and W v+ (for the
+              caller's friction elements: their sliding velocities)
 
     The state y = [q; v] lives here (:meth:`set_state`, :attr:`y`). The per-step values
     passed to :meth:`factor` are in units of the scaled matrix
@@ -65,10 +68,11 @@ class ThetaStep:
     With the factorisation, the step is affine in (y, f): y+ = P y + Q f with
     P = Phi - Gam (A/h)^-1 B and Q = Gam (A/h)^-1 (Phi, Gam: q+ = q + h v + h theta dv,
     v+ = v + dv; B y: the linear force), formed once per factorisation, so a step is a
-    single (2n x 3n) matrix-vector product.
+    single matrix-vector product (with the W rows appended: (2n + 2m) x 3n).
     """
 
-    def __init__(self, M, D, K, h: float, theta: float = DEFAULT_THETA, entries=()):
+    def __init__(self, M, D, K, h: float, theta: float = DEFAULT_THETA, entries=(),
+                 out_rows=None):
         M, D, K = (np.asarray(X, dtype=float) for X in (M, D, K))
         n = M.shape[0]
         if not (0.5 <= theta <= 1.0):
@@ -80,23 +84,24 @@ class ThetaStep:
         self.wd = theta                  # weight of a damping tangent [A/h units]
         self.wk = h * theta * theta      # weight of a stiffness tangent
         self.wkv = h * theta             # weight of K_t v_n in the force
-        A0 = M / h + theta * D + h * theta * theta * K
-        self._A0 = A0
-        self._A = np.empty((n, n), order="F")
+        self._A0 = M / h + theta * D + h * theta * theta * K
         self._idx = np.array([j * n + i for i, j in entries], dtype=np.intp)   # F order
         if len(set(self._idx.tolist())) != len(self._idx):
             raise ValueError("entries must be unique")
-        self._Aflat = self._A.reshape(-1, order="F")       # a view (F-contiguous)
         # rhs = f - B @ y with y = [q; v]: the linear force -K q - (D + h theta K) v
         self._B = np.hstack([K, D + h * theta * K])
-        I, Z = np.eye(n), np.zeros((n, n))
-        self._Phi = np.vstack([np.hstack([I, h * I]), np.hstack([Z, I])])
-        self._Gam = np.vstack([h * theta * I, I])
-        self._PQ = np.zeros((2 * n, 3 * n))
-        self._Q = self._PQ[:, 2 * n:]           # a view: Q = Gam (A/h)^-1
+        W = np.zeros((0, n)) if out_rows is None else np.asarray(out_rows, dtype=float)
+        m = W.shape[0]
+        I, Z, Zm = np.eye(n), np.zeros((n, n)), np.zeros((m, n))
+        # out = Phi y + Gam dv = [q+, v+, W vbar, W v+], vbar = v + theta dv
+        self._Phi = np.vstack([np.hstack([I, h * I]), np.hstack([Z, I]),
+                               np.hstack([Zm, W]), np.hstack([Zm, W])])
+        self._Gam = np.vstack([h * theta * I, I, theta * W, W])
+        self.n_out = m
+        self._PQ = np.zeros((2 * n + 2 * m, 3 * n))
         self._buf = np.zeros(3 * n)                        # [y; f]
+        self._out = np.zeros(2 * n + 2 * m)
         self.n_factor = 0
-        self._factored = False
 
     # -- state ------------------------------------------------------------------------
     def set_state(self, y) -> None:
@@ -122,28 +127,24 @@ class ThetaStep:
     # -- steps ------------------------------------------------------------------------
     def factor(self, vals=None) -> None:
         """Factorise A/h = A0/h + (vals at entries) and form P, Q; kept until the next call."""
-        A = self._A
-        A[...] = self._A0
+        A = np.array(self._A0, order="F")
         if vals is not None and len(self._idx):
-            self._Aflat[self._idx] += vals
+            A.reshape(-1, order="F")[self._idx] += vals        # a view of the F array
         lu, piv, info = lapack.dgetrf(A, overwrite_a=1)
         if info == 0:
             Ainv, info = lapack.dgetri(lu, piv, overwrite_lu=1)
         if info != 0:
             raise FloatingPointError(f"implicit step matrix is singular (LAPACK info {info})")
-        # Q = Gam Ainv = [h theta Ainv; Ainv], P = Phi - Q B
-        n = self.n
-        AB = Ainv @ self._B
-        PQ, ht = self._PQ, self.h * self.theta
-        np.subtract(self._Phi[:n], ht * AB, out=PQ[:n, : 2 * n])
-        np.subtract(self._Phi[n:], AB, out=PQ[n:, : 2 * n])
-        np.multiply(Ainv, ht, out=PQ[:n, 2 * n:])
-        PQ[n:, 2 * n:] = Ainv
+        n2 = 2 * self.n
+        Q = self._Gam @ Ainv
+        PQ = self._PQ
+        np.subtract(self._Phi, Q @ self._B, out=PQ[:, :n2])
+        PQ[:, n2:] = Q
         self.n_factor += 1
-        self._factored = True
 
     def solve(self, f) -> list:
-        """Advance the state by h with the last factorisation; returns [q+, v+] as floats.
+        """Advance the state by h with the last factorisation; returns
+        [q+, v+, W vbar, W v+] as floats.
 
         f  the rest of the generalised force at the start of the step (n floats):
            everything except -K q - D v, with any stiffness-tangent correction
@@ -152,21 +153,22 @@ class ThetaStep:
         buf = self._buf
         n2 = 2 * self.n
         buf[n2:] = f
-        out = self._PQ @ buf
-        buf[:n2] = out
+        out = self._out = self._PQ @ buf
+        buf[:n2] = out[:n2]
         return out.tolist()
 
     def correct(self, r) -> list:
         """A Newton correction of the last step: dv += (A/h)^-1 r, q+ += h theta (that);
-        r is the residual of the theta step in the units of f [SI]. Returns [q+, v+]."""
+        r is the residual of the theta step in the units of f [SI]. Returns the new
+        [q+, v+, W vbar, W v+]."""
         n2 = 2 * self.n
-        buf = self._buf
-        buf[:n2] += self._Q @ np.asarray(r, dtype=float)
-        return buf[:n2].tolist()
+        out = self._out = self._out + self._PQ[:, n2:] @ np.asarray(r, dtype=float)
+        self._buf[:n2] = out[:n2]
+        return out.tolist()
 
     def step(self, y, f, vals=None):
         """set_state(y), factor(vals), solve(f): one step with fresh tangents.
-        Returns (y+ as an array, [q+, v+] as floats)."""
+        Returns (y+ as an array, the list of solve)."""
         self.set_state(y)
         self.factor(vals)
         out = self.solve(f)

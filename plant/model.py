@@ -47,7 +47,7 @@ from plant.integrator import DEFAULT_THETA, ThetaStep
 from plant.kinematics import IDX, N_Q, Q_NAMES, Kinematics
 from plant.linear import assemble
 from plant.traction import belt_torque, mu as mu_of, slip_partials
-from plant.variator import VariatorModel, clamping_forces
+from plant.variator import VariatorModel, VariatorState, clamping_forces
 from plant.friction import lugre_update
 
 __all__ = ["Actuation", "Plant"]
@@ -55,6 +55,8 @@ __all__ = ["Actuation", "Plant"]
 _TP, _TMP, _ARP, _XP, _TS, _TMS, _ARS, _XS, _TD, _TL, _BP, _BS = range(N_Q)
 _CLAMP = (_XP, _BP, _XS, _BS)          # the coordinates the clamping forces act on
 _B6 = (_TP, _TS) + _CLAMP              # the belt and variator couple these six
+_VS_FIELDS = ("F_p", "F_s", "S_0", "S_1", "Q_0", "phi_1", "phi_2", "regime", "dF_p_ddL",
+              "dF_s_ddL", "dF_p_dT_p", "dF_s_dT_p")
 
 
 @dataclass(frozen=True, slots=True)
@@ -80,6 +82,10 @@ _FRICTION_ROWS = {
     "bearings_s": ("shaft_s", 0),
 }
 _TANGENT_TOL = 0.02     # refactorise when a tangent moved by 2 % of its weight (see step)
+_TOLS = (_TANGENT_TOL,) * 4 + (0.25, 0.25, 0.25)   # c_br, a_p, k_p, k_s | s_p, s_s, T_s
+_TOL_DOWN = 0.2         # ... the first four may fall by this much (over-estimating is safe)
+_TOL_FRICTION = 0.05    # a LuGre tangent may rise this much above its matrix value
+_TOL_RG = 0.03          # ratio change that renews the geometry of the tangent
 _NEWTON_MAX = 4         # Newton corrections of a step at most (see step)
 _NEWTON_TOL_F = 5.0     # N: a clamping force this far off its linear prediction ...
 _NEWTON_TOL_T = 0.05    # N m: ... or the belt torque this far (plus _NEWTON_REL of it)
@@ -125,6 +131,8 @@ class Plant:
             raise ValueError(f"dt must be in [1e-5, 0.01] s, got {dt!r}")
         self.kin = kin = Kinematics(params)
         self.var = VariatorModel(params)
+        if VariatorState._fields != _VS_FIELDS:           # _belt unpacks it by position
+            raise RuntimeError(f"plant/variator.py VariatorState fields changed: {VariatorState._fields}")
         self._tp = params.traction
         self._beta = params.geometry.beta
         self._2tb = kin.two_tan_b
@@ -171,7 +179,13 @@ class Plant:
                         entries.append((i, j))
                     lst.append((pos[(i, j)], ci * cj))
             self._fr_pos.append(lst)
-        self._stepper = st = ThetaStep(self.M, D, K, h, theta, entries=entries)
+        W = np.zeros((len(self.friction), N_Q))
+        for k, fe in enumerate(self.friction):
+            W[k, fe.i0] += fe.c0
+            W[k, fe.i1] += fe.c1
+        self._stepper = st = ThetaStep(self.M, D, K, h, theta, entries=entries,
+                                       out_rows=W if len(self.friction) else None)
+        self._W = W
         self._n_entries = len(entries)
 
         self._inv_w = 1.0 / abs(kin.w)
@@ -222,8 +236,10 @@ class Plant:
         c = st.wk + st.wd * self._tau_belt
         kap = (st.wd * st.compliance(u_b, e[_TS]), st.wd * st.compliance(u_b, e[_TP]) / r_g,
                c * st.compliance(g_p, ell), c * st.compliance(g_s, ell))
-        # floors of (c_br, a_p, dF_p/d dL, dF_s/d dL, dF_p/dT_p, dF_s/dT_p, T_s, r_g)
-        self._floor = tuple(1.0 / max(abs(k), 1e-300) for k in kap) + (1.0, 1.0, 1.0, 0.0)
+        # floors of (c_br, a_p, dF_p/d dL, dF_s/d dL, dF_p/dT_p, dF_s/dT_p, T_s, r_g): the
+        # first four from kappa; dF/dT_p and T_s only enter small couplings (the torque's
+        # effect on the clamping forces, T_s dr_g/dq), so they get wide tolerances
+        self._floor = tuple(1.0 / max(abs(k), 1e-300) for k in kap) + (5.0, 5.0, 5.0, 0.0)
         for fe in self.friction:
             row = np.zeros(n)
             row[fe.i0] += fe.c0
@@ -248,6 +264,7 @@ class Plant:
         v[_TL] = v[_TS] * dl.fixed_gear_ratio / dl.final_drive_ratio
         self._stepper.set_state(q + v)
         self._q, self._v = q, v
+        self._wf = (self._W @ np.array(v)).tolist()   # friction sliding velocities
 
     def gross_slip(self, factor: float) -> None:
         """Scale the traction coefficient mu of eq 16 by ``factor`` (1: normal) [-]."""
@@ -270,10 +287,11 @@ class Plant:
         st.factor(vals)
         self._Jw = tan
         if x is not None:
-            tol = _TANGENT_TOL
             self._tan0 = x
-            self._tsc = tuple(tol * (abs(xi) + fl) for xi, fl in zip(x[:-1], self._floor)) \
-                + (0.01 * x[-1],)
+            sc = [t * (abs(xi) + fl) for t, xi, fl in zip(_TOLS, x[:-1], self._floor)]
+            sc.append(_TOL_RG * x[-1])
+            sc += [_TOL_DOWN * (abs(xi) + fl) for xi, fl in zip(x[:4], self._floor)]
+            self._tsc = sc
 
     def _belt(self, q, v, T_pred: float) -> tuple:
         """Belt and variator at (q, v): generalised forces on (theta_p, theta_s, x_p,
@@ -301,21 +319,19 @@ class Plant:
         # variator; no second evaluation)
         w_p, w_s = v[_TP], v[_TS]
         vs = clamping_forces(R_p, R_s, dL, T_pred, w_p, self.var)
-        kp, ks = vs.dF_p_ddL, vs.dF_s_ddL
-        sp, ss = vs.dF_p_dT_p, vs.dF_s_dT_p
+        Fp0, Fs0, _, _, _, _, _, _, kp, ks, sp, ss = vs
 
         # belt torque (eqs 16-18): T_s = B F_s with B = 2 mu R_s / cos(beta)
         nu, nu_p, nu_s, nu_r = slip_partials(w_p, w_s, r_g, self._tp)
-        T_s0, _, A = belt_torque(nu, r_g, vs.F_s, R_s, self._beta, self._tp)
+        T_s0, _, A = belt_torque(nu, r_g, Fs0, R_s, self._beta, self._tp)
         gr = self._gross
-        Fs0 = vs.F_s
         B = T_s0 / Fs0 if Fs0 > 0.0 else 2.0 * R_s / self._cosb * mu_of(nu, r_g, self._tp)
         B *= gr
         A *= gr
         G = 1.0 / (1.0 - B * ss * r_g)               # the T_p -> F_s -> T_s loop
         T_s = G * B * (Fs0 - ss * T_pred)
         T_p = r_g * T_s
-        F_p = vs.F_p + sp * (T_p - T_pred)
+        F_p = Fp0 + sp * (T_p - T_pred)
         F_s = Fs0 + ss * (T_p - T_pred)
         if F_p < 0.0:
             F_p = 0.0
@@ -326,8 +342,7 @@ class Plant:
         # dT_s = G (A dnu + B dF_s|_T + B ss T_s dr_g + T_s/R_s dR_s), dnu from eq 18;
         # on CLAMP: dL/dq = ell, dr_g/dq = rho, dR_s/dq = sig, force directions g, gs
         tb = self._2tb
-        g = (tb * Rp_x, tb * Rp_b, 0.0, 0.0)
-        gs = (0.0, 0.0, tb * Rs_x, tb * Rs_b)
+        g = (tb * Rp_x, tb * Rp_b, tb * Rs_x, tb * Rs_b)   # F_p on the first two, F_s on the others
         ell = (L_p * Rp_x, L_p * Rp_b, L_s * Rs_x, L_s * Rs_b)
         iRs = 1.0 / R_s
         GA = G * A
@@ -347,12 +362,12 @@ class Plant:
         # clamping force on the sheaves incl. the belt's internal damping tau dF/d dL
         Fp_d = F_p + tau * kp * dLdot
         Fs_d = F_s + tau * ks * dLdot
-        fb = (-T_p, T_s, -g[0] * Fp_d, -g[1] * Fp_d, -gs[2] * Fs_d, -gs[3] * Fs_d)
-        tan = (r_g, dTw_p, dTw_s, dTq, dTpq, kp, ks, sp, ss, g, gs, ell, tau)
+        fb = (-T_p, T_s, -g[0] * Fp_d, -g[1] * Fp_d, -g[2] * Fs_d, -g[3] * Fs_d)
+        tan = (r_g, dTw_p, dTw_s, dTq, dTpq, kp, ks, sp, ss, g, ell, tau)
         return fb, tan, (vs, nu, T_s, T_p, F_p, F_s, r_g, R_p, R_s, dL)
 
     @staticmethod
-    def _block(wd, wk, r_g, dTw_p, dTw_s, dTq, dTpq, kp, ks, sp, ss, g, gs, ell, tau) -> list:
+    def _block(wd, wk, r_g, dTw_p, dTw_s, dTq, dTpq, kp, ks, sp, ss, g, ell, tau) -> list:
         """The 36 weighted tangent values of the block (theta_p, theta_s, x_p, theta_bp,
         x_s, theta_bs), row-major: wd C (columns theta_p, theta_s: belt slip) and
         wk K + wd C_belt (columns x_p .. theta_bs: clamping stiffness, slip geometry,
@@ -362,12 +377,11 @@ class Plant:
         # theta_p: f = -T_p = -r_g T_s;  theta_s: f = T_s
         rows.append([wd * r_g * dTw_p, wd * r_g * dTw_s] + [wk * d for d in dTpq])
         rows.append([-wd * dTw_p, -wd * dTw_s] + [-wk * d for d in dTq])
-        # sheaves: f = -g_p F_p - g_s F_s, dF = k d(dL) + s dT_p
+        # sheaves: f = -g F_p (primary) or -g F_s (secondary), dF = k d(dL) + s dT_p
         cw = (r_g * dTw_p, r_g * dTw_s)                 # dT_p/domega
         for i in range(4):
-            gp_i, gs_i = g[i], gs[i]
-            a = gp_i * sp + gs_i * ss
-            b = gp_i * kp + gs_i * ks
+            a = g[i] * (sp if i < 2 else ss)
+            b = g[i] * (kp if i < 2 else ks)
             rows.append([wd * a * cw[0], wd * a * cw[1]]
                         + [wkd * b * ell[k] + wk * a * dTpq[k] for k in range(4)])
         return [x for r in rows for x in r]
@@ -409,10 +423,13 @@ class Plant:
         else:
             sc = self._tsc
             c_br = -dTw_s
-            refresh = (c_br - t0[0] > sc[0] or t0[0] - c_br > sc[0]
-                       or dTw_p - t0[1] > sc[1] or t0[1] - dTw_p > sc[1]
-                       or kp - t0[2] > sc[2] or t0[2] - kp > sc[2]
-                       or ks - t0[3] > sc[3] or t0[3] - ks > sc[3]
+            # stiffness-like tangents may fall further than rise before a refresh: a
+            # matrix value above the true one only over-damps, one below it by more
+            # than 1 - 1/(2 theta) would not be stable (plant/integrator.py)
+            refresh = (c_br - t0[0] > sc[0] or t0[0] - c_br > sc[8]
+                       or dTw_p - t0[1] > sc[1] or t0[1] - dTw_p > sc[9]
+                       or kp - t0[2] > sc[2] or t0[2] - kp > sc[10]
+                       or ks - t0[3] > sc[3] or t0[3] - ks > sc[11]
                        or sp - t0[4] > sc[4] or t0[4] - sp > sc[4]
                        or ss - t0[5] > sc[5] or t0[5] - ss > sc[5]
                        or T_s - t0[6] > sc[6] or t0[6] - T_s > sc[6]
@@ -434,8 +451,7 @@ class Plant:
             fr_out = []
             k = 0
             cache = self._fcache
-            for i0, c0, i1, c1, load, p, inv_kappa, _, _, _, s0h, gs0, gs1 in fric:
-                w = c0 * v[i0] + c1 * v[i1]
+            for w, (i0, c0, i1, c1, load, p, inv_kappa, _, _, _, s0h, gs0, gs1) in zip(self._wf, fric):
                 N = loads[load]
                 # deep in steady sliding (sigma0 |v| h / g > 50: the bristle is at its
                 # steady state z_ss after every step) at nearly the same speed and load,
@@ -453,7 +469,7 @@ class Plant:
                     f[i1] -= c1 * F
                 fr_out.append((zn, dF, w, N))
                 m = ms[k]
-                if dF > m + _TANGENT_TOL * (m + inv_kappa):
+                if dF > m + _TOL_FRICTION * (m + inv_kappa):
                     ms[k], lows[k] = dF, 0
                     refresh = True
                 elif dF < 0.5 * m - _TANGENT_TOL * inv_kappa:
@@ -467,7 +483,7 @@ class Plant:
         if refresh:
             self._refactor(tan, (-dTw_s, dTw_p, kp, ks, sp, ss, T_s, r_g))
         J = self._Jw          # the tangent in the matrix (within tolerance of tan)
-        rg, Jw_p, Jw_s, dTq, dTpq, kp, ks, sp, ss, g, gs, ell, tau = J
+        rg, Jw_p, Jw_s, dTq, dTpq, kp, ks, sp, ss, g, ell, tau = J
 
         # stiffness-tangent correction - h theta K_W v of the W-method (block rows)
         v0, v1_, v2, v3 = v[_XP], v[_BP], v[_XS], v[_BS]
@@ -480,8 +496,8 @@ class Plant:
         f[_TS] += wkv * dTs_dt
         f[_XP] -= g[0] * dFp
         f[_BP] -= g[1] * dFp
-        f[_XS] -= gs[2] * dFs
-        f[_BS] -= gs[3] * dFs
+        f[_XS] -= g[2] * dFs
+        f[_BS] -= g[3] * dFs
 
         out = st.solve(f)
 
@@ -492,29 +508,28 @@ class Plant:
         qb, vb, Eb = q, v, E               # the iterate the prediction starts from
         skip = self._skip_ok and not self._skipped
         for it in range(_NEWTON_MAX + 1):
-            q1, v1 = out[:N_Q], out[N_Q:]
-            # linear prediction of T_s, F_p, F_s from Eb with the matrix tangent J
-            rg, Jw_p, Jw_s, dTq, dTpq, kp, ks, sp, ss, g, gs, ell, tau = J
+            q1, v1 = out[:N_Q], out[N_Q:2 * N_Q]
+            # linear prediction of T_s, F_p, F_s from Eb with its own tangent
+            rg, Tw_p, Tw_s, dTq, dTpq, kp, ks, sp, ss, g, ell, tau = Eb[1]
             d0, d1, d2, d3 = q1[_XP] - qb[_XP], q1[_BP] - qb[_BP], q1[_XS] - qb[_XS], q1[_BS] - qb[_BS]
-            dw = Jw_p * (v1[_TP] - vb[_TP]) + Jw_s * (v1[_TS] - vb[_TS])
+            dwp, dws = v1[_TP] - vb[_TP], v1[_TS] - vb[_TS]
+            dw = Tw_p * dwp + Tw_s * dws
             dTs = dw + dTq[0] * d0 + dTq[1] * d1 + dTq[2] * d2 + dTq[3] * d3
             dTp = rg * dw + dTpq[0] * d0 + dTpq[1] * d1 + dTpq[2] * d2 + dTpq[3] * d3
             ddL = ell[0] * d0 + ell[1] * d1 + ell[2] * d2 + ell[3] * d3
             ob = Eb[2]
+            Ts1, Tp1 = ob[2] + dTs, ob[3] + dTp
+            Fp1, Fs1 = ob[4] + kp * ddL + sp * dTp, ob[5] + ks * ddL + ss * dTp
             if skip:
-                Ts1, Tp1 = ob[2] + dTs, ob[3] + dTp
-                Fp1, Fs1 = ob[4] + kp * ddL + sp * dTp, ob[5] + ks * ddL + ss * dTp
                 dLd = ell[0] * v1[_XP] + ell[1] * v1[_BP] + ell[2] * v1[_XS] + ell[3] * v1[_BS]
                 Fpd, Fsd = Fp1 + tau * kp * dLd, Fs1 + tau * ks * dLd
-                E1 = ((-Tp1, Ts1, -g[0] * Fpd, -g[1] * Fpd, -gs[2] * Fsd, -gs[3] * Fsd), Eb[1],
+                E1 = ((-Tp1, Ts1, -g[0] * Fpd, -g[1] * Fpd, -g[2] * Fsd, -g[3] * Fsd), Eb[1],
                       (ob[0], ob[1], Ts1, Tp1, Fp1, Fs1) + ob[6:])
                 self._skipped = True
                 break
             E1 = self._belt(q1, v1, T_p)
             o1 = E1[2]
-            eT = o1[2] - ob[2] - dTs
-            eP = o1[4] - ob[4] - kp * ddL - sp * dTp
-            eS = o1[5] - ob[5] - ks * ddL - ss * dTp
+            eT, eP, eS = o1[2] - Ts1, o1[4] - Fp1, o1[5] - Fs1
             Fm = o1[4] if o1[4] > o1[5] else o1[5]
             tolF = _NEWTON_TOL_F + _NEWTON_REL * Fm
             tolT = _NEWTON_TOL_T + _NEWTON_REL * (o1[2] if o1[2] > -o1[2] else -o1[2])
@@ -527,7 +542,13 @@ class Plant:
             self._skip_ok = False
             if it == _NEWTON_MAX:
                 break
-            # residual of the theta step on the block rows: theta (f_B(new) - prediction)
+            # residual of the theta step on the block rows, theta (f_B(new) - prediction
+            # with the matrix tangent J that the solve used)
+            rg, Jw_p, Jw_s, dTq, dTpq, kp, ks, sp, ss, g, ell, tau = J
+            dw = Jw_p * dwp + Jw_s * dws
+            dTs = dw + dTq[0] * d0 + dTq[1] * d1 + dTq[2] * d2 + dTq[3] * d3
+            dTp = rg * dw + dTpq[0] * d0 + dTpq[1] * d1 + dTpq[2] * d2 + dTpq[3] * d3
+            ddL = ell[0] * d0 + ell[1] * d1 + ell[2] * d2 + ell[3] * d3
             ddLdot = (ell[0] * (v1[_XP] - vb[_XP]) + ell[1] * (v1[_BP] - vb[_BP])
                       + ell[2] * (v1[_XS] - vb[_XS]) + ell[3] * (v1[_BS] - vb[_BS]))
             dFpd = kp * ddL + sp * dTp + tau * kp * ddLdot
@@ -539,8 +560,8 @@ class Plant:
             r[_TS] = th * (fb1[1] - fbb[1] - dTs)
             r[_XP] = th * (fb1[2] - fbb[2] + g[0] * dFpd)
             r[_BP] = th * (fb1[3] - fbb[3] + g[1] * dFpd)
-            r[_XS] = th * (fb1[4] - fbb[4] + gs[2] * dFsd)
-            r[_BS] = th * (fb1[5] - fbb[5] + gs[3] * dFsd)
+            r[_XS] = th * (fb1[4] - fbb[4] + g[2] * dFsd)
+            r[_BS] = th * (fb1[5] - fbb[5] + g[3] * dFsd)
             self._refactor(E1[1], None)      # Newton: the tangent at the iterate
             J = self._Jw
             out = st.correct(r)
@@ -549,14 +570,15 @@ class Plant:
         if fric:
             # bristles: exact update at the start velocity, corrected to first order for
             # the mean velocity over the step (the force used), within |z| <= g_max/sigma0
-            ih = 1.0 / h
+            nf = len(fric)
             k = 0
-            for (i0, c0, i1, c1, _, p, _, ds, zm0, zm1, _, _, _), (zn, dF, w, N) in zip(fric, fr_out):
-                wbar = (c0 * (q1[i0] - q[i0]) + c1 * (q1[i1] - q[i1])) * ih
+            for wbar, (_, _, _, _, _, p, _, ds, zm0, zm1, _, _, _), (zn, dF, w, N) in zip(
+                    out[2 * N_Q:2 * N_Q + nf], fric, fr_out):
                 z = zn + (dF - p.sigma2) * ds * (wbar - w)
                 zm = zm0 + zm1 * N
                 zs[k] = zm if z > zm else (-zm if z < -zm else z)
                 k += 1
+            self._wf = out[2 * N_Q + nf:]
         self._q, self._v = q1, v1
         self._E = E1
         self._T_p = T_p

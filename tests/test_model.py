@@ -124,3 +124,36 @@ def test_without_friction_the_primary_servo_holds_the_kappa_torque():
     ring = (pl.kin.c_p * tr["F_p"] - pl.kin.c_s * tr["F_s"]) / pl.kin.w    # at the worm
     assert abs(ring) > 0.1
     assert pl.sensors["T_mp_act"] == pytest.approx(-ring, rel=0.1)
+
+
+def test_belt_tangent_is_the_derivative_of_the_belt_forces():
+    """The step matrix holds the exact tangent of the belt and variator forces (the
+    W-method's stability rests on it): compare with central differences at a loaded,
+    clamped state."""
+    import numpy as np
+    from plant.model import _B6, _CLAMP
+    pl, loop = clamp_up(T_ms=0.2, T_load=20.0)
+    loop.run(0.3)
+    q, v, T_p = list(pl._q), list(pl._v), pl._T_p
+    fb, tan, _ = pl._belt(q, v, T_p)
+    C = np.array(pl._block(1.0, 0.0, *tan[:11], tan[11])).reshape(6, 6)  # wd = 1: damping
+    K = np.array(pl._block(0.0, 1.0, *tan[:11], 0.0)).reshape(6, 6)      # wk = 1: stiffness
+    for j, idx in enumerate(_B6):
+        if idx in _CLAMP:
+            d = 1e-9
+            qp, qm = list(q), list(q)
+            qp[idx] += d
+            qm[idx] -= d
+            fd = -(np.array(pl._belt(qp, v, T_p)[0]) - np.array(pl._belt(qm, v, T_p)[0])) / (2 * d)
+            an = K[:, j]
+        else:
+            d = 1e-5
+            vp, vm = list(v), list(v)
+            vp[idx] += d
+            vm[idx] -= d
+            fd = -(np.array(pl._belt(q, vp, T_p)[0]) - np.array(pl._belt(q, vm, T_p)[0])) / (2 * d)
+            an = C[:, j]
+        scale = np.abs(fd).max()
+        # the clamping forces' weak dependence on omega_p (centrifugal, band slip) is left
+        # out of the tangent: a few 1e-4 of the column
+        assert np.abs(an - fd).max() <= 5e-3 * scale, (idx, an, fd)
