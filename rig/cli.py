@@ -22,6 +22,8 @@ COMMAND_MODULES = [
     "rig.commands.check",
     "rig.commands.faults",
     "rig.commands.plant",
+    "rig.commands.replay",
+    "rig.commands.export",
 ]
 
 

@@ -1,0 +1,152 @@
+"""`rig replay LOG --controllers | --plant | --bus SPEC`: offline validation from a log.
+
+--controllers  the logged inputs through the controllers (the log's gains or --gains),
+               compared with the logged commands; exit 1 when the log's own gains do
+               not reproduce them (with --gains, differences are the answer: exit 0)
+--plant        the logged commands through the plant model (the log's parameters or
+               --params), simulated vs logged measurements; --plot PNG draws Figure 8
+--bus SPEC     the logged frames back on a bus with their timing (--speed, --all)
+Problems of the log (truncated, damaged) are one line each on stderr; what can be read
+is used. README "Replay and export" documents the reports (--json).
+"""
+from __future__ import annotations
+
+import json
+import sys
+
+
+def register(sub) -> None:
+    p = sub.add_parser("replay", help="replay a log: controllers, plant model, or frames on a bus")
+    p.add_argument("log", help="MCAP log written by rig run")
+    mode = p.add_mutually_exclusive_group(required=True)
+    mode.add_argument("--controllers", action="store_true",
+                      help="feed the logged measurements and setpoints to the controllers")
+    mode.add_argument("--plant", action="store_true",
+                      help="drive the plant model with the logged commands")
+    mode.add_argument("--bus", metavar="SPEC",
+                      help="send the logged frames on this bus (socketcan:can0, "
+                           "udp_multicast:239.74.163.2, sim)")
+    p.add_argument("--gains", metavar="PATH", help="--controllers: gains to try instead of the log's")
+    p.add_argument("--params", metavar="PATH",
+                   help="--plant: plant parameters to try instead of the log's")
+    p.add_argument("--plot", metavar="PNG", help="--plant: Figure 8, simulation dashed")
+    p.add_argument("--speed", type=float, default=1.0, metavar="X",
+                   help="--bus: time factor (2 = twice as fast; 0 = no waiting)")
+    p.add_argument("--all", action="store_true",
+                   help="--bus: every logged frame (/can/rx and /can/tx), not only the rig's")
+    p.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    p.add_argument("--quiet", action="store_true", help="no progress display on stderr")
+    p.set_defaults(func=run)
+
+
+def progress_for(log, label: str, quiet: bool):
+    from rig.replay.progress import NoProgress, Progress
+    if quiet:
+        return NoProgress()
+    span = log.span
+    return Progress(label, (span[1] - span[0]) / 1e9 if span else None)
+
+
+def emit(command: str, report: dict, as_json: bool, text) -> None:
+    """The log's problems and the notes one line each on stderr, then the report: JSON,
+    or ``text(report)`` (a function that prints the human form)."""
+    for line in report.get("problems", ()):
+        print(f"rig {command}: warning: {line}", file=sys.stderr)
+    for line in report.get("notes", ()):
+        print(f"rig {command}: note: {line}", file=sys.stderr)
+    if as_json:
+        print(json.dumps(report, indent=2))
+    else:
+        text(report)
+
+
+def run(args) -> int:
+    from rig.errors import UserError
+    from rig.replay import ReplayLog
+
+    used = [o for o, v in (("--gains", args.gains and not args.controllers),
+                           ("--params", args.params and not args.plant),
+                           ("--plot", args.plot and not args.plant),
+                           ("--all", args.all and not args.bus)) if v]
+    if used:
+        raise UserError(f"{used[0]} does not apply to this mode (see rig replay --help)")
+    log = ReplayLog(args.log)
+    if args.controllers:
+        return _controllers(args, log)
+    if args.plant:
+        return _plant(args, log)
+    if not args.speed >= 0:
+        raise UserError(f"--speed {args.speed:g}: must be >= 0")
+    return _bus(args, log)
+
+
+def _controllers(args, log) -> int:
+    from controllers.gains import load_gains
+    from rig.replay import replay_controllers
+
+    gains = load_gains(args.gains) if args.gains else None
+    rep = replay_controllers(log, gains=gains, gains_label=args.gains,
+                             progress=progress_for(log, "replay", args.quiet))
+    emit("replay", rep, args.json, lambda rep: _controllers_text(rep, log))
+    return 0 if rep["identical"] or args.gains else 1
+
+
+def _controllers_text(rep: dict, log) -> None:
+    verdict = "IDENTICAL" if rep["identical"] else "DIFFERENT"
+    t0, t1 = rep["t_running"]
+    span = f"t = {t0:.3f} .. {t1:.3f} s" if t0 is not None else "none"
+    print(f"rig replay --controllers {log.path}: {verdict}: {rep['cycles_compared']} "
+          f"RUNNING cycles of {rep['cycles']} compared ({span}); gains: {rep['gains']}; "
+          f"setpoints: {rep['setpoints']}")
+    print(f"  {'command':8} {'max |diff|':>12} {'rms':>12} {'mismatches':>11}  first at")
+    for name, c in rep["channels"].items():
+        first = f"{c['first_mismatch_t']:.3f} s" if c["first_mismatch_t"] is not None else "-"
+        print(f"  {name:8} {_g(c['max_abs']):>12} {_g(c['rms']):>12} {c['mismatches']:>11}  {first}")
+    print(f"  {rep['log_seconds']:.2f} s of log in {rep['wall_seconds']:.2f} s "
+          f"({rep['rt_factor'] or 0:.1f}x real time)")
+
+
+def _plant(args, log) -> int:
+    from plant.params import load_params
+    from rig.replay.plant import replay_plant
+
+    params = load_params(args.params) if args.params else None
+    rep = replay_plant(log, params=params, params_label=args.params, plot=args.plot,
+                       progress=progress_for(log, "replay", args.quiet))
+    emit("replay", rep, args.json, lambda rep: _plant_text(rep, log))
+    return 0
+
+
+def _plant_text(rep: dict, log) -> None:
+    st = rep["start"]
+    print(f"rig replay --plant {log.path}: {rep['cycles']} cycles ({rep['log_seconds']:.2f} s "
+          f"in {rep['wall_seconds']:.2f} s); params: {rep['params']}; start r_g = "
+          f"{st['r_g']:.4g}, omega_p = {st['omega_p']:.4g} rad/s ({st['from']})")
+    print(f"  {'channel':8} {'rms':>11} {'max |err|':>11} {'nrms':>9} {'corr':>9} {'samples':>8}")
+    for name, c in rep["channels"].items():
+        print(f"  {name:8} {_g(c['rms']):>11} {_g(c['max_abs']):>11} {_g(c['nrms']):>9} "
+              f"{_g(c['corr'], 6):>9} {c['samples']:>8}")
+    if rep.get("plot"):
+        print(f"  wrote {rep['plot']}")
+
+
+def _bus(args, log) -> int:
+    from rig.replay.bus import replay_bus
+
+    rep = replay_bus(log, args.bus, speed=args.speed, all_frames=args.all,
+                     progress=progress_for(log, "replay", args.quiet))
+    emit("replay", rep, args.json, _bus_text)
+    return 0
+
+
+def _bus_text(rep: dict) -> None:
+    print(f"rig replay --bus {rep['bus']}: {rep['frames']} frames of {', '.join(rep['topics'])} "
+          f"sent ({rep['failed']} refused), {rep['log_seconds']:.2f} s of log in "
+          f"{rep['wall_seconds']:.2f} s at speed {rep['speed']:g}; {rep['late_frames']} "
+          f"frames over 1 ms late (at most {rep['late_max_ms']:.2f} ms)")
+    for text in rep["bus_events"]:
+        print(f"  bus: {text}")
+
+
+def _g(x, digits: int = 4) -> str:
+    return "-" if x is None else f"{x:.{digits}g}"

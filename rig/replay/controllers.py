@@ -1,0 +1,186 @@
+"""Replay the controllers on a log: the logged inputs in, the logged commands compared.
+
+What the rig's controllers saw is rebuilt exactly, not from the 14-digit decoded
+channels: the measurements from the raw frames of /can/rx (exact hex) through the rig's
+own device layer (rig.devices.Endpoint.rig ingest, fed per cycle in the logged order:
+this also checks the decoding), the estimates by the controllers' own Estimator every
+cycle, and the setpoints by running the run's sequence (sequence.yaml attached) on
+those measurements and estimates, which gives the float64 values /rig/setpoints rounds
+(each one is checked against the logged value; on the first that differs the logged
+setpoints are used from there and a note says so). Per cycle, as rig/runner.py does:
+ingest, estimate; at the first RUNNING cycle ``ctl.reset(meas)``; sequence; controllers;
+then the supervisor's command path (rig.safety.Supervisor.commands: non-finite values
+held, Limits.clamp to the soft limits) and the comparison.
+
+Only cycles whose logged state is RUNNING are compared: in the other states the
+supervisor sends zeros or its stop profile, whose ratio controller runs on a hold
+setpoint the log does not carry. For the same reason only the first RUNNING episode is
+compared (a later one, after an operator reset, follows a stop the replay cannot
+rebuild). A damaged part of the log ends the comparison there: the controllers' state
+after missing cycles is unknown.
+
+A command counts as identical when the replayed float64, written as the log writes
+numbers (14 significant digits by default; with 17 every float round-trips), reads back
+as the logged number: the differences reported are 0 then, else replayed - logged.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+from controllers.rig_controllers import COMMAND_KEYS, RigControllers
+from rig.devices import Endpoint
+from rig.replay.logfile import Frame, ReplayLog, fmt_t as _t
+from rig.replay.progress import NoProgress
+from rig.replay.stats import Diff
+from rig.safety.supervisor import Decision, State, Supervisor
+from rig.sequence import SequenceRunner
+
+__all__ = ["replay_controllers", "TOPICS", "LOG_DIGITS"]
+
+TOPICS = ("/can/rx", "/rig/setpoints", "/rig/commands")
+LOG_DIGITS = 14          # rig.log.schema default: what "identical" is judged at
+_FMT = f"%.{LOG_DIGITS}g"
+
+
+def replay_controllers(log: ReplayLog | str, gains=None, gains_label: str | None = None,
+                       progress=None, use_sequence: bool = True) -> dict:
+    """Replay and compare; returns the report (README "Replay and export" documents it).
+
+    ``gains``: controllers.gains.Gains to try (default: the log's own); ``gains_label``
+    names them in the report. ``use_sequence=False`` takes the logged (rounded)
+    setpoints instead of re-running the sequence."""
+    if not isinstance(log, ReplayLog):
+        log = ReplayLog(log)
+    progress = progress or NoProgress()
+    rc, params, dt = log.rig, log.params, log.dt
+    own = gains is None
+    g = log.gains if own else gains
+    ep = Endpoint.rig(rc.can, dt)
+    ctl = RigControllers(g, params, dt)
+    sup = Supervisor(rc.limits, rc.watchdogs, rc.safe_stop, dt)
+    dec = Decision(State.RUNNING, True, True, True, True, passthrough=True)
+    notes: list[str] = list(log.notes)
+    seq_update = None
+    if use_sequence:
+        seq, why = log.sequence()
+        if seq is not None:
+            seq_update = SequenceRunner(seq, dt).update
+        else:
+            notes.append(f"setpoints: the run's sequence cannot be re-run ({why}): the "
+                         f"logged setpoints ({LOG_DIGITS} digits) are used")
+    source = "sequence" if seq_update is not None else "log"
+
+    diffs = {k: Diff() for k in COMMAND_KEYS}
+    pairs = tuple((k, diffs[k].add) for k in COMMAND_KEYS)
+    est = ctl.est
+    est_update, ingest, meas = est.update, ep.ingest, ep.values
+    ctl_update, commands = ctl.update, sup.commands
+    fmt = _FMT
+    isfinite = math.isfinite
+
+    reader = log.reader()
+    problems = reader.problems
+    seen = 0
+    rx: list = []
+    add_frame = rx.append
+    fromhex = bytes.fromhex
+    lsp: dict = {}
+    t0 = None
+    t = t_run = t_end = None
+    episode_over = False
+    cycles = compared = 0
+    stop_reason = None
+    wall0 = time.perf_counter()
+    for topic, t_ns, m in reader.messages(TOPICS):
+        if topic == "/can/rx":
+            add_frame(Frame(m["timestamp"], m["arbitration_id"], m["is_extended_id"],
+                            m["is_fd"], m["dlc"], fromhex(m["data"])))
+            continue
+        if topic == "/rig/setpoints":
+            lsp = m
+            continue
+        # /rig/commands closes the cycle (the runner logs rx, ..., setpoints, commands)
+        if len(problems) != seen:
+            seen = len(problems)
+            stop_reason = (f"the log is damaged before t = {_t(t)} s ({problems[-1]}): "
+                           "the controllers' inputs after it are incomplete, the comparison "
+                           "ends there")
+            break
+        if t0 is None:
+            t0 = t_ns
+        t = (t_ns - t0) / 1e9            # the loop's own formula (rig/loop.py: info.t)
+        ingest(rx, t)
+        rx.clear()
+        est_update(meas)
+        cycles += 1
+        if not cycles & 1023:
+            progress.update(t)
+        if m.get("state") != "RUNNING":
+            if t_run is not None:
+                episode_over = True
+            continue
+        if episode_over:
+            notes.append(f"a second RUNNING episode starts at t = {_t(t)} s: not compared "
+                         "(it follows a stop whose hold setpoints the log does not carry)")
+            stop_reason = None
+            break
+        if t_run is None:
+            t_run = t
+            ctl.reset(meas)
+        if seq_update is not None:
+            signals = dict(meas)
+            signals.update(r_g=est.r_g, nu=est.nu, F_s_est=est.F_s, F_s=est.F_s,
+                           T_p_est=est.T_p, T_s_est=est.T_s)
+            sp = seq_update(t - t_run, signals)[0]
+            for k, v in sp.items():
+                lv = lsp.get(k)
+                if v != lv and (type(v) is str or lv is None or not isfinite(v)
+                                or float(fmt % v) != lv):
+                    notes.append(f"setpoints: the re-run sequence gives {k} = {v!r} at t = "
+                                 f"{_t(t)} s where the log has {lv!r}: the logged setpoints "
+                                 f"({LOG_DIGITS} digits) are used from there")
+                    seq_update, source, sp = None, "sequence, then log", lsp
+                    break
+        else:
+            sp = lsp
+        ctrl = ctl_update(meas, sp)[0]
+        out = commands(dec, ctrl, meas)
+        dec.events.clear()
+        compared += 1
+        t_end = t
+        for k, add in pairs:
+            x, y = out[k], m[k]
+            if x == y:
+                add(0.0, t)
+            elif y is None:
+                add(0.0 if not isfinite(x) else math.inf, t)
+            elif isfinite(x) and float(fmt % x) == y:
+                add(0.0, t)
+            else:
+                add(x - y if isfinite(x) else math.nan, t)
+    wall = time.perf_counter() - wall0
+    progress.close()
+    log.take_problems(reader)
+    if stop_reason:
+        notes.append(stop_reason)
+    if compared == 0:
+        notes.append("no cycle with the logged state RUNNING: nothing compared")
+    channels = {k: d.result() for k, d in diffs.items()}
+    log_s = cycles * dt
+    return {
+        "identical": compared > 0 and all(d.mismatches == 0 for d in diffs.values()),
+        "channels": channels,
+        "cycles": cycles,
+        "cycles_compared": compared,
+        "compared": "cycles whose logged state is RUNNING (first RUNNING episode)",
+        "t_running": [t_run, t_end],
+        "gains": "log" if own else (gains_label or "given"),
+        "setpoints": source,
+        "digits": LOG_DIGITS,
+        "log_seconds": log_s,
+        "wall_seconds": wall,
+        "rt_factor": log_s / wall if wall > 0 else None,
+        "problems": list(log.problems),
+        "notes": notes,
+    }

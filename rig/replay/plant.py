@@ -1,0 +1,248 @@
+"""Replay the plant on a log: the logged actuator commands drive the model, simulated and
+logged measurements are compared channel by channel (the paper's Figure 8 validation).
+
+Input: the command frames the rig sent (/can/tx: SERVO_CMD, INV_CMD, RIG_HEARTBEAT, exact
+hex), received by the simulator node's device side (rig.sim.node.SimNode on a feed
+instead of a bus): the DBC decoding, the enable edges, the hold of a torque between
+frames (INV_CMD comes every 5 ms) and the device watchdogs are the simulator's own, so
+the plant gets the torques the devices applied. Not the amplifier feedback T_mp_act...:
+the model contains the amplifiers (plant/actuators.py), whose input is the reference,
+and their feedback is what is validated here. Noise is off (configs/rig.yaml sim.noise
+is what the simulated rig added to ITS measurements).
+
+Start: plant.model.Plant at rest in equilibrium at the logged ratio and primary speed:
+the first /plant/truth (r_g, omega_p) of a simulated-rig log, else the first
+/rig/sensors (r_g estimated from theta_mp, omega_p) of a real one.
+
+Timing: the measurements the rig logged at cycle k were taken before its commands of
+cycle k (lockstep: the node publishes, the rig runs, the node applies them for one
+step), so the model's state after k steps is compared with the cycle logged at
+t_0 + k dt; cycles the rig missed (stalls: no log) are steps without new frames, as
+the devices saw them.
+
+Compared (simulated vs logged, on each cycle where the frame carrying the signal arrived:
+between frames the rig holds the last value, up to 9 ms old for the 100 Hz torques): r_g and nu through the controllers'
+Estimator with the log's parameters (the measured r_g is that estimate from theta_mp,
+so both sides are the same function of their sensors), omega_p, omega_s, the servo
+torques T_mp, T_ms (the amplifiers' T_mp_act, T_ms_act), T_in, T_ds and the inverter
+torques T_d, T_l (T_d_act, T_l_act).
+"""
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+from controllers.estimate import Estimator
+from plant.kinematics import Kinematics
+from plant.model import Plant
+from rig.errors import UserError
+from rig.replay.logfile import Frame, ReplayLog, fmt_t as _t
+from rig.replay.progress import NoProgress
+from rig.replay.stats import Compare, Decimator
+from rig.sim.devices import SimConfig
+from rig.sim.node import SimNode
+
+__all__ = ["replay_plant", "CHANNELS", "initial_state"]
+
+# report name -> (/rig/sensors field, the signal whose frame makes it new)
+CHANNELS = (("r_g", "r_g", "theta_mp"), ("nu", "nu", "omega_s"),
+            ("omega_p", "omega_p", "omega_p"), ("omega_s", "omega_s", "omega_s"),
+            ("T_mp", "T_mp_act", "T_mp_act"), ("T_ms", "T_ms_act", "T_ms_act"),
+            ("T_in", "T_in", "T_in"), ("T_ds", "T_ds", "T_ds"),
+            ("T_d", "T_d_act", "T_d_act"), ("T_l", "T_l_act", "T_l_act"))
+TOPICS = ("/can/rx", "/can/tx", "/rig/sensors")
+# Figure 8 panels (rig.commands.plot.figure8): measured /rig/sensors keys
+_PLOT_KEYS = ("r_g", "nu", "T_mp_act", "T_ms_act", "T_in", "T_s_est", "omega_p", "omega_s")
+
+
+class _Feed:
+    """Stands in for the node's bus: ``recv_all`` hands over the frames of one cycle."""
+
+    def __init__(self):
+        self.frames: list = []
+        self.counts = {"rx": 0, "tx": 0}
+
+    def recv_all(self, limit=None):
+        out, self.frames = self.frames, []
+        return out
+
+    def send_all(self, msgs):
+        return 0
+
+    def events(self):
+        return []
+
+
+def initial_state(log: ReplayLog) -> tuple[float, float, str]:
+    """(r_g, omega_p [rad/s], where from): the first /plant/truth, else the first
+    /rig/sensors (its r_g estimate, from theta_mp)."""
+    reader = log.reader()
+    first = None
+    it = reader.messages(("/plant/truth", "/rig/sensors"))
+    try:
+        for topic, t_ns, m in it:
+            if topic == "/plant/truth":
+                return _num(m.get("r_g"), "r_g"), _num(m.get("omega_p"), "omega_p"), \
+                    "first /plant/truth"
+            if first is None:
+                first = (t_ns, m)
+            elif t_ns != first[0]:
+                break           # no truth with the first measurements: a real rig's log
+    finally:
+        it.close()
+    if first is None:
+        raise UserError(f"{log.path}: no /rig/sensors or /plant/truth message: nothing to "
+                        "start the plant from")
+    m = first[1]
+    r_g = m.get("r_g")
+    if r_g is None and m.get("theta_mp") is not None:
+        r_g = Estimator(Kinematics(log.params), log.params).ratio(m["theta_mp"])
+    return _num(r_g, "r_g"), _num(m.get("omega_p") or 0.0, "omega_p"), "first /rig/sensors"
+
+
+def _fresh_by_id(can_cfg, dt: float, stats: dict) -> dict:
+    """{frame ID: ((sensors field, Compare.add), ...)}: a measurement is compared on the
+    cycles its frame arrived (a 100 Hz torque frame is held for 10 cycles in between,
+    and the held value is 0..9 ms old)."""
+    from rig.devices import Endpoint
+    db = can_cfg.db
+    out: dict = {}
+    frames = [db.frame(n) for n in Endpoint.rig(can_cfg, dt).rx_frames]
+    for name, key, signal in CHANNELS:
+        for f in frames:
+            if signal in f.keys:
+                out.setdefault(f.frame_id, []).append((key, stats[name].add))
+                break
+    return {fid: tuple(v) for fid, v in out.items()}
+
+
+def _num(x, key: str) -> float:
+    if x is None or not math.isfinite(float(x)):
+        raise UserError(f"initial {key} in the log is not a number: cannot start the plant")
+    return float(x)
+
+
+def replay_plant(log: ReplayLog | str, params=None, params_label: str | None = None,
+                 plot: str | Path | None = None, progress=None, max_points: int = 4000) -> dict:
+    """Drive the model with the logged commands and compare; returns the report (README
+    "Replay and export"). ``params``: plant.params.PlantParams to try (default the log's);
+    ``plot``: a PNG path for Figure 8 (measurement solid, simulation dashed)."""
+    if not isinstance(log, ReplayLog):
+        log = ReplayLog(log)
+    progress = progress or NoProgress()
+    rc, dt = log.rig, log.dt
+    p = params if params is not None else log.params
+    r_g0, omega_p0, start_from = initial_state(log)
+    feed = _Feed()
+    quiet = SimConfig(device_watchdog_s=rc.sim.device_watchdog_s, noise={}, seed=rc.sim.seed)
+    try:
+        sim = SimNode(rc.can, quiet, p, feed, dt=dt, r_g0=r_g0)
+        if omega_p0:
+            sim.plant = Plant(p, dt=dt, r_g=r_g0, omega_p=omega_p0)
+    except ValueError as exc:
+        raise UserError(f"cannot start the plant at r_g = {r_g0:g}, omega_p = "
+                        f"{omega_p0:g} rad/s: {exc}") from None
+    est = Estimator(Kinematics(log.params), log.params)
+    stats = {name: Compare() for name, _, _ in CHANNELS}
+    fresh_by_id = _fresh_by_id(rc.can, dt, stats)
+    fresh: list = []
+    keep = Decimator(max_points) if plot else None
+    notes = list(log.notes)
+
+    reader = log.reader()
+    problems = reader.problems
+    seen = 0
+    tx: list = []
+    add_frame = tx.append
+    fromhex = bytes.fromhex
+    dt_ns = round(dt * 1e9)
+    t0 = None
+    t = None
+    cycles = 0
+    isfinite = math.isfinite
+    wall0 = time.perf_counter()
+    for topic, t_ns, m in reader.messages(TOPICS):
+        if topic == "/can/rx":
+            fresh.append(m["arbitration_id"])
+            continue
+        if topic == "/can/tx":
+            add_frame(Frame(m["timestamp"], m["arbitration_id"], m["is_extended_id"],
+                            m["is_fd"], m["dlc"], fromhex(m["data"])))
+            continue
+        # /rig/sensors: the cycle's measurements, logged after its commands went out
+        if len(problems) != seen:
+            seen = len(problems)
+            notes.append(f"the log is damaged before t = {_t(t)} s ({problems[-1]}): the "
+                         "commands after it are incomplete, the replay ends there")
+            break
+        if t0 is None:
+            t0 = t_ns
+        target = (t_ns - t0 + dt_ns // 2) // dt_ns
+        frames, tx = tx, []
+        add_frame = tx.append
+        while sim.k < target:                # cycles the rig missed: no new frames
+            sim.receive(sim.t)
+            sim.advance()
+        t = (t_ns - t0) / 1e9
+        sen = sim.plant.sensors
+        e = est.update(sen)
+        sen["r_g"], sen["nu"], sen["T_s_est"] = e.r_g, e.nu, e.T_s
+        for fid in fresh:                    # the channels a frame of this cycle renewed
+            for key, add in fresh_by_id.get(fid, ()):
+                y = m.get(key)
+                x = sen[key]
+                if y is not None and isfinite(x):
+                    add(x, y, t)
+        fresh.clear()
+        if keep is not None:
+            keep.add((t, tuple(m.get(k) for k in _PLOT_KEYS), tuple(sen[k] for k in _PLOT_KEYS)))
+        cycles += 1
+        if not cycles & 255:
+            progress.update(t)
+        feed.frames = frames
+        sim.receive(sim.t)
+        sim.advance()
+    wall = time.perf_counter() - wall0
+    progress.close()
+    log.take_problems(reader)
+    if cycles == 0:
+        notes.append("no /rig/sensors message: nothing compared")
+    report = {
+        "channels": {name: s.result() for name, s in stats.items()},
+        "cycles": cycles,
+        "start": {"r_g": r_g0, "omega_p": omega_p0, "from": start_from},
+        "params": "log" if params is None else (params_label or "given"),
+        "log_seconds": cycles * dt,
+        "wall_seconds": wall,
+        "problems": list(log.problems),
+        "notes": notes,
+    }
+    if plot and keep is not None and keep.rows:
+        _figure(keep.rows, Path(plot), log)
+        report["plot"] = str(plot)
+    return report
+
+
+def _figure(rows: list, out: Path, log: ReplayLog) -> None:
+    """Figure 8 by rig plot's own figure code: the logged measurement in the measured slot
+    (solid), the simulation in the simulated slot (dashed: r_g, nu, T_p = simulated T_in,
+    T_s = simulated T_ds / final drive)."""
+    import numpy as np
+    from rig.commands.plot import figure8
+
+    t = np.array([r[0] for r in rows])
+
+    def col(i, j):
+        return np.array([np.nan if r[i][j] is None else r[i][j] for r in rows], dtype=float)
+
+    measured = {"log_t": t}
+    simulated = {"log_t": t}
+    for j, key in enumerate(_PLOT_KEYS):
+        measured[key] = col(1, j)
+        simulated[key] = col(2, j)
+    truth_slot = {"log_t": t, "r_g": simulated["r_g"], "nu": simulated["nu"],
+                  "T_p": simulated["T_in"], "T_s": simulated["T_s_est"]}
+    series = {"/rig/sensors": measured, "/plant/truth": truth_slot}
+    figure8(series, out, f"{Path(log.path).name}: plant replay (simulation dashed, "
+                         "measurement solid)")
