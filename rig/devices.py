@@ -273,6 +273,26 @@ class Endpoint:
         self.stats["sent"] += len(out)
         return out
 
+    def encode_now(self, values: Mapping, now: float = 0.0) -> list[can.Message]:
+        """Every cyclic frame at once, whatever its schedule: the last word of a run
+        (torques zero, amplifiers disabled) must reach every device now, not at the
+        frame's next slot."""
+        out: list[can.Message] = []
+        for tx in self._tx:
+            if tx.if_active:
+                continue
+            try:
+                data = tx.encode(values, tx.counter)
+            except Exception:
+                self.stats["encode_errors"] += 1
+                continue
+            tx.counter = (tx.counter + 1) & 15
+            tx.sent += 1
+            out.append(can.Message(timestamp=now, arbitration_id=tx.codec.frame_id,
+                                   is_extended_id=False, data=data, check=False))
+        self.stats["sent"] += len(out)
+        return out
+
     # -- events -----------------------------------------------------------------------
     def events(self) -> list[str]:
         """What went wrong since the last call, one line each, naming the frame."""

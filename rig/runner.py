@@ -187,8 +187,27 @@ class RigCycle:
 
         if d.finished:
             self.finished, self.ok = True, d.ok and not self._seq_abort
+            self._last_word(t, t_ns, cmd)
             return False
         return True
+
+    def _last_word(self, t: float, t_ns: int, cmd: dict) -> None:
+        """The run is over: every command frame once more, now, torque zero and disabled
+        (a 200 Hz inverter frame would otherwise wait for its slot that never comes)."""
+        final = dict(cmd)
+        for k in COMMAND_KEYS:
+            final[k] = 0.0
+        for k in ENABLE_KEYS:
+            final[k] = False
+        out = self.ep.encode_now(final, now=t)
+        if self.injector is not None:
+            out = self.injector.apply_tx(out, t)
+        if not self._bus_off:
+            self.bus.send_all(out)
+        if self.tap is not None:
+            put = self._ch_tx.put
+            for m in out:
+                put(t_ns, (m.timestamp, m.arbitration_id, m.is_extended_id, m.is_fd, m.dlc, m.data))
 
     def _log(self, t, t_ns, info, frames, out, meas, est_d, sp, cmd, d) -> None:
         put = self._ch_rx.put
