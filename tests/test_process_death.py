@@ -24,7 +24,6 @@ hold at any simulator speed. Set SLOW_SIM_STALE_MS = None once `rig sim` holds 1
 import json
 import os
 import re
-import shutil
 import signal
 import subprocess
 import sys
@@ -40,11 +39,11 @@ import pytest  # noqa: E402
 from rig.can.config import CanConfig  # noqa: E402
 from rig.can.dbc import STATUS_ENABLED, STATUS_WATCHDOG  # noqa: E402
 from rig.safety.faults import DT_MS, MARGIN_MS  # noqa: E402
+from test_can_bus import NETNS_SETUP, netns_missing  # noqa: E402  (the same namespace)
 
 GROUP = "udp_multicast:239.74.163.2"
 SEQUENCE = ROOT / "configs" / "sequences" / "faults.yaml"
 RIG_YAML = ROOT / "configs" / "rig.yaml"
-NETNS_SETUP = "ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo"
 SLOW_SIM_STALE_MS = 50      # rig-side feedback staleness while the sim lags; None: as shipped
 KILL_AFTER_S = 0.6          # s of wall time after the rig is RUNNING (clamped, spinning up)
 DEVICES = {"AMP_P": ("AMP_P_FB", "mp_status", "T_mp_act"),
@@ -197,17 +196,6 @@ def _attempt(victim: str, out: Path) -> dict:
 
 
 # -- the tests (outside) -------------------------------------------------------------------
-def netns_missing():
-    for tool in ("unshare", "ip"):
-        if shutil.which(tool) is None:
-            return f"`{tool}` is not installed"
-    probe = subprocess.run(["unshare", "-rn", "sh", "-c", NETNS_SETUP],
-                           capture_output=True, text=True, timeout=20)
-    if probe.returncode:
-        return f"no private network namespace here: {probe.stderr.strip() or probe.returncode}"
-    return None
-
-
 def _in_netns(victim: str, out: Path) -> dict:
     reason = netns_missing()
     if reason:
