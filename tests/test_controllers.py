@@ -178,6 +178,23 @@ def test_velocity_feedback_sign_and_friction_ff(kin):
     assert half - base == pytest.approx(g.T_fric / 2, rel=1e-9)   # no chatter at zero
 
 
+def test_velocity_feedback_cannot_unclamp_on_a_servo_jump(kin):
+    """M_s jumping forward at rest (a stick-slip release) takes away at most
+    K_v * fb_margin, not K_v times the jump speed."""
+    g = gains().clamping
+    c = make_clamp(kin)
+    base = clamp_step(c, mode="open_loop")
+    jump = clamp_step(c, mode="open_loop", omega_ms=25.0)
+    assert jump - base == pytest.approx(-g.K_v * g.fb_margin, rel=1e-9)
+    assert g.K_v * 25.0 > 5 * g.K_v * g.fb_margin       # what the unbounded term would take
+    # while shifting the bound moves with the reference speed
+    shift = clamp_step(c, mode="open_loop", omega_ms_ref=-30.0, omega_ms=0.0)
+    assert shift - base == pytest.approx(-g.K_v * 30.0 - g.T_fric, rel=1e-9)
+    # and M_s opening (negative speed) at rest gets more torque, unbounded
+    back = clamp_step(c, mode="open_loop", omega_ms=-25.0)
+    assert back - base == pytest.approx(g.K_v * 25.0, rel=1e-9)
+
+
 def test_slip_entry_is_bumpless_and_lowers_clamping(kin):
     c = make_clamp(kin)
     sg = gains().slip
@@ -356,6 +373,21 @@ def test_speed_pi_holds_speed_through_load_step():
         dev = max(dev, abs(w - 150.0))
     assert dev < 2.0
     assert abs(w - 150.0) < 0.05
+
+
+def test_speed_loop_p_on_motor_speed_i_on_primary_speed():
+    """The proportional part acts on omega_d (collocated with T_d), the integral on
+    omega_p: a converter-spring twist (omega_d != omega_p) is damped at once, the
+    primary shaft speed is what the integral holds."""
+    g = gains().speed
+    sc = SpeedController(g, DT)
+    sc.reset(0.0, 150.0, 1.0, 0.0, omega_d=150.0)
+    T = sc.update(150.0, 150.0, 1.0, 0.0, omega_d=150.5)     # motor ahead by 0.5 rad/s
+    assert T == pytest.approx(-g.kp * 0.5, rel=1e-9)         # (within the rate limit)
+    assert sc.pid.i == 0.0                                    # primary speed is right
+    sc.reset(0.0, 150.0, 1.0, 0.0, omega_d=150.0)
+    T = sc.update(150.0, 149.0, 1.0, 0.0, omega_d=150.0)     # primary behind by 1 rad/s
+    assert T == pytest.approx(g.ki * DT * 1.0, rel=1e-9)     # integral only
 
 
 def test_speed_pi_torque_limit_and_windup():
