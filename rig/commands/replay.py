@@ -125,7 +125,7 @@ def _plant_text(rep: dict, log) -> None:
     print(f"  {'channel':8} {'rms':>11} {'max |err|':>11} {'nrms':>9} {'corr':>9} {'samples':>8}")
     for name, c in rep["channels"].items():
         print(f"  {name:8} {_g(c['rms']):>11} {_g(c['max_abs']):>11} {_g(c['nrms']):>9} "
-              f"{_g(c['corr'], 6):>9} {c['samples']:>8}")
+              f"{'-' if c['corr'] is None else format(c['corr'], '.6f'):>9} {c['samples']:>8}")
     if rep.get("plot"):
         print(f"  wrote {rep['plot']}")
 

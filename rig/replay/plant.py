@@ -25,7 +25,9 @@ between frames the rig holds the last value, up to 9 ms old for the 100 Hz torqu
 Estimator with the log's parameters (the measured r_g is that estimate from theta_mp,
 so both sides are the same function of their sensors), omega_p, omega_s, the servo
 torques T_mp, T_ms (the amplifiers' T_mp_act, T_ms_act), T_in, T_ds and the inverter
-torques T_d, T_l (T_d_act, T_l_act).
+torques T_d, T_l (T_d_act, T_l_act). Slip only while the logged |omega_p| is at least
+limits.nu.omega_min (10 rad/s), as the supervisor judges it: near standstill the
+regularised estimate is sensor noise over a vanishing speed.
 """
 from __future__ import annotations
 
@@ -112,7 +114,7 @@ def _fresh_by_id(can_cfg, dt: float, stats: dict) -> dict:
     for name, key, signal in CHANNELS:
         for f in frames:
             if signal in f.keys:
-                out.setdefault(f.frame_id, []).append((key, stats[name].add))
+                out.setdefault(f.frame_id, []).append((key, stats[name].add, key == "nu"))
                 break
     return {fid: tuple(v) for fid, v in out.items()}
 
@@ -146,6 +148,7 @@ def replay_plant(log: ReplayLog | str, params=None, params_label: str | None = N
     est = Estimator(Kinematics(log.params), log.params)
     stats = {name: Compare() for name, _, _ in CHANNELS}
     fresh_by_id = _fresh_by_id(rc.can, dt, stats)
+    nu_omega_min = rc.limits.nu_omega_min
     fresh: list = []
     keep = Decimator(max_points) if plot else None
     notes = list(log.notes)
@@ -189,7 +192,9 @@ def replay_plant(log: ReplayLog | str, params=None, params_label: str | None = N
         e = est.update(sen)
         sen["r_g"], sen["nu"], sen["T_s_est"] = e.r_g, e.nu, e.T_s
         for fid in fresh:                    # the channels a frame of this cycle renewed
-            for key, add in fresh_by_id.get(fid, ()):
+            for key, add, slip in fresh_by_id.get(fid, ()):
+                if slip and not abs(m.get("omega_p") or 0.0) >= nu_omega_min:
+                    continue                 # slip is not defined near standstill
                 y = m.get(key)
                 x = sen[key]
                 if y is not None and isfinite(x):
@@ -226,8 +231,11 @@ def replay_plant(log: ReplayLog | str, params=None, params_label: str | None = N
 
 def _figure(rows: list, out: Path, log: ReplayLog) -> None:
     """Figure 8 by rig plot's own figure code: the logged measurement in the measured slot
-    (solid), the simulation in the simulated slot (dashed: r_g, nu, T_p = simulated T_in,
-    T_s = simulated T_ds / final drive)."""
+    (solid), the simulation in its simulated slot (dashed: r_g, nu, and in panel (e) the
+    simulated T_in and T_ds / final drive as T_p, T_s). A figure8 that takes ``sim=``
+    (the simulated /rig/sensors keys, dashed on every panel) gets all of them."""
+    import inspect
+
     import numpy as np
     from rig.commands.plot import figure8
 
@@ -244,5 +252,8 @@ def _figure(rows: list, out: Path, log: ReplayLog) -> None:
     truth_slot = {"log_t": t, "r_g": simulated["r_g"], "nu": simulated["nu"],
                   "T_p": simulated["T_in"], "T_s": simulated["T_s_est"]}
     series = {"/rig/sensors": measured, "/plant/truth": truth_slot}
-    figure8(series, out, f"{Path(log.path).name}: plant replay (simulation dashed, "
-                         "measurement solid)")
+    title = f"{Path(log.path).name}: plant replay (simulation dashed, measurement solid)"
+    if "sim" in inspect.signature(figure8).parameters:
+        figure8({"/rig/sensors": measured}, out, title, sim=simulated)
+    else:
+        figure8(series, out, title)
