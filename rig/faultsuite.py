@@ -304,14 +304,14 @@ def _nu_cell(r: dict) -> str:
         cell += " (the fault is gross slip)"
     elif r["max_nu"] >= NU_MAX:
         cell += f" ({100 * r['max_nu_clamped']:.2f} % while F_s > {CLAMPED_N / 1000:g} kN)"
-    if r["outcome"] == "stop" and r.get("W_slip_fault") is not None:
-        cell += f", W_slip {r['W_slip_fault']:.2f} J"
+    if r["outcome"] == "stop" and r.get("W_slip_stop") is not None:
+        cell += f", W_slip {r['W_slip_stop']:.2f} J"
     return cell
 
 
 def markdown_table(records: list[dict]) -> str:
     """The README table: name | what | outcome | bound ms | measured detection ms | max nu
-    during the stop (from the injection to the end, with the slip work W_slip_fault).
+    during the stop (max |nu| from the injection to the end; the slip work W_slip_stop).
     A failed check shows as **FAILS: ...**; one that every 'stop' row fails is written
     once under the table."""
     stops = [set(r["problems"]) for r in records if r["outcome"] == "stop"]

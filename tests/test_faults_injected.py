@@ -82,11 +82,9 @@ def test_stop_fault_keeps_the_belt_from_slipping(suite, name):
         assert r["max_nu"] < NU_MAX, f"max |nu| {r['max_nu']:.4f}"
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "rig/runner.py RigCycle.cycle ends the run in the cycle the safe stop is done; the "
-    "200 Hz INV_CMD carrying en_d = en_l = 0 is sent only if due in that cycle, so the "
-    "inverters stay enabled (torque 0) until their own watchdog"))
 def test_devices_disabled_at_the_end_of_every_stop(suite):
+    """The simulated devices themselves, not only the rig's last commands (the 200 Hz
+    INV_CMD must get its disabling frame out before the run ends)."""
     left = {n: device_problems(suite[n]) for n in STOP if device_problems(suite[n])}
     assert not left
 
