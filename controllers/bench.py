@@ -17,7 +17,8 @@ def _meas(kin, r_g: float) -> dict:
     th_mp, th_ms = kin.servo_angles_for_ratio(r_g)
     return {"theta_mp": th_mp, "omega_mp": 0.0, "T_mp_act": 0.0, "theta_ms": th_ms,
             "omega_ms": 0.0, "T_ms_act": 0.2, "omega_p": 150.0, "omega_s": 0.99 * r_g * 150.0,
-            "T_d_act": 10.0, "T_l_act": -20.0, "T_in": 10.0, "T_ds": 80.0, "T_lm": 20.0}
+            "omega_d": 150.0, "T_d_act": 10.0, "T_l_act": -20.0, "T_in": 10.0, "T_ds": 80.0,
+            "T_lm": 20.0}
 
 
 def run(n: int = 5000, params=None, gains=None) -> dict:
@@ -45,7 +46,7 @@ def run(n: int = 5000, params=None, gains=None) -> dict:
         times = []
         for k in range(n):
             meas["theta_mp"] = th0 + 0.0314 * k          # 31 rad/s: M_p shifting at 2 mm/s
-            meas["omega_p"] = 150.0 + 0.1 * math.sin(0.01 * k)
+            meas["omega_p"] = meas["omega_d"] = 150.0 + 0.1 * math.sin(0.01 * k)
             t0 = clock()
             rc.update(meas, sp)
             times.append(clock() - t0)

@@ -16,6 +16,9 @@ from controllers.pid import PID
 
 __all__ = ["RatioReference", "RatioTrim", "RatioController"]
 
+# derivatives along the ratio path are refreshed when the ratio moved by this much
+_R_TOL = 1e-3
+
 
 class RatioReference:
     """Rate-limited ratio reference and the servo references it implies.
@@ -23,19 +26,20 @@ class RatioReference:
     The primary sheave position x_p is linear in theta_mp (eq 9, worm rigid), so a sheave
     speed limit is a rate limit on theta_mp_ref: theta_mp_ref ramps at
     |dtheta_mp/dx_p| * shift_rate towards the angle of the setpoint ratio and lands on
-    it exactly; r_g_ref = ratio_from_servo(theta_mp_ref) and theta_ms_ref follows from
-    servo_angles_for_ratio(r_g_ref). The rates are the differences of these angles over
-    one step, so the rate references are consistent with the position references.
+    it exactly; r_g_ref = ratio_from_servo(theta_mp_ref). omega_mp_ref is the step of
+    theta_mp_ref per dt; omega_ms_ref = dtheta_ms/dr_g * dr_g_ref/dt with the derivatives
+    (Kinematics.dservo_dr) refreshed every 0.001 of ratio (< 1 % error), which is what
+    keeps a shifting step to one Newton solve of eq 11.
 
-    Attributes after ``update``: r_g_ref [-], r_g_dot_ref [1/s], theta_mp_ref,
-    theta_ms_ref [rad], omega_mp_ref, omega_ms_ref [rad/s], x_p_dot_ref [m/s].
-    A setpoint outside the variator's geometry (or not finite) is ignored, and a shift
-    rate that is not > 0 holds the reference where it is.
+    Attributes after ``update``: r_g_ref [-], r_g_dot_ref [1/s], theta_mp_ref [rad],
+    omega_mp_ref, omega_ms_ref [rad/s], x_p_dot_ref [m/s], dth_mp_dr, dth_ms_dr [rad]
+    (at r_g_ref). A setpoint outside the variator's geometry (or not finite) is ignored,
+    and a shift rate that is not > 0 holds the reference where it is.
     """
 
     __slots__ = ("kin", "dt", "shift_rate_max", "dth_dx", "r_g_ref", "r_g_dot_ref",
-                 "theta_mp_ref", "theta_ms_ref", "omega_mp_ref", "omega_ms_ref",
-                 "x_p_dot_ref", "_sp", "_theta_target")
+                 "theta_mp_ref", "omega_mp_ref", "omega_ms_ref", "x_p_dot_ref", "_sp",
+                 "_theta_target", "dth_mp_dr", "dth_ms_dr", "_r_d")
 
     def __init__(self, kin: Kinematics, dt: float, shift_rate_max: float, r_g0: float = 1.0):
         self.kin = kin
@@ -47,12 +51,20 @@ class RatioReference:
 
     def reset(self, r_g: float) -> None:
         self.r_g_ref = self._sp = float(r_g)
-        self.theta_mp_ref, self.theta_ms_ref = self.kin.servo_angles_for_ratio(self.r_g_ref)
+        self.theta_mp_ref = self.kin.servo_angles_for_ratio(self.r_g_ref)[0]
         self._theta_target = self.theta_mp_ref
+        self._r_d = -1.0
+        self._derivatives(self.r_g_ref)
         self._hold()
 
     def _hold(self) -> None:
         self.r_g_dot_ref = self.omega_mp_ref = self.omega_ms_ref = self.x_p_dot_ref = 0.0
+
+    def _derivatives(self, r: float) -> None:
+        if not -_R_TOL < r - self._r_d < _R_TOL:
+            dmp, dms = self.kin.dservo_dr(r)
+            self.dth_mp_dr, self.dth_ms_dr = float(dmp), float(dms)
+            self._r_d = r
 
     def update(self, r_g_sp: float, shift_rate: float) -> float:
         if r_g_sp != self._sp:
@@ -67,22 +79,22 @@ class RatioReference:
             return self.r_g_ref
         rate = shift_rate if shift_rate < self.shift_rate_max else self.shift_rate_max
         step_max = rate * self.dt * abs(self.dth_dx)
-        kin = self.kin
         r_old = self.r_g_ref
         if -step_max <= diff <= step_max:
+            step = diff
             self.theta_mp_ref = self._theta_target
             r = self._sp
         else:
-            self.theta_mp_ref += step_max if diff > 0.0 else -step_max
-            r = kin.ratio_from_servo(self.theta_mp_ref)
-        theta_ms = kin.servo_angles_for_ratio(r)[1]
+            step = step_max if diff > 0.0 else -step_max
+            self.theta_mp_ref += step
+            r = self.kin.ratio_from_servo(self.theta_mp_ref)
         inv_dt = 1.0 / self.dt
-        step = diff if -step_max <= diff <= step_max else (step_max if diff > 0.0 else -step_max)
+        rdot = (r - r_old) * inv_dt
+        self._derivatives(r)
         self.omega_mp_ref = step * inv_dt
         self.x_p_dot_ref = self.omega_mp_ref / self.dth_dx
-        self.omega_ms_ref = (theta_ms - self.theta_ms_ref) * inv_dt
-        self.r_g_dot_ref = (r - r_old) * inv_dt
-        self.theta_ms_ref = theta_ms
+        self.omega_ms_ref = self.dth_ms_dr * rdot
+        self.r_g_dot_ref = rdot
         self.r_g_ref = r
         return r
 
@@ -99,27 +111,22 @@ class RatioTrim:
     lag is the servo loop's business, and integrating it would overshoot at the end).
     """
 
-    __slots__ = ("kin", "dt", "rate", "trim_max", "theta", "_r", "_dth")
+    __slots__ = ("dt", "rate", "trim_max", "theta")
 
-    def __init__(self, kin: Kinematics, rate: float, trim_max: float, dt: float):
-        self.kin, self.dt = kin, float(dt)
+    def __init__(self, rate: float, trim_max: float, dt: float):
+        self.dt = float(dt)
         self.rate, self.trim_max = float(rate), float(trim_max)
         self.theta = 0.0
-        self._r = -1.0
-        self._dth = 1.0
 
     def reset(self, theta: float = 0.0) -> None:
         self.theta = float(theta)
 
-    def update(self, r_g_ref: float, r_g_est: float, at_rest: bool, valid: bool) -> float:
-        """-> theta_trim [rad] to add to theta_mp_ref."""
-        if not -1e-3 < r_g_ref - self._r < 1e-3:
-            self._dth = float(self.kin.dtheta_mp_dr(r_g_ref))
-            self._r = r_g_ref
+    def update(self, r_g_ref: float, r_g_est: float, dth_dr: float, at_rest: bool,
+               valid: bool) -> float:
+        """-> theta_trim [rad] to add to theta_mp_ref; dth_dr = dtheta_mp/dr_g at r_g_ref."""
         if at_rest and valid and self.rate > 0.0:
-            dth = self._dth
-            th = self.theta + self.rate * self.dt * (r_g_ref - r_g_est) * dth
-            lim = self.trim_max * (dth if dth > 0.0 else -dth)
+            th = self.theta + self.rate * self.dt * (r_g_ref - r_g_est) * dth_dr
+            lim = self.trim_max * (dth_dr if dth_dr > 0.0 else -dth_dr)
             self.theta = lim if th > lim else (-lim if th < -lim else th)
         return self.theta
 

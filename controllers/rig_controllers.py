@@ -35,7 +35,7 @@ class RigControllers:
         self.est = Estimator(kin, params)
         self.ref = RatioReference(kin, dt, gains.ratio.shift_rate_max)
         self.ratio = RatioController(gains.ratio, dt)
-        self.trim = RatioTrim(kin, gains.ratio.trim_rate, gains.ratio.trim_max, dt)
+        self.trim = RatioTrim(gains.ratio.trim_rate, gains.ratio.trim_max, dt)
         self.clamp = ClampingController(gains.clamping, gains.slip, kin, params, dt)
         self.speed = SpeedController(gains.speed, dt)
         self.load = LoadController(gains.load, params.driveline.load_ratio, dt)
@@ -60,7 +60,8 @@ class RigControllers:
         est = self.est.update(meas)
         ref = self.ref
         ref.update(sp["r_g"], sp["shift_rate"])
-        trim = self.trim.update(ref.r_g_ref, est.r_g, ref.r_g_dot_ref == 0.0, est.valid)
+        trim = self.trim.update(ref.r_g_ref, est.r_g, ref.dth_mp_dr, ref.r_g_dot_ref == 0.0,
+                                est.valid)
         ratio = self.ratio
         T_mp = ratio.update(ref.theta_mp_ref + trim, ref.omega_mp_ref, meas["theta_mp"],
                             meas["omega_mp"])

@@ -52,16 +52,17 @@ def test_ratio_ramp_time_at_2mm_per_s(kin, r0, r1):
 
 
 def test_ratio_reference_servo_rates_match_angles(kin):
-    """omega_mp_ref, omega_ms_ref are the derivatives of the angle references."""
+    """omega_mp_ref is the rate of theta_mp_ref; omega_ms_ref the rate of the secondary
+    servo angle the geometry asks for (within the 0.001-of-ratio derivative refresh)."""
     ref = RatioReference(kin, DT, 0.01, r_g0=0.6)
-    prev = (ref.theta_mp_ref, ref.theta_ms_ref)
+    prev_mp = ref.theta_mp_ref
+    prev_ms = kin.servo_angles_for_ratio(0.6)[1]
     for _ in range(2000):
         ref.update(2.0, 0.002)
-        d_mp = (ref.theta_mp_ref - prev[0]) / DT
-        d_ms = (ref.theta_ms_ref - prev[1]) / DT
-        assert ref.omega_mp_ref == pytest.approx(d_mp, rel=2e-3, abs=1e-6)
-        assert ref.omega_ms_ref == pytest.approx(d_ms, rel=2e-2, abs=0.02)
-        prev = (ref.theta_mp_ref, ref.theta_ms_ref)
+        th_ms = kin.servo_angles_for_ratio(ref.r_g_ref)[1]
+        assert ref.omega_mp_ref == pytest.approx((ref.theta_mp_ref - prev_mp) / DT, rel=1e-9)
+        assert ref.omega_ms_ref == pytest.approx((th_ms - prev_ms) / DT, rel=1e-2, abs=0.05)
+        prev_mp, prev_ms = ref.theta_mp_ref, th_ms
     # at 2 mm/s the primary servo turns at 2 mm/s / (s z / i_w) = 31.4 rad/s
     assert abs(ref.omega_mp_ref) == pytest.approx(0.002 / (kin.s * kin.z / kin.i_w), rel=1e-3)
 
