@@ -25,6 +25,7 @@ BENCHES: dict[str, str] = {
     "lockstep": "rig.bench:lockstep",
     "loop": "rig.bench:loop",
     "replay": "rig.replay.bench:run",
+    "controllers": "controllers.bench:run",
 }
 
 
