@@ -74,12 +74,21 @@ class Estimator:
         b11, b12, b21, b22 = self._inv
         return b11 * theta_mp + b12 * theta_ms, b21 * theta_mp + b22 * theta_ms
 
-    def ratio(self, theta_mp: float, theta_ms: float, T_mp: float = 0.0,
+    def ratio(self, theta_mp: float, theta_ms: float | None = None, T_mp: float = 0.0,
               T_ms: float = 0.0) -> float:
         """r_g from the servo angles [rad] and torques [N m] (spring deflections); the last
-        good value if they are out of range."""
+        good value if they are out of range. Without theta_ms (a log that lacks it) the
+        ratio comes from theta_mp alone (Kinematics.ratio_from_servo, belt unstretched:
+        up to 1.4 % high under load, see the module docstring)."""
         key = (theta_mp, theta_ms, T_mp, T_ms)
-        if key != self._theta_last:
+        if theta_ms is None and key != self._theta_last:
+            try:
+                self.r_g = self.kin.ratio_from_servo(theta_mp - self.c_mp * T_mp)
+                self.valid = True
+            except (ValueError, ZeroDivisionError):
+                self.valid = False
+            self._theta_last = key
+        elif key != self._theta_last:
             x_p, x_s = self.sheaves(theta_mp - self.c_mp * T_mp, theta_ms - self.c_ms * T_ms)
             R_p, R_s = self.kin.radii(x_p, x_s)
             ok = R_p > 0.0 and R_s > 0.0 and R_p + R_s < self.kin.a

@@ -96,6 +96,8 @@ def test_estimator_formulas(kin):
     assert est.r_g == pytest.approx(1.7, abs=1e-10)
     # the rigid angles alone would read the ratio off (here by 0.9 %)
     assert abs(est.ratio(m["theta_mp"], m["theta_ms"]) / 1.7 - 1) > 0.005
+    # theta_mp alone (no secondary angle): the rigid, belt-unstretched inverse
+    assert est.ratio(m["theta_mp"], None, 1.5) == pytest.approx(1.7, abs=1e-10)
     # eq 18 at 200 rad/s, regularisation (omega_eps/omega_p)^2/2 relative
     assert est.nu == pytest.approx(0.02, rel=1e-4)
     assert est.F_s == pytest.approx(0.3 * 64 / (kin.s * kin.z), rel=1e-12)
