@@ -215,6 +215,21 @@ def test_frames_go_back_on_a_bus_in_order_and_on_time(log):
     assert statistics.median(late) < 50.0   # and on time (ms), loosely: a noisy machine
 
 
+def test_bus_cli_and_a_log_without_frames(log, tmp_path, capsys):
+    assert main(["replay", str(log), "--bus", "sim", "--speed", "0", "--json", "--quiet"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["frames"] == sum(1 for _ in read_log(log, topics=["/can/tx"])) > 0
+    assert out["failed"] == 0 and out["topics"] == ["/can/tx"]
+    from rig.log import LogTap
+    bare = tmp_path / "bare.mcap"
+    with LogTap(bare) as tap:
+        tap.channel("/rig/commands", ("T_mp",)).put(0, (0.0,))
+    for mode in (["--controllers"], ["--plant"], ["--bus", "sim"]):
+        assert main(["replay", str(bare), *mode, "--quiet"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "no /can/" in err[0] and "cannot" in err[0]
+
+
 # -- online statistics --------------------------------------------------------------------
 
 def test_statistics_match_the_definitions():

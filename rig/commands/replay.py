@@ -2,7 +2,8 @@
 
 --controllers  the logged inputs through the controllers (the log's gains or --gains),
                compared with the logged commands; exit 1 when the log's own gains do
-               not reproduce them (with --gains, differences are the answer: exit 0)
+               not reproduce them (with --gains or --params, differences are the
+               answer: exit 0)
 --plant        the logged commands through the plant model (the log's parameters or
                --params), simulated vs logged measurements; --plot PNG draws Figure 8
 --bus SPEC     the logged frames back on a bus with their timing (--speed, --all)
@@ -26,9 +27,11 @@ def register(sub) -> None:
     mode.add_argument("--bus", metavar="SPEC",
                       help="send the logged frames on this bus (socketcan:can0, "
                            "udp_multicast:239.74.163.2, sim)")
-    p.add_argument("--gains", metavar="PATH", help="--controllers: gains to try instead of the log's")
+    p.add_argument("--gains", metavar="PATH",
+                   help="--controllers: gains to try instead of the log's")
     p.add_argument("--params", metavar="PATH",
-                   help="--plant: plant parameters to try instead of the log's")
+                   help="plant parameters instead of the log's (--plant: the model; "
+                        "--controllers: their kinematics and estimates)")
     p.add_argument("--plot", metavar="PNG", help="--plant: Figure 8, simulation dashed")
     p.add_argument("--speed", type=float, default=1.0, metavar="X",
                    help="--bus: time factor (2 = twice as fast; 0 = no waiting)")
@@ -65,7 +68,7 @@ def run(args) -> int:
     from rig.replay import ReplayLog
 
     used = [o for o, v in (("--gains", args.gains and not args.controllers),
-                           ("--params", args.params and not args.plant),
+                           ("--params", args.params and args.bus),
                            ("--plot", args.plot and not args.plant),
                            ("--all", args.all and not args.bus)) if v]
     if used:
@@ -84,11 +87,15 @@ def _controllers(args, log) -> int:
     from controllers.gains import load_gains
     from rig.replay import replay_controllers
 
+    from plant.params import load_params
+
     gains = load_gains(args.gains) if args.gains else None
-    rep = replay_controllers(log, gains=gains, gains_label=args.gains,
+    params = load_params(args.params) if args.params else None
+    rep = replay_controllers(log, gains=gains, gains_label=args.gains, params=params,
+                             params_label=args.params,
                              progress=progress_for(log, "replay", args.quiet))
     emit("replay", rep, args.json, lambda rep: _controllers_text(rep, log))
-    return 0 if rep["identical"] or args.gains else 1
+    return 0 if rep["identical"] or args.gains or args.params else 1
 
 
 def _controllers_text(rep: dict, log) -> None:
@@ -97,11 +104,12 @@ def _controllers_text(rep: dict, log) -> None:
     span = f"t = {t0:.3f} .. {t1:.3f} s" if t0 is not None else "none"
     print(f"rig replay --controllers {log.path}: {verdict}: {rep['cycles_compared']} "
           f"RUNNING cycles of {rep['cycles']} compared ({span}); gains: {rep['gains']}; "
-          f"setpoints: {rep['setpoints']}")
+          f"params: {rep['params']}; setpoints: {rep['setpoints']}")
     print(f"  {'command':8} {'max |diff|':>12} {'rms':>12} {'mismatches':>11}  first at")
     for name, c in rep["channels"].items():
         first = f"{c['first_mismatch_t']:.3f} s" if c["first_mismatch_t"] is not None else "-"
-        print(f"  {name:8} {_g(c['max_abs']):>12} {_g(c['rms']):>12} {c['mismatches']:>11}  {first}")
+        print(f"  {name:8} {_g(c['max_abs']):>12} {_g(c['rms']):>12} "
+              f"{c['mismatches']:>11}  {first}")
     print(f"  {rep['log_seconds']:.2f} s of log in {rep['wall_seconds']:.2f} s "
           f"({rep['rt_factor'] or 0:.1f}x real time)")
 

@@ -41,6 +41,7 @@ def replay_bus(log: ReplayLog | str, bus, speed: float = 1.0, all_frames: bool =
     spec = bus if isinstance(bus, BusSpec) else parse_bus_spec(bus)
     progress = progress or NoProgress()
     topics = ("/can/rx", "/can/tx") if all_frames else ("/can/tx",)
+    log.require(topics, "put its frames on a bus")
     cbus = open_bus(spec, log.rig.can.bus)
     reader = log.reader()
     q: queue.Queue = queue.Queue(maxsize=64)

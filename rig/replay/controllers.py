@@ -44,18 +44,22 @@ _FMT = f"%.{LOG_DIGITS}g"
 
 
 def replay_controllers(log: ReplayLog | str, gains=None, gains_label: str | None = None,
-                       progress=None, use_sequence: bool = True) -> dict:
+                       progress=None, use_sequence: bool = True, params=None,
+                       params_label: str | None = None) -> dict:
     """Replay and compare; returns the report (README "Replay and export" documents it).
 
-    ``gains``: controllers.gains.Gains to try (default: the log's own); ``gains_label``
-    names them in the report. ``use_sequence=False`` takes the logged (rounded)
-    setpoints instead of re-running the sequence."""
+    ``gains``: controllers.gains.Gains to try (default: the log's own); ``params``: the
+    plant parameters the controllers' kinematics and estimates use (default: the
+    log's); the labels name them in the report. ``use_sequence=False`` takes the logged
+    (rounded) setpoints instead of re-running the sequence."""
     if not isinstance(log, ReplayLog):
         log = ReplayLog(log)
+    log.require(("/can/rx", "/rig/commands"), "replay the controllers")
     progress = progress or NoProgress()
-    rc, params, dt = log.rig, log.params, log.dt
+    rc, dt = log.rig, log.dt
     own = gains is None
     g = log.gains if own else gains
+    params = log.params if params is None else params
     ep = Endpoint.rig(rc.can, dt)
     ctl = RigControllers(g, params, dt)
     sup = Supervisor(rc.limits, rc.watchdogs, rc.safe_stop, dt)
@@ -176,6 +180,7 @@ def replay_controllers(log: ReplayLog | str, gains=None, gains_label: str | None
         "compared": "cycles whose logged state is RUNNING (first RUNNING episode)",
         "t_running": [t_run, t_end],
         "gains": "log" if own else (gains_label or "given"),
+        "params": "log" if params is log.params else (params_label or "given"),
         "setpoints": source,
         "digits": LOG_DIGITS,
         "log_seconds": log_s,

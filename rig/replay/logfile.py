@@ -90,6 +90,14 @@ class ReplayLog:
         self._cache: dict = {}
         self.span = log_span(self.path)
 
+    def require(self, topics, what: str) -> None:
+        """UserError unless every topic of ``topics`` has a channel in the log."""
+        missing = [t for t in topics if t not in self.channels]
+        if missing:
+            known = ", ".join(sorted(self.channels)) or "none"
+            raise UserError(f"{self.path}: no {missing[0]} in the log (topics: {known}): "
+                            f"cannot {what}")
+
     # -- problems -----------------------------------------------------------------------
     def reader(self) -> LogReader:
         return LogReader(self.path)

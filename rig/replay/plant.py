@@ -20,12 +20,13 @@ step), so the model's state after k steps is compared with the cycle logged at
 t_0 + k dt; cycles the rig missed (stalls: no log) are steps without new frames, as
 the devices saw them.
 
-Compared (simulated vs logged, on each cycle where the frame carrying the signal arrived:
-between frames the rig holds the last value, up to 9 ms old for the 100 Hz torques): r_g and nu through the controllers'
-Estimator with the log's parameters (the measured r_g is that estimate from theta_mp,
-so both sides are the same function of their sensors), omega_p, omega_s, the servo
-torques T_mp, T_ms (the amplifiers' T_mp_act, T_ms_act), T_in, T_ds and the inverter
-torques T_d, T_l (T_d_act, T_l_act). Slip only while the logged |omega_p| is at least
+Compared (simulated vs logged, on each cycle where the frame carrying the signal
+arrived: between frames the rig holds the last value, up to 9 ms old for the 100 Hz
+torques): r_g and nu through the controllers' Estimator with the log's parameters
+(the measured r_g is that estimate from theta_mp, so both sides are the same function
+of their sensors), omega_p, omega_s, the servo torques T_mp, T_ms (the amplifiers'
+T_mp_act, T_ms_act), T_in, T_ds and the inverter torques T_d, T_l (T_d_act, T_l_act).
+Slip only while the logged |omega_p| is at least
 limits.nu.omega_min (10 rad/s), as the supervisor judges it: near standstill the
 regularised estimate is sensor noise over a vanishing speed.
 """
@@ -132,6 +133,7 @@ def replay_plant(log: ReplayLog | str, params=None, params_label: str | None = N
     ``plot``: a PNG path for Figure 8 (measurement solid, simulation dashed)."""
     if not isinstance(log, ReplayLog):
         log = ReplayLog(log)
+    log.require(("/can/tx", "/rig/sensors"), "drive the plant with the logged commands")
     progress = progress or NoProgress()
     rc, dt = log.rig, log.dt
     p = params if params is not None else log.params
