@@ -19,19 +19,35 @@ Model (generalised forces on q, plant/kinematics.py for the coordinates):
 * Belt torques (eqs 16-18, plant/traction.py): T_s = 2 mu(nu, r_g) F_s R_s / cos(beta)
   drives theta_s, T_p = r_g T_s opposes theta_p; nu regularised near omega_p = 0.
   ``gross_slip(factor)`` scales mu (fault injection).
-* T_p needed by the variator depends on F_s through T_s: the step uses T_p of the
-  previous step (one step, 1 ms, of lag in a quasi-static effect of the torque on the
-  clamping force ratio; no second variator evaluation).
+* T_p needed by the variator depends on F_s through T_s: the variator is evaluated at
+  the previous step's T_p, then one linear pass of the fixed point T_p = r_g T_s(F_s(T_p))
+  with the variator's dF/dT_p makes F_p, F_s, T_s and T_p consistent (no second
+  evaluation; the loop gain B dF_s/dT_p r_g is about -0.1).
+* LuGre friction (plant/friction.py) in the worm mesh, both spindles (nut relative to
+  sheave, axial), the secondary gears (at M_s) and the shaft bearings, on their
+  kinematic rows (_FRICTION_ROWS); the levels grow with the load each carries, taken
+  from the friction-free statics (ring torque s z (F_p - F_s), F_p, F_s, F_s / gain).
+  The bristles are updated exactly for the velocity at the start of the step
+  (plant/friction.py) and corrected to first order for the mean velocity of the step.
 * Drives (plant/actuators.py): servo amplifiers on theta_mp and theta_ms, inverters on
   theta_d and theta_l (T_l is the load motor's own torque in the sense of theta_l; a
   load that brakes the secondary is a negative T_l). Their mean torque over the step
   is applied. The torque converter in lock-up and the driveshaft are springs in K.
 
-Integration: plant/integrator.py (linearly implicit theta method). The per-step tangents
-are exact: the belt slip damping c_br = -dT_s/domega (4 entries between theta_p and
-theta_s), the variator's clamping stiffness (dF/d dL from plant/variator.py times the
-elongation row: a rank-one 4x4 block on x_p, theta_bp, x_s, theta_bs), so the stiff
-belt slip (hundreds of N m s/rad) and the kHz axial modes stay stable at 0.5-2 ms.
+Integration (issue 2, item 9): plant/integrator.py, a linearly implicit theta method
+(theta = 0.55) on the 12 DOF, with the *exact* tangent of every stiff force in the step
+matrix: the belt slip damping c_br = -dT_s/domega, the clamping stiffness dF/d dL, the
+couplings of the belt torque to the sheave positions (through r_g, F_s and R_s) and of
+the clamping forces to the torque (dF/dT_p): a 6x6 block on theta_p, theta_s, x_p,
+theta_bp, x_s, theta_bs (_belt, _block; tests/test_model.py checks it against finite
+differences), plus one LuGre tangent per friction element. With exact tangents the
+W-method is A-stable for the linearised system; the matrix is refactorised only when a
+tangent has moved (asymmetric tolerances: a matrix value above the true one is safe).
+The variator's force law has kinks (slack belt, macro-slip saturation of Q_0, D/R):
+after each step the belt is evaluated at the new state (the next step's start values)
+and compared with its linear prediction; a miss continues the step as Newton's method
+on the implicit theta equations. After a very good prediction the next evaluation is
+skipped (its values are the prediction), at most every other step.
 
 Sensors and truth are built on request from the stored state (no dict per step).
 """
@@ -91,7 +107,9 @@ _NEWTON_TOL_F = 5.0     # N: a clamping force this far off its linear prediction
 _NEWTON_TOL_T = 0.05    # N m: ... or the belt torque this far (plus _NEWTON_REL of it)
 _NEWTON_REL = 1e-3
 _SKIP_FRAC = 0.25       # a prediction this good lets the next step skip the evaluation,
-_SKIP_MIN_F = 500.0     # N: if the belt is clamped (a slack belt may close in a step)
+_SKIP_MIN_F = 500.0     # N: if the belt is clamped (a slack belt may close in a step),
+_SKIP_MAX_NU = 0.005    # in micro-slip (the traction curves peak at 1.75-3.5 %),
+_SKIP_ARC = 0.8         # and the active arcs short of the wrapped angles
 
 
 class _Friction:
@@ -301,7 +319,8 @@ class Plant:
         one linear pass of the fixed point T_p = r_g T_s(F_s(T_p)) with the variator's
         dF/dT_p then makes F_p, F_s, T_s, T_p consistent without a second evaluation.
         Returns (fb, tan, out): fb the six forces, tan the tangent scalars for _block,
-        out = (vs, nu, T_s, T_p, F_p, F_s, r_g, R_p, R_s, dL) for logging.
+        out = (vs, nu, T_s, T_p, F_p, F_s, r_g, R_p, R_s, dL, phi_p, phi_s) for logging
+        (phi_p, phi_s the wrapped angles, eq 11).
         """
         kin = self.kin
         # variator geometry (eqs 11-12)
@@ -364,7 +383,7 @@ class Plant:
         Fs_d = F_s + tau * ks * dLdot
         fb = (-T_p, T_s, -g[0] * Fp_d, -g[1] * Fp_d, -g[2] * Fs_d, -g[3] * Fs_d)
         tan = (r_g, dTw_p, dTw_s, dTq, dTpq, kp, ks, sp, ss, g, ell, tau)
-        return fb, tan, (vs, nu, T_s, T_p, F_p, F_s, r_g, R_p, R_s, dL)
+        return fb, tan, (vs, nu, T_s, T_p, F_p, F_s, r_g, R_p, R_s, dL, L_p, L_s)
 
     @staticmethod
     def _block(wd, wk, r_g, dTw_p, dTw_s, dTq, dTpq, kp, ks, sp, ss, g, ell, tau) -> list:
@@ -536,8 +555,13 @@ class Plant:
             self._skipped = False
             if -tolT < eT < tolT and -tolF < eP < tolF and -tolF < eS < tolF:
                 sF, sT = _SKIP_FRAC * tolF, _SKIP_FRAC * tolT
+                # ... and only far from the kinks: clamped, in micro-slip, the active
+                # compression arcs short of the wrapped angles (no macro-slip saturation)
+                vs1, nu1 = o1[0], o1[1]
                 self._skip_ok = (it == 0 and -sT < eT < sT and -sF < eP < sF and -sF < eS < sF
-                                 and o1[4] > _SKIP_MIN_F and o1[5] > _SKIP_MIN_F)
+                                 and o1[4] > _SKIP_MIN_F and o1[5] > _SKIP_MIN_F
+                                 and -_SKIP_MAX_NU < nu1 < _SKIP_MAX_NU
+                                 and vs1[5] < _SKIP_ARC * o1[10] and vs1[6] < _SKIP_ARC * o1[11])
                 break
             self._skip_ok = False
             if it == _NEWTON_MAX:
