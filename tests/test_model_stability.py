@@ -83,3 +83,39 @@ def test_bad_commands_give_no_torque_and_no_crash():
     s = pl.sensors
     assert s["T_mp_act"] == 0.0 and s["T_ms_act"] == 0.0 and s["T_d_act"] == 0.0
     assert all(math.isfinite(x) for x in s.values())
+
+
+def _macro_slip(dt):
+    """r_g = 1, 50 N m load; clamping ramped down from 0.2 to 0.05 N m into macro slip
+    (slip over 20 %) and back up: the variator's kinks (saturated compression, the D/R
+    boundary) are crossed both ways."""
+    pl, loop = clamp_up(T_ms=0.2, T_load=0.0, dt=dt, r_g=1.0)
+    plan = [(0.5, lambda t: 0.2, lambda t: min(50.0, 100.0 * t)),
+            (2.0, lambda t: 0.2 - 0.075 * t, lambda t: 50.0),
+            (1.0, lambda t: 0.05 + 0.15 * t, lambda t: 50.0),
+            (1.0, lambda t: 0.2, lambda t: 50.0)]
+    n10 = int(round(0.01 / dt))
+    dL, k, jump, nu_max = None, 0, 0.0, 0.0
+    for length, T_ms, T_load in plan:
+        t0 = pl.t
+        for _ in range(int(round(length / dt))):
+            loop.T_ms, loop.T_load = T_ms(pl.t - t0), T_load(pl.t - t0)
+            pl.step(loop.act())
+            k += 1
+            if k % n10 == 0:
+                tr = pl.truth
+                if dL is not None:
+                    jump = max(jump, abs(tr["dL"] - dL))
+                dL, nu_max = tr["dL"], max(nu_max, abs(tr["nu"]))
+    return pl.truth, jump, nu_max
+
+
+def test_through_macro_slip_and_back_at_1_and_2_ms():
+    ref, jump_ref, nu_ref = _macro_slip(0.25e-3)
+    assert nu_ref > 0.15                      # it did slip macroscopically
+    for dt in (1e-3, 2e-3):
+        tr, jump, nu_max = _macro_slip(dt)
+        assert nu_max == pytest.approx(nu_ref, rel=0.05)
+        assert jump < 2.0 * jump_ref + 5e-6   # no jump of the belt elongation (m per 10 ms)
+        assert tr["F_s"] == pytest.approx(ref["F_s"], rel=0.02)
+        assert tr["nu"] == pytest.approx(ref["nu"], rel=0.05)
