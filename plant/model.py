@@ -636,27 +636,29 @@ class Plant:
             "T_lm": T_ds / self.params.driveline.fixed_gear_ratio,
         }
 
-    def variator_state(self):
-        """(VariatorState, nu, T_s, T_p, r_g) at the current state (T_p of the last step)."""
-        kin = self.kin
-        q, v = self._q, self._v
-        R_p, R_s = kin.radii(q[_XP], q[_XS], q[_BP], q[_BS])
-        dL = float(kin.belt_length(R_p, R_s)) - self._L0
-        vs = clamping_forces(R_p, R_s, dL, self._T_p, v[_TP], self.var)
-        r_g = R_p / R_s
-        nu, _, _, _ = slip_partials(v[_TP], v[_TS], r_g, self._tp)
-        T_s, T_p, _ = belt_torque(nu, r_g, vs.F_s, R_s, self._beta, self._tp)
-        return vs, nu, T_s * self._gross, T_p * self._gross, r_g, R_p, R_s, dL
+    def variator_state(self) -> tuple:
+        """The belt and variator at the current state, as the step sees them:
+        (VariatorState, nu, T_s, T_p, F_p, F_s, r_g, R_p, R_s, dL, phi_p, phi_s) [SI].
+
+        The step's own evaluation is reused; where the step skipped it (a linear
+        prediction, see step) it is made here, and not kept: reading the state must not
+        change the trajectory."""
+        E = self._E
+        if E is None or self._skipped:
+            E = self._belt(self._q, self._v, self._T_p)
+        return E[2]
 
     @property
     def truth(self) -> dict:
         """The full internal state for logging [SI]: r_g, nu, x_p, x_s, F_p, F_s, S_0, S_1,
         Q_0, phi_1, phi_2, T_p, T_s, omega_p, omega_s, regime, W_slip, dL, R_p, R_s and
-        q_<name>, qd_<name> for the 12 coordinates."""
-        vs, nu, T_s, T_p, r_g, R_p, R_s, dL = self.variator_state()
+        q_<name>, qd_<name> for the 12 coordinates. F_p, F_s, T_s, T_p are the consistent
+        values of the step (T_p fixed point); S_0 .. regime those of the variator
+        evaluated at the step's predicted T_p."""
+        vs, nu, T_s, T_p, F_p, F_s, r_g, R_p, R_s, dL = self.variator_state()[:10]
         q, v = self._q, self._v
         d = {"t": self.t, "r_g": r_g, "nu": nu, "x_p": q[_XP], "x_s": q[_XS],
-             "F_p": vs.F_p, "F_s": vs.F_s, "S_0": vs.S_0, "S_1": vs.S_1, "Q_0": vs.Q_0,
+             "F_p": F_p, "F_s": F_s, "S_0": vs.S_0, "S_1": vs.S_1, "Q_0": vs.Q_0,
              "phi_1": vs.phi_1, "phi_2": vs.phi_2, "T_p": T_p, "T_s": T_s,
              "omega_p": v[_TP], "omega_s": v[_TS], "regime": vs.regime,
              "W_slip": self.W_slip, "dL": dL, "R_p": R_p, "R_s": R_s}

@@ -157,3 +157,16 @@ def test_belt_tangent_is_the_derivative_of_the_belt_forces():
         # the clamping forces' weak dependence on omega_p (centrifugal, band slip) is left
         # out of the tangent: a few 1e-4 of the column
         assert np.abs(an - fd).max() <= 5e-3 * scale, (idx, an, fd)
+
+
+def test_reading_truth_and_sensors_does_not_change_the_trajectory():
+    a_pl, a_loop = clamp_up(T_ms=0.2, T_load=20.0)
+    b_pl, _ = clamp_up(T_ms=0.2, T_load=20.0)
+    for _ in range(300):
+        act = a_loop.act()
+        a_pl.step(act)
+        b_pl.step(act)
+        b_pl.truth
+        b_pl.sensors
+    assert a_pl._q == b_pl._q and a_pl._v == b_pl._v
+    assert a_pl.truth == b_pl.truth
