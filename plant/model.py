@@ -60,7 +60,7 @@ import numpy as np
 
 from plant.actuators import ActuatorParams, Inverter, ServoAmp, actuator_params
 from plant.integrator import DEFAULT_THETA, ThetaStep
-from plant.kinematics import IDX, N_Q, Q_NAMES, Kinematics
+from plant.kinematics import N_Q, Q_NAMES, Kinematics
 from plant.linear import assemble
 from plant.traction import belt_torque, mu as mu_of, slip_partials
 from plant.variator import VariatorModel, VariatorState, clamping_forces

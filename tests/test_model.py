@@ -6,7 +6,6 @@ proportional feedback on the secondary servo speed (the paper's anti-stick veloc
 feedback; without it a torque step overshoots and friction freezes the overshoot), a PI
 speed loop on the driving motor and the load torque applied by the load motor.
 """
-import math
 
 import pytest
 

@@ -6,7 +6,7 @@ import math
 import pytest
 
 from plant.model import Actuation, Plant
-from test_model import PARAMS, Loop, clamp_up
+from test_model import PARAMS, clamp_up
 
 
 def _scenario(dt, seconds=10.0, every=0.1):
