@@ -100,7 +100,9 @@ def initial_state(log: ReplayLog) -> tuple[float, float, str]:
     m = first[1]
     r_g = m.get("r_g")
     if r_g is None and m.get("theta_mp") is not None:
-        r_g = Estimator(Kinematics(log.params), log.params).ratio(m["theta_mp"])
+        r_g = Estimator(Kinematics(log.params), log.params).ratio(
+            m["theta_mp"], m.get("theta_ms"), m.get("T_mp_act") or 0.0,
+            m.get("T_ms_act") or 0.0)
     return _num(r_g, "r_g"), _num(m.get("omega_p") or 0.0, "omega_p"), "first /rig/sensors"
 
 
