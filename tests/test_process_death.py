@@ -88,7 +88,7 @@ def _wait_for(path: Path, text: str, proc, timeout: float) -> bool:
     return False
 
 
-def driver(victim: str, out: Path, attempts: int = 3) -> dict:
+def driver(victim: str, out: Path, attempts: int = 5) -> dict:
     """Run the scenario; again (fresh processes and logs) when the machine disturbed the
     rig before the kill (it left RUN or ended on its own, e.g. after a stall of tens of
     ms that let the devices' watchdog fire): such a run cannot show what a kill does."""
@@ -174,7 +174,7 @@ def _attempt(victim: str, out: Path) -> dict:
                 break
             elif victim == "sim" and procs["rig"].poll() is not None:
                 break
-            time.sleep(0.0005)
+            time.sleep(0.002)      # the kernel stamps each frame: polling slower costs nothing
         rep["monitor"] = {"last_rig_frame": last_rig, "kill": t_kill, "torque_off": off,
                           "torque_zero": zero}
         if "disturbed" in rep:
