@@ -94,6 +94,22 @@ def test_refusals_are_one_line(tmp_path, capsys, log):
     assert "--gains does not apply" in capsys.readouterr().err
 
 
+def test_missed_cycles_and_rejected_frames_replay_exactly(tmp_path_factory):
+    # a 9 ms loop stall (the rig misses cycles, the plant runs on) and a frame with a bad
+    # checksum (the rig refuses it): the replay sees both exactly as the rig did
+    log = sim_log(tmp_path_factory, "faults", ("stall_short@2.0", "corrupt_single@2.5"))
+    times = [t for _, t, _ in read_log(log, topics=["/rig/commands"])]
+    assert max(b - a for a, b in zip(times, times[1:])) > 5_000_000      # ns: cycles missed
+    events = [m["text"] for _, _, m in read_log(log, topics=["/rig/events"])]
+    assert any("rejected frame" in e for e in events)
+    rep = replay_controllers(log)
+    assert rep["identical"] is True and rep["cycles_compared"] > 1000
+    plant = replay_plant(log)
+    assert plant["channels"]["r_g"]["rms"] < 1e-4
+    assert plant["channels"]["T_mp"]["max_abs"] <= 0.004 / 2 + 1e-9
+    assert plant["channels"]["omega_p"]["samples"] == plant["cycles"] - 1   # refused SHAFT_SPEED
+
+
 # -- damaged logs --------------------------------------------------------------------------
 
 def test_truncated_log_replays_what_is_there(log, own, tmp_path, capsys):

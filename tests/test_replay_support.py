@@ -22,17 +22,18 @@ steps:
 """
 
 
-def sim_log(tmp_path_factory) -> Path:
-    """The session's log of the simulated rig (made once, reused by every test file)."""
+def sim_log(tmp_path_factory, name: str = "sim", inject=()) -> Path:
+    """The session's log of the simulated rig (made once, reused by every test file);
+    ``inject``: faults to inject (rig run --inject NAME@SECONDS) into a log of that name."""
     base = tmp_path_factory.getbasetemp() / "replay-log"
-    log = base / "sim.mcap"
+    log = base / f"{name}.mcap"
     if not log.exists():
         from rig.session import Session
         base.mkdir(exist_ok=True)
         seq = base / "replay_test.yaml"
         seq.write_text(SEQUENCE, encoding="utf-8")
-        part = base / "sim.mcap.part"
-        res = Session(str(seq), fast=True, log=part).run()
+        part = base / f"{name}.mcap.part"
+        res = Session(str(seq), fast=True, log=part, inject=list(inject)).run()
         assert res.ok, res.reason
         part.rename(log)
     return log

@@ -39,6 +39,7 @@ from pathlib import Path
 from controllers.estimate import Estimator
 from plant.kinematics import Kinematics
 from plant.model import Plant
+from rig.devices import Endpoint
 from rig.errors import UserError
 from rig.replay.logfile import Frame, ReplayLog, fmt_t as _t
 from rig.replay.progress import NoProgress
@@ -106,20 +107,20 @@ def initial_state(log: ReplayLog) -> tuple[float, float, str]:
     return _num(r_g, "r_g"), _num(m.get("omega_p") or 0.0, "omega_p"), "first /rig/sensors"
 
 
-def _fresh_by_id(can_cfg, dt: float, stats: dict) -> dict:
-    """{frame ID: ((sensors field, Compare.add), ...)}: a measurement is compared on the
-    cycles its frame arrived (a 100 Hz torque frame is held for 10 cycles in between,
-    and the held value is 0..9 ms old)."""
-    from rig.devices import Endpoint
+def _renewed_by(rig_ep, can_cfg, stats: dict) -> tuple:
+    """((rx frame name, ((sensors field, Compare.add, is slip), ...)), ...): a measurement
+    is compared on the cycles the rig accepted a frame carrying it (a 100 Hz torque frame
+    is held for 10 cycles in between, the held value up to 9 ms old; a rejected frame
+    renews nothing)."""
     db = can_cfg.db
     out: dict = {}
-    frames = [db.frame(n) for n in Endpoint.rig(can_cfg, dt).rx_frames]
+    frames = [db.frame(n) for n in rig_ep.rx_frames]
     for name, key, signal in CHANNELS:
         for f in frames:
             if signal in f.keys:
-                out.setdefault(f.frame_id, []).append((key, stats[name].add, key == "nu"))
+                out.setdefault(f.name, []).append((key, stats[name].add, key == "nu"))
                 break
-    return {fid: tuple(v) for fid, v in out.items()}
+    return tuple((name, tuple(v)) for name, v in out.items())
 
 
 def _num(x, key: str) -> float:
@@ -151,9 +152,11 @@ def replay_plant(log: ReplayLog | str, params=None, params_label: str | None = N
                         f"{omega_p0:g} rad/s: {exc}") from None
     est = Estimator(Kinematics(log.params), log.params)
     stats = {name: Compare() for name, _, _ in CHANNELS}
-    fresh_by_id = _fresh_by_id(rc.can, dt, stats)
+    rig_ep = Endpoint.rig(rc.can, dt)        # the rig's side: which frames it accepted
+    rx_time = rig_ep.rx_time
+    renewed_by = _renewed_by(rig_ep, rc.can, stats)
     nu_omega_min = rc.limits.nu_omega_min
-    fresh: list = []
+    rx: list = []
     keep = Decimator(max_points) if plot else None
     notes = list(log.notes)
 
@@ -171,7 +174,8 @@ def replay_plant(log: ReplayLog | str, params=None, params_label: str | None = N
     wall0 = time.perf_counter()
     for topic, t_ns, m in reader.messages(TOPICS):
         if topic == "/can/rx":
-            fresh.append(m["arbitration_id"])
+            rx.append(Frame(m["timestamp"], m["arbitration_id"], m["is_extended_id"],
+                            m["is_fd"], m["dlc"], fromhex(m["data"])))
             continue
         if topic == "/can/tx":
             add_frame(Frame(m["timestamp"], m["arbitration_id"], m["is_extended_id"],
@@ -195,15 +199,18 @@ def replay_plant(log: ReplayLog | str, params=None, params_label: str | None = N
         sen = sim.plant.sensors
         e = est.update(sen)
         sen["r_g"], sen["nu"], sen["T_s_est"] = e.r_g, e.nu, e.T_s
-        for fid in fresh:                    # the channels a frame of this cycle renewed
-            for key, add, slip in fresh_by_id.get(fid, ()):
+        rig_ep.ingest(rx, t)
+        rx.clear()
+        for frame, rows in renewed_by:       # the channels a frame of this cycle renewed
+            if rx_time[frame] != t:
+                continue
+            for key, add, slip in rows:
                 if slip and not abs(m.get("omega_p") or 0.0) >= nu_omega_min:
                     continue                 # slip is not defined near standstill
                 y = m.get(key)
                 x = sen[key]
                 if y is not None and isfinite(x):
                     add(x, y, t)
-        fresh.clear()
         if keep is not None:
             keep.add((t, tuple(m.get(k) for k in _PLOT_KEYS), tuple(sen[k] for k in _PLOT_KEYS)))
         cycles += 1
