@@ -246,6 +246,26 @@ def test_bus_cli_and_a_log_without_frames(log, tmp_path, capsys):
         assert len(err) == 1 and "no /can/" in err[0] and "cannot" in err[0]
 
 
+def test_progress_is_plain_lines_without_a_terminal():
+    import io
+    from rig.replay.progress import Progress
+
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+    plain, tty = io.StringIO(), Tty()
+    for stream in (plain, tty):
+        p = Progress("replay", 10.0, stream=stream, period_s=0.0, plain_period_s=0.0)
+        for k in range(1, 4):
+            p.update(2.5 * k)
+        p.close()
+    lines = plain.getvalue().splitlines()
+    assert len(lines) == 4 and all(line.startswith("replay [") for line in lines)
+    assert "7.5/10.0 s of log" in lines[-1] and "\r" not in plain.getvalue()
+    assert tty.getvalue().count("\r") == 4 and tty.getvalue().endswith("\n")
+
+
 # -- online statistics --------------------------------------------------------------------
 
 def test_statistics_match_the_definitions():
