@@ -109,7 +109,9 @@ _NEWTON_REL = 1e-3
 _SKIP_FRAC = 0.25       # a prediction this good lets the next step skip the evaluation,
 _SKIP_MIN_F = 500.0     # N: if the belt is clamped (a slack belt may close in a step),
 _SKIP_MAX_NU = 0.005    # in micro-slip (the traction curves peak at 1.75-3.5 %),
-_SKIP_ARC = 0.8         # and the active arcs short of the wrapped angles
+_SKIP_ARC = 0.8         # and the active arcs short of the wrapped angles,
+_SKIP_MIN_Q = 50.0      # N: and away from the D/R boundary (Q_0 = 0), in the same regime;
+_SKIP_RUN = 1           # evaluations skipped in a row at most (2 unclamped a slip-controlled run)
 
 
 class _Friction:
@@ -231,7 +233,7 @@ class Plant:
         self._E = None                  # belt evaluation at the current state (see step)
         self._Jw = None                 # the belt tangent in the factorised matrix
         self.n_newton = 0               # Newton corrections so far (diagnostics)
-        self._skip_ok = self._skipped = False
+        self._skip_ok, self._skipped = False, 0   # skipped: evaluations skipped in a row
         self._last = None
 
     def _init_tolerances(self, st: ThetaStep) -> None:
@@ -522,10 +524,10 @@ class Plant:
 
         # belt and variator at the new state; Newton corrections where they are off.
         # After a step whose prediction was within _SKIP_FRAC of the tolerances the next
-        # evaluation is skipped (every other step at most): the new state's belt forces
+        # evaluation is skipped (at most _SKIP_RUN in a row): the new state's belt forces
         # are then their linear prediction, and the evaluation after it checks both steps.
         qb, vb, Eb = q, v, E               # the iterate the prediction starts from
-        skip = self._skip_ok and not self._skipped
+        skip = self._skip_ok and self._skipped < _SKIP_RUN
         for it in range(_NEWTON_MAX + 1):
             q1, v1 = out[:N_Q], out[N_Q:2 * N_Q]
             # linear prediction of T_s, F_p, F_s from Eb with its own tangent
@@ -544,7 +546,7 @@ class Plant:
                 Fpd, Fsd = Fp1 + tau * kp * dLd, Fs1 + tau * ks * dLd
                 E1 = ((-Tp1, Ts1, -g[0] * Fpd, -g[1] * Fpd, -g[2] * Fsd, -g[3] * Fsd), Eb[1],
                       (ob[0], ob[1], Ts1, Tp1, Fp1, Fs1) + ob[6:])
-                self._skipped = True
+                self._skipped += 1
                 break
             E1 = self._belt(q1, v1, T_p)
             o1 = E1[2]
@@ -552,7 +554,7 @@ class Plant:
             Fm = o1[4] if o1[4] > o1[5] else o1[5]
             tolF = _NEWTON_TOL_F + _NEWTON_REL * Fm
             tolT = _NEWTON_TOL_T + _NEWTON_REL * (o1[2] if o1[2] > -o1[2] else -o1[2])
-            self._skipped = False
+            self._skipped = 0
             if -tolT < eT < tolT and -tolF < eP < tolF and -tolF < eS < tolF:
                 sF, sT = _SKIP_FRAC * tolF, _SKIP_FRAC * tolT
                 # ... and only far from the kinks: clamped, in micro-slip, the active
@@ -561,7 +563,8 @@ class Plant:
                 self._skip_ok = (it == 0 and -sT < eT < sT and -sF < eP < sF and -sF < eS < sF
                                  and o1[4] > _SKIP_MIN_F and o1[5] > _SKIP_MIN_F
                                  and -_SKIP_MAX_NU < nu1 < _SKIP_MAX_NU
-                                 and vs1[5] < _SKIP_ARC * o1[10] and vs1[6] < _SKIP_ARC * o1[11])
+                                 and vs1[5] < _SKIP_ARC * o1[10] and vs1[6] < _SKIP_ARC * o1[11]
+                                 and vs1[4] > _SKIP_MIN_Q and vs1[7] == ob[0][7])
                 break
             self._skip_ok = False
             if it == _NEWTON_MAX:
