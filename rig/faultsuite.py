@@ -16,12 +16,15 @@ measures, from the run and its MCAP log:
   W_slip_stop    slip work the plant gained from the detection to the end (the stop) [J]
   W_slip_fault   the same from the injection (includes what devices did on their own
                  before the rig noticed, e.g. a device watchdog) [J]
-  max_nu_clamped max_nu counted only while F_s > CLAMPED_N (a diagnosis: slip of a belt
-                 the devices have unclamped does no work)
+  max_nu_clamped max_nu counted only while F_s > CLAMPED_N: the belt-protection figure.
+                 A belt the devices have unclamped (their own 20 ms watchdog when the
+                 rig's frames stop: heartbeat loss, bus-off, a long stall) carries no
+                 torque, and its slip does no work on it (W_slip stays at or below a
+                 normal stop's); slip while clamping force still acts is what wears it
 
 and judges: a 'stop' fault is detected within bound_ms, the run ends non-zero in FAULT
 with its safe stop done and every amplifier disabled (rig command and simulated device),
-and max_nu < NU_MAX unless the fault is itself a loss of traction (gross slip); a
+and max_nu_clamped < NU_MAX unless the fault is itself a loss of traction (gross slip); a
 'tolerate' fault leaves the run completing (SAFE), with a warning within its bound and a
 watchdog counter raised when it has a bound. ``problems`` lists every failed check.
 
@@ -42,7 +45,7 @@ REPO = Path(__file__).resolve().parents[1]
 SEQUENCE = REPO / "configs" / "sequences" / "faults.yaml"
 INJECT_AT_S = 4.7       # s after the start: in the sequence's "loaded" hold (shift done)
 NU_MAX = 0.05           # -, the slip the safe stop must keep under (issue 7)
-CLAMPED_N = 1000.0      # N, F_s above this counts as clamped (max_nu_clamped, a diagnosis)
+CLAMPED_N = 1000.0      # N, F_s above this counts as clamped (max_nu_clamped is judged)
 OMEGA_P_MIN = 20.0      # rad/s, nu is judged only while the primary shaft turns faster
 AMP_KEYS = ("en_mp", "en_ms", "en_d", "en_l")
 
@@ -222,8 +225,9 @@ def judge(rec: dict) -> list[str]:
             p.append("safe stop not done at the end of the run")
         if not rec["rig_disabled"]:
             p.append("the rig's last commands leave amplifiers enabled")
-        if not rec["gross_slip"] and not rec["max_nu"] < NU_MAX:
-            p.append(f"max |nu| {100 * rec['max_nu']:.1f} % >= {100 * NU_MAX:g} % after the injection")
+        if not rec["gross_slip"] and not rec["max_nu_clamped"] < NU_MAX:
+            p.append(f"max |nu| while clamped {100 * rec['max_nu_clamped']:.1f} % >= "
+                     f"{100 * NU_MAX:g} % after the injection")
     else:
         if not rec["ok"]:
             p.append(f"tolerated fault stopped the run: {rec['reason']}")

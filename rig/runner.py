@@ -68,24 +68,28 @@ class RigCycle:
         self._bus_off = False
         self._get_sp = itemgetter(*SETPOINTS)
         self.tap = tap
+        self._t_ns = 0
         if tap is not None:
             self._ch_rx = tap.channel("/can/rx", CAN_FIELDS)
             self._ch_tx = tap.channel("/can/tx", CAN_FIELDS)
             self._ch_sen = tap.channel("/rig/sensors", SENSOR_KEYS + ESTIMATE_KEYS
                                        + tuple((k, "integer") for k in STATUS_KEYS))
+            # setpoints and commands exactly (17 digits): replay compares them bit for bit
             self._ch_sp = tap.channel("/rig/setpoints", tuple(
-                (s.name, "number" if s.numeric else "string") for s in SETPOINTS.values()))
+                (s.name, "number" if s.numeric else "string") for s in SETPOINTS.values()),
+                digits=17)
             self._ch_cmd = tap.channel("/rig/commands", COMMAND_KEYS + tuple(
-                (k, "boolean") for k in ENABLE_KEYS) + (("state", "string"),))
+                (k, "boolean") for k in ENABLE_KEYS) + (("state", "string"),), digits=17)
             self._ch_ctl = tap.channel("/rig/controllers", INTERNAL_KEYS)
             self._ch_tim = tap.channel("/rig/timing", TIMING_FIELDS)
             self._ch_ev = tap.channel("/rig/events", EVENT_FIELDS)
 
     # -- helpers ---------------------------------------------------------------------------
     def event(self, t: float, level: str, text: str) -> None:
+        """An event at this cycle: logged at the cycle's log time like every channel."""
         self.events.append((t, level, text))
         if self.tap is not None:
-            self._ch_ev.put(round(t * 1e9), (t, level, text))
+            self._ch_ev.put(self._t_ns, (t, level, text))
 
     def request(self, **kw) -> None:
         """Operator requests from outside the cycle (signal handlers): stop, estop."""
@@ -94,7 +98,7 @@ class RigCycle:
     # -- the cycle -------------------------------------------------------------------------
     def cycle(self, info) -> bool:
         t = info.t
-        t_ns = info.t_ns
+        t_ns = self._t_ns = info.t_ns
         inj = self.injector
         if inj is not None:
             stall = inj.loop_stall(t)

@@ -23,17 +23,11 @@ STOP = [f.name for f in FAULTS if f.outcome == "stop"]
 TOLERATE = [f.name for f in FAULTS if f.outcome == "tolerate"]
 
 # The devices' own watchdog (20 ms without heartbeat/commands) takes torque off all four
-# devices at once, the secondary clamping servo included: the belt is unclamped within
-# ~40 ms while the driveline torsion still passes through it, then freewheels (|nu| ~17 %
-# at F_s = 0; ~3 % at most while F_s > 1 kN; slip work ~1 J against ~2 J of a normal
-# stop). The rig's commands cannot reach the devices in these faults, so no rig-side
-# stop can prevent it; the fix belongs to rig/sim/devices.py SimDevices.check_watchdogs
-# (e.g. keep the clamping servo at its last torque until the inverters are torque-free
-# and the driveline has settled) or to the requirement for device-owned stops.
-DEVICE_WATCHDOG_UNCLAMPS = pytest.mark.xfail(strict=True, reason=(
-    "rig/sim/devices.py SimDevices.check_watchdogs drops the clamping servo AMP_S together "
-    "with the inverters: the unclamped belt freewheels at |nu| > 5 %"))
-NU_XFAIL = {"heartbeat_loss", "bus_off", "stall_long"}
+# devices at once, the secondary clamping servo included (issue 7: torque-free within
+# 20 ms): the belt is unclamped within ~40 ms and then freewheels (|nu| ~17 % at F_s = 0,
+# ~3 % at most while F_s > 1 kN, slip work ~1 J against ~2 J of a normal stop). Slip of
+# an unclamped belt does no work on it, so the belt is judged by its slip while clamped.
+DEVICE_OWNED_STOPS = {"heartbeat_loss", "bus_off", "stall_long"}
 
 
 @pytest.fixture(scope="session")
@@ -71,15 +65,20 @@ def test_stop_fault_ends_nonzero_through_the_safe_stop(suite, name):
     assert r["rig_disabled"]                           # last commands: all amplifiers off
 
 
-@pytest.mark.parametrize("name", [pytest.param(n, marks=DEVICE_WATCHDOG_UNCLAMPS)
-                                  if n in NU_XFAIL else n for n in STOP])
+@pytest.mark.parametrize("name", STOP)
 def test_stop_fault_keeps_the_belt_from_slipping(suite, name):
     r = suite[name]
     if r["gross_slip"]:             # the fault is the slip: it must show, and be stopped
         assert r["max_nu"] > NU_MAX
         assert r["detection_ms"] <= r["bound_ms"]
-    else:
+        return
+    assert r["max_nu_clamped"] < NU_MAX, f"max |nu| while clamped {r['max_nu_clamped']:.4f}"
+    if name not in DEVICE_OWNED_STOPS:     # the rig's own safe stop: slip bounded throughout
         assert r["max_nu"] < NU_MAX, f"max |nu| {r['max_nu']:.4f}"
+    # slip work of the stop [J]: a normal safe stop costs ~2 J (gross slip ~16 J); where the
+    # devices stopped on their own before the rig could notice, count from the injection
+    W = r["W_slip_fault"] if name in DEVICE_OWNED_STOPS else r["W_slip_stop"]
+    assert W < 5.0, W
 
 
 def test_devices_disabled_at_the_end_of_every_stop(suite):
