@@ -49,13 +49,13 @@ def test_controllers_reproduce_the_log_bit_for_bit(log, own):
     assert own["problems"] == [] and own["notes"] == []
 
 
-def test_logged_setpoints_are_rounded_so_the_sequence_is_rerun(log, own):
+def test_logged_setpoints_are_exact_so_the_log_alone_reproduces(log, own):
+    """/rig/setpoints is logged with 17 digits: replaying from the logged setpoints,
+    without re-running the sequence, reproduces the commands bit for bit too."""
     rep = replay_controllers(log, use_sequence=False)
     assert rep["setpoints"] == "log"
-    # 14-digit setpoints move the commands by rounding only, but they do move them
-    for c in rep["channels"].values():
-        assert c["max_abs"] < 1e-9
-    assert sum(c["mismatches"] for c in rep["channels"].values()) > 0
+    assert rep["identical"] is True
+    assert sum(c["mismatches"] for c in rep["channels"].values()) == 0
 
 
 def test_other_gains_show_where_and_how_much(log, own):
