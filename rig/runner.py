@@ -34,13 +34,18 @@ class RigCycle:
     the run has finished (SAFE or FAULT with its stop done)."""
 
     def __init__(self, *, bus, endpoint, controllers, supervisor, sequence, tap=None,
-                 injector=None, stall=time.sleep):
+                 injector=None, stall=time.sleep, start_after_s: float = 0.0):
         self.bus, self.ep, self.ctl, self.sup, self.seq = (bus, endpoint, controllers,
                                                            supervisor, sequence)
         self.est = controllers.est
         self.injector = injector
         self._stall = stall
-        self.requests: dict = {"start": True}
+        # the start request: at once in lockstep; in real time after some IDLE cycles, so
+        # the first-cycle costs of a fresh process (allocation, caches) are paid before
+        # any device is enabled and any frame's age is judged
+        self.start_after_s = start_after_s
+        self._start_sent = False
+        self.requests: dict = {"start": False}
         self.meas = endpoint.values
         self.setpoints = dict(sequence.setpoints) if hasattr(sequence, "setpoints") else {}
         self.commands: dict = {k: 0.0 for k in COMMAND_KEYS}
@@ -133,6 +138,8 @@ class RigCycle:
         health["overruns"] = info.overruns
         health["stall_s"] = info.stall_us * 1e-6
         req = self.requests
+        if not self._start_sent and t >= self.start_after_s:
+            req["start"] = self._start_sent = True
         req["done"] = self._seq_done
         req["abort"] = self._seq_abort
         d = self.sup.update(t, meas, est_d, ages, health, req)

@@ -40,6 +40,7 @@ from rig.sequence import SequenceRunner, load_sequence
 from rig.sim.node import SimNode
 
 REPO = Path(__file__).resolve().parents[1]
+REALTIME_WARMUP_S = 0.5   # s of IDLE cycles before the start request on a real-time loop
 
 
 @dataclass
@@ -107,7 +108,7 @@ class Session:
                    "text/plain")
         return tap
 
-    def _rig(self, bus, tap, stall) -> RigCycle:
+    def _rig(self, bus, tap, stall, start_after_s: float = 0.0) -> RigCycle:
         ep = Endpoint.rig(self.rc.can, self.dt)
         ctl = RigControllers(self.gains, self.params, self.dt)
         frame_signals = {f.name: frozenset(f.keys) for f in
@@ -117,7 +118,7 @@ class Session:
                          load_ratio=self.params.driveline.load_ratio)
         return RigCycle(bus=bus, endpoint=ep, controllers=ctl, supervisor=sup,
                         sequence=SequenceRunner(self.seq, self.dt), tap=tap,
-                        injector=self.injector, stall=stall)
+                        injector=self.injector, stall=stall, start_after_s=start_after_s)
 
     # -- running ----------------------------------------------------------------------
     def run(self) -> RunResult:
@@ -217,7 +218,7 @@ class Session:
             bus.close()
 
     def _realtime(self, tap, bus) -> RunResult:
-        rig = self._rig(bus, tap, time.sleep)
+        rig = self._rig(bus, tap, time.sleep, start_after_s=REALTIME_WARMUP_S)
         loop = Loop.from_config(self.rc.loop, lockstep=False)
         max_cycles = int(round(self.max_sim_s / self.dt))
 
