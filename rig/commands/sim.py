@@ -22,6 +22,9 @@ def register(sub) -> None:
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="stop after S seconds (default: until SIGINT/SIGTERM)")
     p.add_argument("--no-rt", action="store_true", help="do not ask for SCHED_FIFO etc.")
+    p.add_argument("--cpu", type=int, default=None,
+                   help="CPU for the simulator's loop (default: another than the rig's "
+                        "loop.cpu, so two SCHED_FIFO loops never share one CPU)")
     p.set_defaults(func=run)
 
 
@@ -43,17 +46,26 @@ def run(args) -> int:
     if spec.is_sim:
         raise UserError("--bus sim is the in-process simulator of `rig run`; give `rig sim` "
                         "a bus another process can reach, e.g. udp_multicast:239.74.163.2")
+    import dataclasses
+    import os
     dt = rc.loop.dt
     check_bus_load(rc.can, dt)
+    cpus = sorted(os.sched_getaffinity(0))
+    cpu = args.cpu if args.cpu is not None else next(
+        (c for c in cpus if c != rc.loop.cpu), -1)
+    # below the rig's priority, on its own CPU, waking by sleep only (no spin): the
+    # devices' timing need not be as tight as the controller's
+    loop_cfg = dataclasses.replace(rc.loop, cpu=cpu, spin_us=0.0,
+                                   sched_fifo_priority=max(0, rc.loop.sched_fifo_priority - 10))
     bus = open_bus(spec, rc.can.bus, own_ids=Endpoint.devices(rc.can, dt).tx_ids)
     tap = None
     if args.log:
-        tap = LogTap(args.log, blocking=False, avoid_cpu=rc.loop.cpu)
+        tap = LogTap(args.log, blocking=False, avoid_cpu=cpu)
         tap.metadata("sim", {"software": "empact-rig", "bus": spec.text, "dt": repr(dt)})
         tap.attach("rig.yaml", rc.text, "application/yaml")
         tap.attach("plant.yaml", params.source_text, "application/yaml")
     node = SimNode(rc.can, rc.sim, params, bus, dt=dt, r_g0=args.ratio, tap=tap)
-    loop = Loop.from_config(rc.loop, lockstep=False)
+    loop = Loop.from_config(loop_cfg, lockstep=False)
 
     def stop(signum, frame):
         loop.stop()
@@ -62,7 +74,7 @@ def run(args) -> int:
         signal.signal(s, stop)
     rt = None
     if not args.no_rt:
-        rt = apply_realtime(rc.loop)
+        rt = apply_realtime(loop_cfg)
         for line in rt.messages:
             print(line, file=sys.stderr)
     max_cycles = None if args.duration is None else int(round(args.duration / dt))
