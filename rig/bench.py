@@ -4,7 +4,9 @@ lockstep: the smoke sequence on the simulated rig in lockstep, --fast, with logg
     lockstep_rt_factor = rig seconds per wall second (median of 3 runs).
 loop: 60 s at 1 kHz against the simulator as a second process over udp_multicast in a
     private network namespace: the rig loop's lateness p50/p99/max, overruns, CPU per
-    cycle, and the simulator's own figures beside them.
+    cycle, and the simulator's own figures beside them. The rig's feedback staleness
+    limits are raised for it (rig.netns.vm_rehearsal_config): a stall of the simulator
+    process on these VMs must not end the minute being measured.
 """
 from __future__ import annotations
 
@@ -42,9 +44,10 @@ def loop(seconds: float = 60.0) -> dict:
     seq = REPO / "configs/sequences/steady_60s.yaml"
     exe = sys.executable
     with tempfile.TemporaryDirectory() as tmp:
+        cfg = netns.vm_rehearsal_config(Path(tmp), netns.VM_STALE_MS)
         script = (f"{exe} -m rig.cli sim --bus {netns.BUS} --duration {seconds + 30:.0f} "
-                  f"--log {tmp}/sim.mcap > {tmp}/sim.out 2>&1 & SIM=$!; sleep 2; "
-                  f"{exe} -m rig.cli run {seq} --bus {netns.BUS} --quiet --json "
+                  f"--config {cfg} --log {tmp}/sim.mcap > {tmp}/sim.out 2>&1 & SIM=$!; sleep 2; "
+                  f"{exe} -m rig.cli run {seq} --bus {netns.BUS} --quiet --json --config {cfg} "
                   f"--log {tmp}/rig.mcap > {tmp}/rig.json 2> {tmp}/rig.err; "
                   f"kill -TERM $SIM; wait $SIM")
         t0 = time.monotonic()
@@ -58,6 +61,7 @@ def loop(seconds: float = 60.0) -> dict:
         sim_out = Path(tmp, "sim.out").read_text()
     t = res["timing"]
     return {"loop_ok": res["ok"], "loop_reason": res["reason"],
+            "loop_config": f"rig.yaml with feedback stale_ms {netns.VM_STALE_MS} (VM rehearsal)",
             "loop_cycles": t["cycles"],
             "loop_lateness_us_p50": round(t["lateness_us_p50"], 1),
             "loop_lateness_us_p99": round(t["lateness_us_p99"], 1),

@@ -8,8 +8,13 @@ otherwise ``unshare -rn`` maps the user to root in a new user namespace (no SCHE
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import subprocess
+from pathlib import Path
+
+RIG_YAML = Path(__file__).resolve().parents[1] / "configs" / "rig.yaml"
+VM_STALE_MS = 50      # ms: rig-side feedback staleness for a rehearsal on a VM that stalls
 
 SETUP = ("ip link set lo up && ip link set lo multicast on && "
          "ip route add 224.0.0.0/4 dev lo")
@@ -40,3 +45,23 @@ def run(script: str, timeout: float, cwd: str | None = None) -> subprocess.Compl
     """Run a shell script inside a fresh namespace with multicast loopback set up."""
     return subprocess.run(unshare_argv() + ["sh", "-c", f"{SETUP} && {script}"],
                           capture_output=True, text=True, timeout=timeout, cwd=cwd)
+
+
+def vm_rehearsal_config(out: Path, stale_ms: float | None = VM_STALE_MS) -> Path:
+    """configs/rig.yaml for a two-process rehearsal on a machine like these VMs, which
+    stall for tens of ms now and then: the rig-side feedback staleness limits raised to
+    ``stale_ms`` and the overrun budget opened, so a stall of the simulator process is
+    not taken for a lost device (the devices' own watchdog, sim.device_watchdog_ms, is
+    unchanged). ``stale_ms=None``: the shipped limits. The DBC is copied beside it."""
+    text = RIG_YAML.read_text(encoding="utf-8")
+    if stale_ms is not None:
+        def raise_limit(m):
+            ms = float(m.group(1))
+            return m.group(0) if ms == 0 else f"stale_ms: {max(ms, stale_ms):g}"
+        text = re.sub(r"stale_ms:\s*([0-9.]+)", raise_limit, text)
+        text = re.sub(r"overrun_budget:\s*\d+", "overrun_budget: 1000", text)
+    out = Path(out)
+    path = out / "rig.yaml"
+    path.write_text(text, encoding="utf-8")
+    (out / "empact.dbc").write_text((RIG_YAML.parent / "empact.dbc").read_text(encoding="utf-8"))
+    return path

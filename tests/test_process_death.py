@@ -56,19 +56,10 @@ pytestmark = [pytest.mark.netns, pytest.mark.slow]
 
 # -- the driver (inside the namespace) ---------------------------------------------------
 def rig_config(out: Path) -> Path:
-    """configs/rig.yaml, with the rig's feedback staleness limits raised while the
-    simulator lags (the devices' own watchdog, sim.device_watchdog_ms, is unchanged)."""
-    text = RIG_YAML.read_text(encoding="utf-8")
-    if SLOW_SIM_STALE_MS is not None:
-        def raise_limit(m):
-            ms = float(m.group(1))
-            return m.group(0) if ms == 0 else f"stale_ms: {max(ms, SLOW_SIM_STALE_MS):g}"
-        text = re.sub(r"stale_ms:\s*([0-9.]+)", raise_limit, text)
-        text = re.sub(r"overrun_budget:\s*\d+", "overrun_budget: 1000", text)
-    path = out / "rig.yaml"
-    path.write_text(text, encoding="utf-8")
-    (out / "empact.dbc").write_text((RIG_YAML.parent / "empact.dbc").read_text(encoding="utf-8"))
-    return path
+    """configs/rig.yaml with the rig's feedback staleness limits raised while the
+    simulator lags (rig.netns.vm_rehearsal_config)."""
+    from rig.netns import vm_rehearsal_config
+    return vm_rehearsal_config(out, SLOW_SIM_STALE_MS)
 
 
 def _switched_off(status) -> bool:
