@@ -68,5 +68,8 @@ def loop(seconds: float = 60.0) -> dict:
             "loop_lateness_us_max": round(t["lateness_us_max"], 1),
             "overruns": t["overruns"], "missed": t["missed"],
             "cpu_us_per_cycle": round(t["wall_compute_us_mean"], 1),
+            "loop_frames_lost": res.get("frames", {}).get("lost"),
+            "loop_frames_rejected": sum(res.get("frames", {}).get(k, 0) for k in
+                                        ("length", "checksum", "counter", "decode")),
             "loop_sim_summary": sim_out.strip().splitlines()[-1][:200] if sim_out.strip() else "",
             "loop_wall_s": round(wall, 1)}

@@ -46,7 +46,8 @@ def run(args) -> int:
         print(json.dumps({"sequence": session.seq.name, "ok": res.ok, "reason": res.reason,
                           "rig_time_s": res.sim_time, "wall_time_s": res.wall_time,
                           "cycles": res.cycles, "faults": res.faults, "log": res.log,
-                          "timing": t}))
+                          "timing": t,
+                          "frames": dict(res.rig.ep.stats) if res.rig is not None else {}}))
         return 0 if res.ok else 1
     print(f"rig run {session.seq.name}: {'completed' if res.ok else 'FAILED'}: {res.reason}")
     print(f"  {res.sim_time:.2f} s of rig time in {res.wall_time:.2f} s wall "
