@@ -13,6 +13,7 @@ from pathlib import Path
 from rig.errors import UserError
 
 TOPICS = ("/rig/sensors", "/rig/commands", "/plant/truth", "/rig/setpoints")
+NU_OMEGA_MIN = 10.0   # rad/s: the slip estimate is drawn only while omega_p is above this
 
 
 def register(sub) -> None:
@@ -47,10 +48,13 @@ def load_series(path: str, topics=TOPICS, fields: dict | None = None) -> dict:
             for tp, d in cols.items()}
 
 
-def figure8(series: dict, out: Path, title: str = "") -> None:
+def figure8(series: dict, out: Path, title: str = "", sim: dict | None = None) -> None:
+    """Figure 8 of the paper. ``sim``: simulated /rig/sensors-like columns (a plant
+    replay), drawn dashed on every panel beside the measured ones."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import numpy as np
 
     sen = series.get("/rig/sensors")
     cmd = series.get("/rig/commands", {})
@@ -67,8 +71,9 @@ def figure8(series: dict, out: Path, title: str = "") -> None:
     line(ax[0], sen, "r_g", "measured (estimate)")
     line(ax[0], tru, "r_g", "simulated", "--")
     ax[0].set_ylabel("r_g [-]")
-    if "nu" in sen:
-        ax[1].plot(sen["log_t"], sen["nu"] * 100, lw=1, label="measured (estimate)")
+    if "nu" in sen:   # slip means nothing at standstill: drawn above NU_OMEGA_MIN only
+        nu = np.where(np.abs(sen.get("omega_p", np.inf)) > NU_OMEGA_MIN, sen["nu"], np.nan)
+        ax[1].plot(sen["log_t"], nu * 100, lw=1, label="measured (estimate)")
     if tru is not None and "nu" in tru:
         ax[1].plot(tru["log_t"], tru["nu"] * 100, "--", lw=1, label="simulated")
     ax[1].set_ylabel("nu [%]")
@@ -86,6 +91,13 @@ def figure8(series: dict, out: Path, title: str = "") -> None:
     line(ax[5], sen, "omega_p", "omega_p")
     line(ax[5], sen, "omega_s", "omega_s")
     ax[5].set_ylabel("speed [rad/s]")
+    if sim is not None:
+        for a, keys in ((ax[0], ("r_g",)), (ax[2], ("T_mp_act",)), (ax[3], ("T_ms_act",)),
+                        (ax[4], ("T_in", "T_s_est")), (ax[5], ("omega_p", "omega_s"))):
+            for k in keys:
+                line(a, sim, k, f"{k} simulated", "--")
+        if "nu" in sim:
+            ax[1].plot(sim["log_t"], sim["nu"] * 100, "--", lw=1, label="nu simulated")
     for i, a in enumerate(ax):
         a.grid(True, alpha=0.3)
         a.set_title(f"({'abcdef'[i]})", loc="left", fontsize=9)

@@ -243,10 +243,8 @@ def replay_plant(log: ReplayLog | str, params=None, params_label: str | None = N
 def _figure(rows: list, out: Path, log: ReplayLog) -> None:
     """Figure 8 by rig plot's own figure code: the logged measurement in the measured slot
     (solid), the simulation in its simulated slot (dashed: r_g, nu, and in panel (e) the
-    simulated T_in and T_ds / final drive as T_p, T_s). A figure8 that takes ``sim=``
-    (the simulated /rig/sensors keys, dashed on every panel) gets all of them."""
-    import inspect
-
+    simulated T_in and T_ds / final drive as T_p, T_s), and ``sim=`` the simulated
+    /rig/sensors keys, dashed on every panel."""
     import numpy as np
     from rig.commands.plot import figure8
 
@@ -260,11 +258,5 @@ def _figure(rows: list, out: Path, log: ReplayLog) -> None:
     for j, key in enumerate(_PLOT_KEYS):
         measured[key] = col(1, j)
         simulated[key] = col(2, j)
-    truth_slot = {"log_t": t, "r_g": simulated["r_g"], "nu": simulated["nu"],
-                  "T_p": simulated["T_in"], "T_s": simulated["T_s_est"]}
-    series = {"/rig/sensors": measured, "/plant/truth": truth_slot}
     title = f"{Path(log.path).name}: plant replay (simulation dashed, measurement solid)"
-    if "sim" in inspect.signature(figure8).parameters:
-        figure8({"/rig/sensors": measured}, out, title, sim=simulated)
-    else:
-        figure8(series, out, title)
+    figure8({"/rig/sensors": measured}, out, title, sim=simulated)
