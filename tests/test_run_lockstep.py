@@ -88,3 +88,20 @@ def test_socketcan_bus_refused_clearly_here(tmp_path):
                        capture_output=True, text=True, timeout=60)
     assert p.returncode == 2
     assert "socketcan" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_plot_draws_figures_8_and_9(smoke, tmp_path, capsys):
+    _, log = smoke
+    out = tmp_path / "fig.png"
+    assert main(["plot", str(log), "-o", str(out)]) == 0
+    fig9 = tmp_path / "fig-fig9.png"
+    assert out.stat().st_size > 20000 and fig9.stat().st_size > 20000
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_plot_of_a_bad_file_is_one_line(tmp_path, capsys):
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(b"not an mcap file at all")
+    assert main(["plot", str(bad), "-o", str(tmp_path / "x.png")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "bad.mcap" in err[0]
