@@ -256,6 +256,7 @@ class PlantParams:
     traction: Any = None
     variator: Any = None
     friction: Any = None
+    actuators: Any = None
     source_text: str = field(default="", repr=False, compare=False)
     path: str = ""
 
@@ -263,7 +264,8 @@ class PlantParams:
 # Sections owned by other modules: YAML key -> (module, class with from_section).
 _OWNED = {"traction": ("plant.traction", "TractionParams"),
           "variator": ("plant.variator", "VariatorParams"),
-          "friction": ("plant.friction", "FrictionParams")}
+          "friction": ("plant.friction", "FrictionParams"),
+          "actuators": ("plant.actuators", "ActuatorParams")}
 
 
 def _owned_section(root: Section, key: str) -> Any:

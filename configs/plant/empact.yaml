@@ -182,3 +182,22 @@ friction:                      # LuGre elements, section 5.1 (plant/friction.py)
       vs:      {value: 0.1, unit: rad/s, source: estimate, note: "Stribeck speed"}
       load_c:  {value: 0.0, unit: "1", source: estimate, note: "no load dependence"}
       load_s:  {value: 0.0, unit: "1", source: estimate, note: "no load dependence"}
+
+actuators:                     # drives of the test rig (paper section 2); plant/actuators.py
+  servo_mp:                    # primary servo M_p: brushed DC, 48 V, torque-controlled amplifier
+    T_cont: {value: 3.5, unit: N m, source: paper, note: "continuous torque (section 2)"}
+    T_peak: {value: 8.75, unit: N m, source: estimate, note: "2.5 x continuous, usual for a brushed DC servo amplifier"}
+    t_peak: {value: 2.0, unit: s, source: estimate, note: "peak allowance from cold (I2t)"}
+    tau:    {value: 5.3e-4, unit: s, source: estimate, note: "current loop 300 Hz bandwidth: tau = 1/(2 pi 300 Hz)"}
+  servo_ms:                    # secondary servo M_s: brushless DC, 48 V
+    T_cont: {value: 0.6, unit: N m, source: paper, note: "continuous torque (section 2): about 30 kN clamping"}
+    T_peak: {value: 1.8, unit: N m, source: estimate, note: "3 x continuous, usual for a brushless servo amplifier"}
+    t_peak: {value: 1.0, unit: s, source: estimate, note: "peak allowance from cold (I2t)"}
+    tau:    {value: 4.0e-4, unit: s, source: estimate, note: "current loop 400 Hz bandwidth"}
+  inverter_d: &inverter         # driving motor and inverter, torque mode
+    T_max:          {value: 267.0, unit: N m, source: paper, note: "section 2"}
+    omega_max:      {value: 525.0, unit: rad/s, source: paper, note: "section 2"}
+    P_max:          {value: 81000.0, unit: W, source: paper, note: "section 2; base speed 303 rad/s"}
+    overspeed_band: {value: 10.0, unit: rad/s, source: estimate, note: "accelerating torque tapers to 0 from omega_max to omega_max + band"}
+    tau:            {value: 0.003, unit: s, source: estimate, note: "inverter torque-loop lag, a few ms"}
+  inverter_l: *inverter        # load motor: the same machine and inverter (section 2)
