@@ -104,6 +104,7 @@ class Endpoint:
         self._rx_list = tuple(self._rx.values())
         self._rx_by_name = {st.name: st for st in self._rx_list}
         self._tx = tuple(_Tx(db.frame(n), *schedule[n]) for n in self.tx_frames)
+        self._hyper, self._due = _due_table(self._tx)
         self._known_ids = frozenset(db.by_id)
         self.rx_time: dict[str, float] = dict.fromkeys(self.rx_frames, -_INF)
         self.rx_stamp: dict[str, float] = dict.fromkeys(self.rx_frames, 0.0)
@@ -235,7 +236,9 @@ class Endpoint:
             cycle = self.cycle
         self.cycle = cycle + 1
         out: list[can.Message] = []
-        for tx in self._tx:
+        due = (self._due[cycle % self._hyper] if self._due is not None else
+               [tx for tx in self._tx if tx.if_active or cycle % tx.period == tx.phase])
+        for tx in due:
             if tx.if_active:
                 active = False
                 for key in tx.codec.keys:
@@ -243,18 +246,16 @@ class Endpoint:
                         active = True
                         break
                 if active:
-                    due = not tx.active or cycle >= tx.next
+                    send = not tx.active or cycle >= tx.next
                 else:
-                    due = tx.active
+                    send = tx.active
                 tx.active = active
-                if not due:
+                if not send:
                     continue
                 if active:
                     tx.next = cycle + tx.period
                 frame_values = {k: values.get(k, 0) for k in tx.codec.keys}
             else:
-                if cycle % tx.period != tx.phase:
-                    continue
                 frame_values = values
             try:
                 data = tx.encode(frame_values, tx.counter)
@@ -268,8 +269,7 @@ class Endpoint:
             tx.failing = False
             tx.counter = (tx.counter + 1) & 15
             tx.sent += 1
-            out.append(can.Message(timestamp=now, arbitration_id=tx.codec.frame_id,
-                                   is_extended_id=False, data=data, check=False))
+            out.append(_message(now, tx.codec.frame_id, data))
         self.stats["sent"] += len(out)
         return out
 
@@ -288,8 +288,7 @@ class Endpoint:
                 continue
             tx.counter = (tx.counter + 1) & 15
             tx.sent += 1
-            out.append(can.Message(timestamp=now, arbitration_id=tx.codec.frame_id,
-                                   is_extended_id=False, data=data, check=False))
+            out.append(_message(now, tx.codec.frame_id, data))
         self.stats["sent"] += len(out)
         return out
 
@@ -301,6 +300,40 @@ class Endpoint:
             out.append(f"t={now:.6f} {_describe(codec, what, a, b)}")
         self._events.clear()
         return out
+
+
+_MAX_HYPER = 1000   # cycles: a longer schedule period is judged frame by frame instead
+_new_message = object.__new__
+
+
+def _due_table(txs: tuple) -> tuple[int, tuple | None]:
+    """(hyperperiod H, per ``cycle % H`` the tx frames to consider, in DBC order): the
+    cyclic frames whose slot it is and every IfActive frame. (1, None) when H would
+    exceed _MAX_HYPER cycles."""
+    hyper = 1
+    for tx in txs:
+        if not tx.if_active:
+            hyper = math.lcm(hyper, tx.period)
+    if hyper > _MAX_HYPER:
+        return 1, None
+    return hyper, tuple(tuple(tx for tx in txs if tx.if_active or k % tx.period == tx.phase)
+                        for k in range(hyper))
+
+
+def _message(now: float, frame_id: int, data: bytes) -> can.Message:
+    """What ``can.Message(timestamp=now, arbitration_id=frame_id, is_extended_id=False,
+    data=data, check=False)`` builds, field by field (the keyword constructor is most of
+    the cost of sending a frame on the lockstep bus)."""
+    m = _new_message(can.Message)
+    m.timestamp = now
+    m.arbitration_id = frame_id
+    m.is_extended_id = m.is_remote_frame = m.is_error_frame = m.is_fd = False
+    m.bitrate_switch = m.error_state_indicator = False
+    m.channel = None
+    m.is_rx = True
+    m.data = bytearray(data)
+    m.dlc = len(data)
+    return m
 
 
 def _describe(codec, what: str, a, b) -> str:

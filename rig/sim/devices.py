@@ -76,14 +76,18 @@ class SimDevices:
         self.last_valid: dict[str, float] = {}       # frame name -> time of last valid frame
         self.rng = random.Random(cfg.seed)
         self.events: list[str] = []                  # drained by the node each cycle
+        # prepared once for the per-cycle calls (same order as DEVICES and cfg.noise)
+        self._obeying = {frame: tuple((self.devices[name], en, tq)
+                                      for name, (f, en, tq) in DEVICES.items() if f == frame)
+                         for frame, _, _ in DEVICES.values()}
+        self._watched = tuple((self.devices[name], frame) for name, (frame, _, _) in DEVICES.items())
+        self._noise = tuple((key, sigma) for key, sigma in cfg.noise.items() if sigma > 0.0)
+        self._status = tuple((sig, self.devices[name]) for name, sig in STATUS_SIGNAL.items())
 
     def command(self, frame: str, values: dict, t: float) -> None:
         """A valid (checksum and counter passed) command frame arrived at time t."""
         self.last_valid[frame] = t
-        for dev in self.devices.values():
-            cmd_frame, en_sig, tq_sig = DEVICES[dev.name]
-            if frame != cmd_frame:
-                continue
+        for dev, en_sig, tq_sig in self._obeying.get(frame, ()):
             en = bool(values.get(en_sig, 0))
             if en and not dev.last_enable_cmd:          # enable edge re-arms a device
                 if dev.watchdog or dev.tripped:
@@ -106,13 +110,13 @@ class SimDevices:
     def check_watchdogs(self, t: float) -> None:
         """No valid command or heartbeat for device_watchdog_s: torque off and an event."""
         limit = self.cfg.device_watchdog_s
-        for dev in self.devices.values():
+        last_valid = self.last_valid
+        for dev, cmd_frame in self._watched:
             if not dev.enabled:
                 continue
-            cmd_frame = DEVICES[dev.name][0]
             since = dev.enabled_at
-            hb_age = t - max(self.last_valid.get(HEARTBEAT, since), since)
-            cmd_age = t - max(self.last_valid.get(cmd_frame, since), since)
+            hb_age = t - max(last_valid.get(HEARTBEAT, since), since)
+            cmd_age = t - max(last_valid.get(cmd_frame, since), since)
             if cmd_age > limit or hb_age > limit:
                 what = cmd_frame if cmd_age > limit else HEARTBEAT
                 age = max(cmd_age, hb_age) if cmd_age > limit and hb_age > limit else (
@@ -130,9 +134,9 @@ class SimDevices:
         """Sensor values as the devices report them: noise added, status nibbles set."""
         out = dict(sensors)
         gauss = self.rng.gauss
-        for key, sigma in self.cfg.noise.items():
-            if sigma > 0.0 and key in out:
+        for key, sigma in self._noise:
+            if key in out:
                 out[key] += gauss(0.0, sigma)
-        for name, sig in STATUS_SIGNAL.items():
-            out[sig] = self.devices[name].status
+        for sig, dev in self._status:
+            out[sig] = dev.status
         return out

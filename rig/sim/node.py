@@ -13,6 +13,7 @@ tell it from the hardware except by the bus it was given. One cycle:
 from __future__ import annotations
 
 import math
+from operator import itemgetter
 
 from plant.model import Actuation, Plant
 from rig.devices import Endpoint
@@ -46,6 +47,7 @@ class SimNode:
                 self._ch_tx = tap.channel("/can/tx", CAN_FIELDS)
             self._ch_ev = tap.channel("/sim/events", ("t", "text:string"))
             self._truth_keys = tuple(self.plant.truth.keys()) if log_truth else ()
+            self._truth_row = itemgetter(*self._truth_keys) if log_truth else None
             self._ch_truth = tap.channel("/plant/truth", self._truth_keys) if log_truth else None
 
     # -- the three phases ----------------------------------------------------------------
@@ -90,7 +92,8 @@ class SimNode:
             out = self.injector.apply_tx(out, self.t)
         self.bus.send_all(out)
         events = self.devices.events + self.ep.events() + self.bus.events()
-        self.devices.events = []
+        if self.devices.events:
+            self.devices.events = []
         if self.tap is not None:
             t_ns = round(self.t * 1e9)
             if self._log_frames:
@@ -100,8 +103,7 @@ class SimNode:
             for text in events:
                 self._ch_ev.put(t_ns, (self.t, text))
             if self._ch_truth is not None:
-                truth = self.plant.truth
-                self._ch_truth.put(t_ns, tuple(truth[k] for k in self._truth_keys))
+                self._ch_truth.put(t_ns, self._truth_row(self.plant.truth))
         if events:
             self.events.extend(events)
         return out
