@@ -211,18 +211,14 @@ def test_socketcan_vcan0_exchange():
 
 
 # -- udp_multicast across two processes in a private network namespace ------------------
-NETNS_SETUP = "ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo"
+from rig import netns                                   # noqa: E402
+NETNS_SETUP = netns.SETUP
 
 
 def netns_missing():
-    for tool in ("unshare", "ip"):
-        if shutil.which(tool) is None:
-            return f"`{tool}` is not installed"
-    probe = subprocess.run(["unshare", "-rn", "sh", "-c", NETNS_SETUP],
-                           capture_output=True, text=True, timeout=20)
-    if probe.returncode:
-        return f"no private network namespace here: {probe.stderr.strip() or probe.returncode}"
-    return None
+    """Why a private network namespace cannot be made here (None: it can)."""
+    ok, why = netns.available()
+    return None if ok else why
 
 
 @pytest.mark.netns
@@ -236,7 +232,7 @@ def test_udp_multicast_two_processes_both_ways():
               f"{py} {me} peer rig > rig.json; wait)")
     out = Path(os.environ.get("TMPDIR", "/tmp")) / f"empact-netns-{os.getpid()}"
     out.mkdir(exist_ok=True)
-    proc = subprocess.run(["unshare", "-rn", "sh", "-c", script], cwd=out, capture_output=True,
+    proc = subprocess.run(netns.unshare_argv() + ["sh", "-c", script], cwd=out, capture_output=True,
                           text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
     reports = {role: json.loads((out / f"{role}.json").read_text()) for role in ("rig", "dev")}

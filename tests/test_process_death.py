@@ -23,7 +23,6 @@ hold at any simulator speed. Set SLOW_SIM_STALE_MS = None once `rig sim` holds 1
 """
 import json
 import os
-import re
 import signal
 import subprocess
 import sys
@@ -193,7 +192,8 @@ def _in_netns(victim: str, out: Path) -> dict:
         pytest.skip(f"process-death test skipped: {reason}")
     me = Path(__file__).resolve()
     script = f"{NETNS_SETUP} && exec {sys.executable} {me} driver {victim} {out}"
-    proc = subprocess.run(["unshare", "-rn", "sh", "-c", script], capture_output=True,
+    from rig.netns import unshare_argv
+    proc = subprocess.run(unshare_argv() + ["sh", "-c", script], capture_output=True,
                           text=True, timeout=150)
     assert proc.returncode == 0, proc.stderr[-2000:]
     rep = json.loads((out / "report.json").read_text())
