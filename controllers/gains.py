@@ -44,6 +44,12 @@ class RatioGains:
     shift_rate_max: float  # m/s, cap on the setpoint shift_rate (primary sheave speed)
     trim_rate: float     # 1/s, integral trim of theta_mp_ref on r_g_ref - r_g_est (0 = off)
     trim_max: float      # -, largest trim, in ratio
+    trim_band_in: float = 0.0   # -, relative ratio error at which the trim rests ...
+    trim_band_out: float = 0.0  # -, ... and at which it runs again (0, 0: always on)
+    hold_band: float = 0.0      # rad, |theta_mp error| to enter the hold mode (0 = off)
+    hold_exit: float = 0.0      # rad, |theta_mp error| that re-engages the PID
+    hold_delay: float = 0.2     # s, reference constant this long before a hold
+    hold_tau: float = 0.5       # s, time constant of the T_mp decay in the hold
 
     @classmethod
     def from_section(cls, sec: Section) -> "RatioGains":
@@ -59,7 +65,23 @@ class RatioGains:
                 shift_rate_max=sec.number("shift_rate_max", unit="m/s", positive=True,
                                           max=0.1),
                 trim_rate=sec.number("trim_rate", unit="1/s", min=0.0, max=20.0),
-                trim_max=sec.number("trim_max", unit="-", min=0.0, max=0.2))
+                trim_max=sec.number("trim_max", unit="-", min=0.0, max=0.2),
+                trim_band_in=sec.number("trim_band_in", unit="-", min=0.0, max=0.05,
+                                        default=0.0),
+                trim_band_out=sec.number("trim_band_out", unit="-", min=0.0, max=0.05,
+                                         default=0.0),
+                hold_band=sec.number("hold_band", unit="rad", min=0.0, max=50.0,
+                                     default=0.0),
+                hold_exit=sec.number("hold_exit", unit="rad", min=0.0, max=50.0,
+                                     default=0.0),
+                hold_delay=sec.number("hold_delay", unit="s", min=0.0, max=10.0,
+                                      default=0.2),
+                hold_tau=sec.number("hold_tau", unit="s", min=0.0, max=60.0, default=0.5))
+        if g.trim_band_out < g.trim_band_in:
+            raise sec.error("trim_band_out", f"must be at least trim_band_in "
+                            f"({g.trim_band_in:g})")
+        if g.hold_band > 0.0 and g.hold_exit < g.hold_band:
+            raise sec.error("hold_exit", f"must be at least hold_band ({g.hold_band:g} rad)")
         sec.done()
         return g
 

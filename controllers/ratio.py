@@ -104,44 +104,82 @@ class RatioTrim:
 
     Why: theta_mp_ref comes from the rigid, unloaded geometry (paper 5.1), but the belt
     stretches by 0.1-0.6 mm under the clamping force and the worm and bearings give, so
-    at r_g 2 and 0.4 N m the true ratio sits 1.4 % below a perfectly held servo angle. The
-    estimate from both servo angles (controllers/estimate.py) sees it; this loop closes
-    it: d theta_trim/dt = trim_rate * (r_g_ref - r_g_est) * dtheta_mp/dr_g, limited to
+    at r_g 2 the true ratio sits 1.3 % below a perfectly held servo angle. The estimate
+    from both servo angles (controllers/estimate.py) sees it; this loop closes it:
+    d theta_trim/dt = trim_rate * (r_g_ref - r_g_est) * dtheta_mp/dr_g, limited to
     +-trim_max of ratio. It runs only while the reference is at rest (a shift's tracking
     lag is the servo loop's business, and integrating it would overshoot at the end).
+
+    Hysteresis (relative ratio error |r_g_ref - r_g_est| / r_g_ref): after a shift the
+    trim runs until the error is below ``band_in`` and then rests until it exceeds
+    ``band_out``. Why: every upward correction of the ratio at a held secondary servo
+    torque forces the secondary sheave open against its spindle friction and leaves F_s
+    on the upper branch of the friction hysteresis (at r_g 2, 0.4 N m: 20.6 kN instead
+    of the 18 kN the paper measures, section 5.2); the belt stretch of a clamping step
+    (0.35 % at r_g 2, 0.2 -> 0.4 N m) stays inside the band, and a trim at rest leaves
+    the reference constant so that the ratio servo can hand the hold to the worm
+    friction (RatioController). band_in = band_out = 0: always on.
     """
 
-    __slots__ = ("dt", "rate", "trim_max", "theta")
+    __slots__ = ("dt", "rate", "trim_max", "band_in", "band_out", "theta", "active")
 
-    def __init__(self, rate: float, trim_max: float, dt: float):
+    def __init__(self, rate: float, trim_max: float, dt: float, band_in: float = 0.0,
+                 band_out: float = 0.0):
         self.dt = float(dt)
         self.rate, self.trim_max = float(rate), float(trim_max)
+        self.band_in, self.band_out = float(band_in), float(band_out)
         self.theta = 0.0
+        self.active = True
 
     def reset(self, theta: float = 0.0) -> None:
         self.theta = float(theta)
+        self.active = True
 
     def update(self, r_g_ref: float, r_g_est: float, dth_dr: float, at_rest: bool,
                valid: bool) -> float:
         """-> theta_trim [rad] to add to theta_mp_ref; dth_dr = dtheta_mp/dr_g at r_g_ref."""
-        if at_rest and valid and self.rate > 0.0:
-            th = self.theta + self.rate * self.dt * (r_g_ref - r_g_est) * dth_dr
-            lim = self.trim_max * (dth_dr if dth_dr > 0.0 else -dth_dr)
-            self.theta = lim if th > lim else (-lim if th < -lim else th)
+        if not at_rest:
+            self.active = True               # after every shift: trim into band_in
+        elif valid and self.rate > 0.0:
+            e = r_g_ref - r_g_est
+            rel = (e if e >= 0.0 else -e) / r_g_ref
+            if self.active:
+                if rel < self.band_in:
+                    self.active = False
+            elif rel > self.band_out:
+                self.active = True
+            if self.active:
+                th = self.theta + self.rate * self.dt * e * dth_dr
+                lim = self.trim_max * (dth_dr if dth_dr > 0.0 else -dth_dr)
+                self.theta = lim if th > lim else (-lim if th < -lim else th)
         return self.theta
 
 
 class RatioController:
     """theta_mp_ref -> T_mp: PID with the rate term on omega_mp_ref - omega_mp (the
     amplifier's measured rate, so no differentiated position noise) and a viscous plus
-    Coulomb feed-forward on omega_mp_ref."""
+    Coulomb feed-forward on omega_mp_ref.
 
-    __slots__ = ("g", "pid", "T_ff")
+    Hold mode (paper 5.2: the worm friction provides the hold torque, T_mp ~ 0 while not
+    shifting): once the reference has been constant for ``hold_delay`` and the position
+    error is within ``hold_band``, the PID goes to manual and its output decays to zero
+    with time constant ``hold_tau`` (slowly: a sudden drop lets the wound-up worm break
+    away and the ratio drifts); the integrator tracks the output, so the PID re-engages
+    bumplessly when the reference moves or the error exceeds ``hold_exit``.
+    ``holding`` is the mode (hold_band = 0: never).
+    """
+
+    __slots__ = ("g", "pid", "T_ff", "holding", "rest", "_ref_prev", "_decay", "dt")
 
     def __init__(self, gains: RatioGains, dt: float):
         self.g = gains
+        self.dt = float(dt)
         self.pid = PID(gains.pid(), dt)
         self.T_ff = 0.0
+        self._decay = 1.0 - dt / gains.hold_tau if gains.hold_tau > dt else 0.0
+        self.holding = False
+        self.rest = 0.0
+        self._ref_prev = float("nan")
 
     def feed_forward(self, omega_mp_ref: float) -> float:
         g = self.g
@@ -152,9 +190,34 @@ class RatioController:
     def reset(self, T_mp_act: float, theta_mp: float, theta_mp_ref: float) -> None:
         self.T_ff = 0.0
         self.pid.reset(u0=T_mp_act, y=theta_mp, r=theta_mp_ref)
+        self.pid.set_auto()
+        self.holding = False
+        self.rest = 0.0
+        self._ref_prev = float("nan")
+
+    def _hold(self, theta_mp_ref: float, omega_mp_ref: float, theta_mp: float) -> None:
+        """The hold mode's state machine, before the PID step."""
+        g, pid = self.g, self.pid
+        if omega_mp_ref != 0.0 or theta_mp_ref != self._ref_prev:
+            self.rest = 0.0
+        else:
+            self.rest += self.dt
+        self._ref_prev = theta_mp_ref
+        e = theta_mp_ref - theta_mp
+        e = e if e >= 0.0 else -e
+        if self.holding:
+            if self.rest == 0.0 or not e <= g.hold_exit:
+                self.holding = False
+                pid.set_auto()
+        elif self.rest >= g.hold_delay and e < g.hold_band:
+            self.holding = True
+        if self.holding:
+            pid.set_manual(pid.u * self._decay)
 
     def update(self, theta_mp_ref: float, omega_mp_ref: float, theta_mp: float,
                omega_mp: float) -> float:
+        if self.g.hold_band > 0.0:
+            self._hold(theta_mp_ref, omega_mp_ref, theta_mp)
         self.T_ff = ff = self.feed_forward(omega_mp_ref)
         return self.pid.update(theta_mp_ref, theta_mp, ff=ff, rate_ref=omega_mp_ref,
                                rate_meas=omega_mp)
