@@ -46,6 +46,7 @@ class RatioGains:
     trim_max: float      # -, largest trim, in ratio
     trim_band_in: float = 0.0   # -, relative ratio error at which the trim rests ...
     trim_band_out: float = 0.0  # -, ... and at which it runs again (0, 0: always on)
+    trim_rate_shift: float = 0.0  # 1/s, trim rate while the reference moves (0 = off)
     hold_band: float = 0.0      # rad, |theta_mp error| to enter the hold mode (0 = off)
     hold_exit: float = 0.0      # rad, |theta_mp error| that re-engages the PID
     hold_delay: float = 0.2     # s, reference constant this long before a hold
@@ -70,6 +71,8 @@ class RatioGains:
                                         default=0.0),
                 trim_band_out=sec.number("trim_band_out", unit="-", min=0.0, max=0.05,
                                          default=0.0),
+                trim_rate_shift=sec.number("trim_rate_shift", unit="1/s", min=0.0,
+                                           max=20.0, default=0.0),
                 hold_band=sec.number("hold_band", unit="rad", min=0.0, max=50.0,
                                      default=0.0),
                 hold_exit=sec.number("hold_exit", unit="rad", min=0.0, max=50.0,

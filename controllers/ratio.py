@@ -107,8 +107,11 @@ class RatioTrim:
     at r_g 2 the true ratio sits 1.3 % below a perfectly held servo angle. The estimate
     from both servo angles (controllers/estimate.py) sees it; this loop closes it:
     d theta_trim/dt = trim_rate * (r_g_ref - r_g_est) * dtheta_mp/dr_g, limited to
-    +-trim_max of ratio. It runs only while the reference is at rest (a shift's tracking
-    lag is the servo loop's business, and integrating it would overshoot at the end).
+    +-trim_max of ratio. While the reference moves it runs at ``rate_shift`` (0: not at
+    all): the stretch error grows with the ratio during a shift (0.1 % at r_g 0.5, 1.3 %
+    at 2, 0.2 N m) and is much larger than the servo's tracking lag (0.07 %), so
+    trimming along keeps the ratio on the reference when the shift ends instead of 1.3 %
+    short of it (which the trim at rest would then have to close after the fact).
 
     Hysteresis (relative ratio error |r_g_ref - r_g_est| / r_g_ref): after a shift the
     trim runs until the error is below ``band_in`` and then rests until it exceeds
@@ -121,15 +124,22 @@ class RatioTrim:
     friction (RatioController). band_in = band_out = 0: always on.
     """
 
-    __slots__ = ("dt", "rate", "trim_max", "band_in", "band_out", "theta", "active")
+    __slots__ = ("dt", "rate", "trim_max", "band_in", "band_out", "rate_shift", "theta",
+                 "active")
 
     def __init__(self, rate: float, trim_max: float, dt: float, band_in: float = 0.0,
-                 band_out: float = 0.0):
+                 band_out: float = 0.0, rate_shift: float = 0.0):
         self.dt = float(dt)
         self.rate, self.trim_max = float(rate), float(trim_max)
         self.band_in, self.band_out = float(band_in), float(band_out)
+        self.rate_shift = float(rate_shift)
         self.theta = 0.0
         self.active = True
+
+    @classmethod
+    def from_gains(cls, g: RatioGains, dt: float) -> "RatioTrim":
+        return cls(g.trim_rate, g.trim_max, dt, g.trim_band_in, g.trim_band_out,
+                   g.trim_rate_shift)
 
     def reset(self, theta: float = 0.0) -> None:
         self.theta = float(theta)
@@ -140,16 +150,20 @@ class RatioTrim:
         """-> theta_trim [rad] to add to theta_mp_ref; dth_dr = dtheta_mp/dr_g at r_g_ref."""
         if not at_rest:
             self.active = True               # after every shift: trim into band_in
-        elif valid and self.rate > 0.0:
+            rate = self.rate_shift
+        else:
+            rate = self.rate
+        if valid and rate > 0.0:
             e = r_g_ref - r_g_est
-            rel = (e if e >= 0.0 else -e) / r_g_ref
+            if at_rest:
+                rel = (e if e >= 0.0 else -e) / r_g_ref
+                if self.active:
+                    if rel < self.band_in:
+                        self.active = False
+                elif rel > self.band_out:
+                    self.active = True
             if self.active:
-                if rel < self.band_in:
-                    self.active = False
-            elif rel > self.band_out:
-                self.active = True
-            if self.active:
-                th = self.theta + self.rate * self.dt * e * dth_dr
+                th = self.theta + rate * self.dt * e * dth_dr
                 lim = self.trim_max * (dth_dr if dth_dr > 0.0 else -dth_dr)
                 self.theta = lim if th > lim else (-lim if th < -lim else th)
         return self.theta

@@ -35,8 +35,7 @@ class RigControllers:
         self.est = Estimator(kin, params)
         self.ref = RatioReference(kin, dt, gains.ratio.shift_rate_max)
         self.ratio = RatioController(gains.ratio, dt)
-        self.trim = RatioTrim(gains.ratio.trim_rate, gains.ratio.trim_max, dt,
-                              gains.ratio.trim_band_in, gains.ratio.trim_band_out)
+        self.trim = RatioTrim.from_gains(gains.ratio, dt)
         self.clamp = ClampingController(gains.clamping, gains.slip, kin, params, dt)
         self.speed = SpeedController(gains.speed, dt)
         self.load = LoadController(gains.load, params.driveline.load_ratio, dt)
