@@ -1,4 +1,5 @@
-"""`rig bench controllers`: cost of one RigControllers.update in its four regimes.
+"""`rig bench controllers`: cost of one RigControllers.step (what the rig's loop runs:
+the commands, without the internals dict of ``update``) in its four regimes.
 
 Tooling, not control: this module (and only this one in controllers/) reads a clock.
 Figures are medians and 99th percentiles of single calls [us] over 5000 steps of each
@@ -48,7 +49,7 @@ def run(n: int = 5000, params=None, gains=None) -> dict:
             meas["theta_mp"] = th0 + 0.0314 * k          # 31 rad/s: M_p shifting at 2 mm/s
             meas["omega_p"] = meas["omega_d"] = 150.0 + 0.1 * math.sin(0.01 * k)
             t0 = clock()
-            rc.update(meas, sp)
+            rc.step(meas, sp)
             times.append(clock() - t0)
         times.sort()
         out[f"controllers_{name}_us_p50"] = round(times[n // 2] / 1e3, 2)

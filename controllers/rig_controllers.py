@@ -10,6 +10,11 @@ construction), no I/O; plain floats so a step stays in the loop's budget (`rig b
 --json controllers`). ``reset(meas)`` makes the start bumpless: every loop continues from
 the actuators' present torques and the ratio reference starts at the present ratio. The
 first ``update`` resets by itself if ``reset`` was not called.
+
+``step(meas, sp)`` is ``update`` without building the internals dict: the loop calls it
+and reads ``internal_values()`` (the same figures as a tuple in INTERNAL_KEYS order) only
+for the log. A caller that has already run ``self.est.update(meas)`` on this very
+``meas`` passes ``estimated=True`` and the estimates are not computed twice.
 """
 from __future__ import annotations
 
@@ -53,11 +58,19 @@ class RigControllers:
                          meas["omega_d"])
         self._started = True
 
-    def update(self, meas: dict, sp: dict) -> tuple[dict, dict]:
+    def update(self, meas: dict, sp: dict, estimated: bool = False) -> tuple[dict, dict]:
         """One control step -> (commands {T_mp, T_ms, T_d, T_l} [N m], internals)."""
+        cmd = self.step(meas, sp, estimated)
+        return cmd, dict(zip(INTERNAL_KEYS, self.internal_values()))
+
+    def step(self, meas: dict, sp: dict, estimated: bool = False) -> dict:
+        """One control step -> commands {T_mp, T_ms, T_d, T_l} [N m]. ``estimated``: the
+        shared Estimator (``self.est``) was already updated with this ``meas``."""
         if not self._started:
             self.reset(meas)
-        est = self.est.update(meas)
+        elif not estimated:
+            self.est.update(meas)
+        est = self.est
         ref = self.ref
         ref.update(sp["r_g"], sp["shift_rate"])
         trim = self.trim.update(ref.r_g_ref, est.r_g, ref.dth_mp_dr, ref.r_g_dot_ref == 0.0,
@@ -74,33 +87,30 @@ class RigControllers:
                             ref.omega_ms_ref, meas["omega_ms"], est.nu, meas["omega_p"],
                             ref.r_g_ref, est.T_s,
                             T_load_sp if abs(T_load_sp) > abs(T_load) else T_load)
-        speed = self.speed
-        T_d = speed.update(sp["omega_p"], meas["omega_p"], ref.r_g_ref, T_load, meas["omega_d"])
+        T_d = self.speed.update(sp["omega_p"], meas["omega_p"], ref.r_g_ref, T_load,
+                                meas["omega_d"])
+        return {"T_mp": T_mp, "T_ms": T_ms, "T_d": T_d, "T_l": T_l}
+
+    def internal_values(self) -> tuple:
+        """The loops' internals after the last step, in INTERNAL_KEYS order (for the log)."""
+        est, ref, ratio, clamp, speed, load = (self.est, self.ref, self.ratio, self.clamp,
+                                               self.speed, self.load)
+        trim = self.trim.theta
         rp, sl, sp_pid = ratio.pid, clamp.slip, speed.pid
         slp = sl.pid
-        internals = {
-            "r_g_est": est.r_g, "nu_est": est.nu, "F_s_est": est.F_s,
-            "T_s_est": est.T_s, "est_valid": 1.0 if est.valid else 0.0,
-            "r_g_ref": ref.r_g_ref, "r_g_dot_ref": ref.r_g_dot_ref,
-            "x_p_dot_ref": ref.x_p_dot_ref,
-            "theta_mp_ref": ref.theta_mp_ref + trim, "theta_mp_trim": trim,
-            "omega_mp_ref": ref.omega_mp_ref,
-            "omega_ms_ref": ref.omega_ms_ref,
-            "ratio_e": rp.e, "ratio_p": rp.p, "ratio_i": rp.i, "ratio_d": rp.d,
-            "ratio_ff": ratio.T_ff, "ratio_sat": 1.0 if rp.saturated else 0.0,
-            "clamp_mode": float(clamp.mode), "T_ms_ol": clamp.T_ol,
-            "clamp_base": clamp.base.y, "clamp_fb": clamp.fb, "clamp_fric": clamp.fric,
-            "clamp_sat": 1.0 if clamp.saturated else 0.0,
-            "nu_ref": clamp.nu_ref, "nu_f": sl.nu_f, "slip_e": slp.e, "slip_p": slp.p,
-            "slip_i": slp.i, "slip_u": sl.u_n, "slip_sat": 1.0 if slp.saturated else 0.0,
-            "slip_T_ff": sl.T_ff, "slip_T_base": sl.T_base, "slip_T_s": sl.T_s_est,
-            "slip_hold": clamp.hold,
-            "omega_p_ref": speed.ref.y, "speed_e": sp_pid.e, "speed_p": sp_pid.p,
-            "speed_i": sp_pid.i, "speed_ff": speed.T_ff,
-            "speed_sat": 1.0 if sp_pid.saturated else 0.0,
-            "T_load_ref": T_load, "load_sat": 1.0 if load.saturated else 0.0,
-        }
-        return {"T_mp": T_mp, "T_ms": T_ms, "T_d": T_d, "T_l": T_l}, internals
+        return (
+            est.r_g, est.nu, est.F_s, est.T_s, 1.0 if est.valid else 0.0,
+            ref.r_g_ref, ref.r_g_dot_ref, ref.x_p_dot_ref,
+            ref.theta_mp_ref + trim, trim, ref.omega_mp_ref, ref.omega_ms_ref,
+            rp.e, rp.p, rp.i, rp.d, ratio.T_ff, 1.0 if rp.saturated else 0.0,
+            float(clamp.mode), clamp.T_ol, clamp.base.y, clamp.fb, clamp.fric,
+            1.0 if clamp.saturated else 0.0,
+            clamp.nu_ref, sl.nu_f, slp.e, slp.p, slp.i, sl.u_n,
+            1.0 if slp.saturated else 0.0, sl.T_ff, sl.T_base, sl.T_s_est, clamp.hold,
+            speed.ref.y, sp_pid.e, sp_pid.p, sp_pid.i, speed.T_ff,
+            1.0 if sp_pid.saturated else 0.0,
+            load.ref.y, 1.0 if load.saturated else 0.0,
+        )
 
 
 INTERNAL_KEYS = ("r_g_est", "nu_est", "F_s_est", "T_s_est", "est_valid", "r_g_ref",

@@ -49,7 +49,7 @@ class RigCycle:
         self.meas = endpoint.values
         self.setpoints = dict(sequence.setpoints) if hasattr(sequence, "setpoints") else {}
         self.commands: dict = {k: 0.0 for k in COMMAND_KEYS}
-        self.internals: dict = dict.fromkeys(INTERNAL_KEYS, 0.0)
+        self._ctl_ran = False                # the controllers have run at least once
         self.decision = None
         self.status = None
         self.t_run: float | None = None      # rig time when RUNNING began
@@ -67,7 +67,6 @@ class RigCycle:
         self._get_sensors = itemgetter(*(SENSOR_KEYS + STATUS_KEYS))
         self._get_est = itemgetter(*ESTIMATE_KEYS)
         self._get_cmd = itemgetter(*(COMMAND_KEYS + ENABLE_KEYS))
-        self._get_ctl = itemgetter(*INTERNAL_KEYS)
         self._seq_done = False
         self._seq_abort = None
         self._bus_off = False
@@ -99,6 +98,13 @@ class RigCycle:
     def request(self, **kw) -> None:
         """Operator requests from outside the cycle (signal handlers): stop, estop."""
         self.requests.update(kw)
+
+    @property
+    def internals(self) -> dict:
+        """The controllers' internals (INTERNAL_KEYS) after their last step, zeros before."""
+        if not self._ctl_ran:
+            return dict.fromkeys(INTERNAL_KEYS, 0.0)
+        return dict(zip(INTERNAL_KEYS, self.ctl.internal_values()))
 
     # -- the cycle -------------------------------------------------------------------------
     def cycle(self, info) -> bool:
@@ -164,14 +170,17 @@ class RigCycle:
                     self._seq_abort = self.abort_reason = status.abort_reason
 
         # controllers
+        # (the estimates of this meas are the ones above: estimated=True)
         sp = self.setpoints
         if d.passthrough:
-            ctrl, self.internals = self.ctl.update(meas, sp)
+            ctrl = self.ctl.step(meas, sp, estimated=True)
+            self._ctl_ran = True
         elif d.override is not None and d.override.get("T_mp") is None and sp:
             hold = dict(sp)
             if d.r_g_hold is not None:
                 hold["r_g"] = d.r_g_hold
-            ctrl, self.internals = self.ctl.update(meas, hold)
+            ctrl = self.ctl.step(meas, hold, estimated=True)
+            self._ctl_ran = True
         else:
             ctrl = None
 
@@ -233,7 +242,8 @@ class RigCycle:
             self._ch_sp.put(t_ns, self._get_sp(sp))
         self._ch_cmd.put(t_ns, self._get_cmd(cmd) + (d.state.name,))
         if d.passthrough or ctrl_ran(d):
-            self._ch_ctl.put(t_ns, self._get_ctl(self.internals))
+            self._ch_ctl.put(t_ns, self.ctl.internal_values() if self._ctl_ran
+                             else (0.0,) * len(INTERNAL_KEYS))
         self._ch_tim.put(t_ns, (info.cycle, info.lateness_us, info.compute_us, info.overruns,
                                 info.missed, info.stall_us))
 

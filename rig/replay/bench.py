@@ -88,7 +88,7 @@ def _steps(log, cycles) -> dict:
                        T_p_est=est.T_p, T_s_est=est.T_s)
         sp = seq.update(t - t_run, signals)[0]
         b = pc()
-        ctrl = ctl.update(meas, sp)[0]
+        ctrl = ctl.step(meas, sp, estimated=True)
         c = pc()
         sup.commands(dec, ctrl, meas)
         dec.events.clear()

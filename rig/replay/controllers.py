@@ -79,7 +79,7 @@ def replay_controllers(log: ReplayLog | str, gains=None, gains_label: str | None
     pairs = tuple((k, diffs[k].add) for k in COMMAND_KEYS)
     est = ctl.est
     est_update, ingest, meas = est.update, ep.ingest, ep.values
-    ctl_update, commands = ctl.update, sup.commands
+    ctl_step, commands = ctl.step, sup.commands
     fmt = _FMT
     isfinite = math.isfinite
 
@@ -148,7 +148,7 @@ def replay_controllers(log: ReplayLog | str, gains=None, gains_label: str | None
                     break
         else:
             sp = lsp
-        ctrl = ctl_update(meas, sp)[0]
+        ctrl = ctl_step(meas, sp, True)      # estimated: est_update(meas) above
         out = commands(dec, ctrl, meas)
         dec.events.clear()
         compared += 1

@@ -90,6 +90,9 @@ class Limits:
         # the per-cycle checks, prepared once: (name, in meas?, key, band)
         self._checks = tuple((name, mkey is not None, mkey or ekey, self.bands[name])
                              for name, (unit, mkey, ekey) in _CHANNELS.items() if name != "power")
+        # the per-cycle clamp, prepared once: (command key, soft limit, its motor's speed key)
+        speed = {key: wkey for key, _, wkey in _POWER}
+        self._clamps = tuple((key, self.bands[key].soft, speed.get(key)) for key in _COMMAND_KEYS)
 
     @classmethod
     def from_section(cls, sec: Section) -> "Limits":
@@ -132,21 +135,21 @@ class Limits:
                 clamped.append(Clamped(key, float(out[key]), value, limit, what))
                 out[key] = value
 
-        power_speed = {key: wkey for key, _, wkey in _POWER}
         p_soft = self.bands["power"].soft
-        for key in _COMMAND_KEYS:
-            if key not in out or out[key] is None:
+        for key, soft, wkey in self._clamps:
+            asked = out.get(key)
+            if asked is None:
                 continue
-            lim = self.bands[key].soft
-            w = abs(float(meas.get(power_speed[key]) or 0.0)) if meas and key in power_speed else 0.0
+            lim = soft
+            w = abs(float(meas.get(wkey) or 0.0)) if meas and wkey is not None else 0.0
             shown, what = lim, "soft limit"
             if w > 0.0 and p_soft / w < lim:
                 lim, shown, what = p_soft / w, p_soft, f"power soft limit at {w:.4g} rad/s, W:"
-            v = float(out[key])
+            v = float(asked)
             if not math.isfinite(v):
                 put(key, 0.0, lim, "not a number, sent 0; soft limit")
-                continue
-            put(key, min(max(v, -lim), lim), shown, what)
+            elif v > lim or v < -lim or v != asked:
+                put(key, lim if v > lim else (-lim if v < -lim else v), shown, what)
         if "r_g" in out and out["r_g"] is not None:
             v = float(out["r_g"])
             put("r_g", min(max(v, self.r_g_min), self.r_g_max),

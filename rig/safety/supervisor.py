@@ -35,6 +35,7 @@ from rig.safety.watchdogs import AMPS, Watchdogs, frame_signals
 
 WARN_REARM_S = 1.0  # s: a warning condition absent this long ends its episode
 _ZERO = {"T_mp": 0.0, "T_ms": 0.0, "T_d": 0.0, "T_l": 0.0}
+_isfinite = math.isfinite
 
 
 class State(enum.IntEnum):
@@ -45,6 +46,12 @@ class State(enum.IntEnum):
     STOPPING = 3
     SAFE = 4
     FAULT = 5
+
+
+_LIVE = frozenset((State.ARMED, State.RUNNING, State.STOPPING))  # amplifiers (being) enabled
+# what the watchdogs are told is enabled (read only, shared by every cycle)
+_ENABLED_ALL = dict.fromkeys(AMPS, True)
+_ENABLED_NONE = dict.fromkeys(AMPS, False)
 
 
 @dataclass(frozen=True)
@@ -189,7 +196,7 @@ class Supervisor:
         self._events = []
         est = est or {}
         req = requests or {}
-        self._live = self.state in (State.ARMED, State.RUNNING, State.STOPPING) or (
+        self._live = self.state in _LIVE or (
             self.state == State.FAULT and self.stop is not None and not self.stop.done)
         s0 = self.state
 
@@ -270,7 +277,6 @@ class Supervisor:
 
         d = self._decide()
         d.heartbeat = self._heartbeat(t)
-        d.events = self._events
         self._decision = d
         return d
 
@@ -299,24 +305,24 @@ class Supervisor:
             self._goto(State.RUNNING, "amplifiers enabled")
 
     def _enabled(self) -> dict[str, bool]:
-        on = self._live
-        return {a: on for a in AMPS}
+        return _ENABLED_ALL if self._live else _ENABLED_NONE
 
     def _decide(self) -> Decision:
         st = self.state
         stopping = self.stop is not None and not self.stop.done
         on = st in (State.ARMED, State.RUNNING) or stopping
-        d = Decision(st, on, on, on, on)
-        d.passthrough = st == State.RUNNING
+        override = r_g_hold = None
+        phase = ""
         if stopping:
-            d.override = self.stop.command()
-            d.r_g_hold = self.stop.r_g_hold
-            d.phase = self.stop.phase
+            override = self.stop.command()
+            r_g_hold = self.stop.r_g_hold
+            phase = self.stop.phase
         elif self.stop is not None:
-            d.phase = "done"
-        d.finished = st == State.SAFE or (st == State.FAULT and not stopping)
-        d.ok = st == State.SAFE
-        return d
+            phase = "done"
+        return Decision(st, on, on, on, on, st == State.RUNNING, override, r_g_hold, phase,
+                        None, self._events,
+                        st == State.SAFE or (st == State.FAULT and not stopping),
+                        st == State.SAFE)
 
     def rig_state(self) -> int:
         """RIG_HEARTBEAT.rig_state (DBC codes): RUN while armed or running, SAFE_STOP while
@@ -351,7 +357,9 @@ class Supervisor:
         Appends its events to d.events and remembers the result as the last commands."""
         ctrl = ctrl or {}
         if d.passthrough:
-            base = {k: float(ctrl.get(k) or 0.0) for k in _ZERO}
+            get = ctrl.get
+            base = {"T_mp": float(get("T_mp") or 0.0), "T_ms": float(get("T_ms") or 0.0),
+                    "T_d": float(get("T_d") or 0.0), "T_l": float(get("T_l") or 0.0)}
         elif d.override is not None:
             base = dict(d.override)
             if base["T_mp"] is None:
@@ -359,7 +367,7 @@ class Supervisor:
         else:
             base = dict(_ZERO)
         for k, v in base.items():
-            if not math.isfinite(v):           # NaN/inf never reaches a device
+            if not _isfinite(v):               # NaN/inf never reaches a device
                 base[k] = self.last[k]
                 self._not_finite.add(k)
         out, clamped = self.limits.clamp(base, meas)
@@ -367,6 +375,7 @@ class Supervisor:
             if self._episodes.seen(f"clamp:{c.key}", self._t or 0.0):
                 ev = Event(self._t, "warning", f"warning: {c.text()}")
                 d.events.append(ev)
-        self.last = {k: out[k] for k in _ZERO}
-        out.update(d.enables)
+        self.last = {"T_mp": out["T_mp"], "T_ms": out["T_ms"], "T_d": out["T_d"],
+                     "T_l": out["T_l"]}
+        out["en_mp"], out["en_ms"], out["en_d"], out["en_l"] = d.en_mp, d.en_ms, d.en_d, d.en_l
         return out

@@ -102,10 +102,15 @@ class Watchdogs:
         self._since: dict[str, float] = {}
         self.stale_frames: set[str] = set()
         self._stale_sig: frozenset = frozenset()
-        # per amplifier: (name, status key, torque key, measured torque key, tracking floor)
+        # per amplifier: (name, status key, torque key, measured torque key, tracking floor,
+        # persistence keys of "not enabled" and "torque does not follow")
         self._amps = tuple((a, f"{a}_status", _TORQUE[a], f"{_TORQUE[a]}_act",
-                            0.1 * limits.bands[_TORQUE[a]].soft) for a in AMPS)
+                            0.1 * limits.bands[_TORQUE[a]].soft, f"en:{a}", f"track:{a}")
+                           for a in AMPS)
         self._down_mask = sum(self.bits[k] for k in DOWN_BITS)
+        # the windowed counters: (health key, window, budget, what)
+        self._windowed = (("bus_errors", self._bus_errors, cfg.bus_error_budget, "bus errors"),
+                          ("overruns", self._overruns, cfg.overrun_budget, "loop overruns"))
         self.counts = {"rejected": 0, "unknown_ids": 0, "bus_errors": 0, "overruns": 0,
                        "stalls": 0}
 
@@ -156,9 +161,7 @@ class Watchdogs:
         # bus and counters: always counted, judged when active (bus-off always)
         if health.get("bus_off"):
             out.append(Finding("bus_off", "fault", "CAN bus-off reported by the interface"))
-        for key, window, budget, what in (
-                ("bus_errors", self._bus_errors, cfg.bus_error_budget, "bus errors"),
-                ("overruns", self._overruns, cfg.overrun_budget, "loop overruns")):
+        for key, window, budget, what in self._windowed:
             n = self._delta(key, health)
             self.counts[key] += n
             if window.add(t, n) > budget and active:
@@ -221,31 +224,33 @@ class Watchdogs:
     def _amplifiers(self, t: float, meas: dict, last_cmd: dict, enabled: dict) -> list[Finding]:
         out = []
         cfg, b, stale, since = self.cfg, self.bits, self._stale_sig, self._since
-        for amp, skey, tk, akey, floor in self._amps:
+        down, en_bit = self._down_mask, b["enabled"]
+        tracking, frac = cfg.tracking_ms > 0, cfg.tracking_frac
+        for amp, skey, tk, akey, floor, en_key, track_key in self._amps:
             st = meas.get(skey)
             if st is None or skey in stale:
                 continue
             st = int(st)
             on = enabled.get(amp)
-            if st & self._down_mask:
+            if st & down:
                 what = ("tripped: hardware protection" if st & b["tripped"] else
                         "dropped torque: device watchdog" if st & b["watchdog"] else
                         "reports a fault")
                 out.append(Finding(f"amp:{amp}", "fault", f"amplifier {amp} {what} (status 0x{st:x})"))
-            elif on and not st & b["enabled"]:
-                if self._persist(f"en:{amp}", True, t, cfg.arm_timeout_ms / 1000.0):
+            elif on and not st & en_bit:
+                if self._persist(en_key, True, t, cfg.arm_timeout_ms / 1000.0):
                     out.append(Finding(f"amp:{amp}", "fault",
                                        f"amplifier {amp} not enabled (status 0x{st:x})"))
                 continue
             elif since:
-                self._persist(f"en:{amp}", False, t, 0)
+                self._persist(en_key, False, t, 0)
             # torque feedback follows the command
             act, cmd = meas.get(akey), last_cmd.get(tk)
-            if cfg.tracking_ms <= 0 or act is None or cmd is None or not on or akey in stale:
+            if not tracking or act is None or cmd is None or not on or akey in stale:
                 continue
-            bad = abs(act - cmd) > floor + cfg.tracking_frac * abs(cmd)
-            if (bad or since) and self._persist(f"track:{amp}", bad, t, cfg.tracking_ms / 1000.0):
-                out.append(Finding(f"track:{amp}", "fault",
+            bad = abs(act - cmd) > floor + frac * abs(cmd)
+            if (bad or since) and self._persist(track_key, bad, t, cfg.tracking_ms / 1000.0):
+                out.append(Finding(track_key, "fault",
                                    f"{tk}_act = {act:.4g} N m does not follow the command "
                                    f"{cmd:.4g} N m"))
         return out
