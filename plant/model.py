@@ -463,6 +463,14 @@ class Plant:
         # Its tangent jumps with the sign of a near-zero velocity while sticking (0 or
         # twice the bristle stiffness sigma0 h + sigma1): the matrix value m follows the
         # upper envelope at once, and comes down only after 3 steps below half of it.
+        # It never goes below 0: a falling slope (Stribeck, or the sigma1 term while a
+        # bristle beyond its steady state relaxes within the step) is a negative damping,
+        # and with it in the matrix the step's growth factor (1 + (1 - theta) z)/(1 -
+        # theta z) has a pole at z = h lambda = 1/theta: on the worm (-0.11 N m s/rad,
+        # 1 + kappa m -> 0) a sliding onset became a blow-up of the ratio ring within one
+        # step, the sheaves 10 mm/s and the belt slack (dL -0.1 mm). Kept out of the
+        # matrix it acts explicitly, F at the start velocity (a matrix value above the
+        # true one only over-damps, see plant/integrator.py).
         fric = self._fric
         if fric:
             T_ring = self._c_p * F_p - self._c_s * F_s           # on the ratio ring
@@ -490,13 +498,14 @@ class Plant:
                     f[i1] -= c1 * F
                 fr_out.append((zn, dF, w, N))
                 m = ms[k]
-                if dF > m + _TOL_FRICTION * (m + inv_kappa):
-                    ms[k], lows[k] = dF, 0
+                mt = dF if dF > 0.0 else 0.0
+                if mt > m + _TOL_FRICTION * (m + inv_kappa):
+                    ms[k], lows[k] = mt, 0
                     refresh = True
-                elif dF < 0.5 * m - _TANGENT_TOL * inv_kappa:
+                elif mt < 0.5 * m - _TANGENT_TOL * inv_kappa:
                     lows[k] += 1
                     if lows[k] >= 3:
-                        ms[k], lows[k] = dF, 0
+                        ms[k], lows[k] = mt, 0
                         refresh = True
                 elif lows[k]:
                     lows[k] = 0
