@@ -20,11 +20,6 @@ from plant.params import load_params
 ROOT = Path(__file__).resolve().parents[1]
 DT = 1e-3
 NOISE = {"omega_p": 0.02, "omega_s": 0.02, "T_in": 0.2, "T_ds": 0.3, "T_lm": 0.3}
-# |change of the belt elongation dL| between two samples 10 ms apart that no actuation
-# can cause (a shift at 2 mm/s moves a sheave by 20 um in that time and dL by less): a
-# discontinuity of the plant model. A failure after one is reported as such (xfail with
-# the figures), not as a control failure; without one every assertion stands.
-PLANT_JUMP = 5e-5
 
 
 @pytest.fixture(scope="module")
@@ -48,8 +43,6 @@ class Loop:
         self.ctl.reset(self.meas)
         self.t = 0.0
         self.cmd = self.it = None
-        self.jump = None
-        self._dL = None
 
     def _noisy(self, m):
         g = self.rng.gauss if hasattr(self, "rng") else None
@@ -64,12 +57,8 @@ class Loop:
         self.t += DT
 
     def sample(self):
-        """plant.truth, watching dL for a plant discontinuity (call every 10 steps)."""
-        tr = self.plant.truth
-        if self._dL is not None and self.jump is None and abs(tr["dL"] - self._dL) > PLANT_JUMP:
-            self.jump = (round(self.t, 3), self._dL, tr["dL"], tr["F_s"])
-        self._dL = tr["dL"]
-        return tr
+        """plant.truth (call every 10 steps)."""
+        return self.plant.truth
 
     def run(self, sp_of_t, T):
         rows = []
@@ -84,17 +73,9 @@ class Loop:
 
 
 def judged(loop, check):
-    """Run the assertions ``check()``; a failure after a plant discontinuity is an xfail
-    that names it."""
-    try:
-        check()
-    except AssertionError:
-        if loop.jump is None:
-            raise
-        t, a, b, F = loop.jump
-        pytest.xfail(f"plant discontinuity, not a control failure: at t = {t} s the belt "
-                     f"elongation dL jumped {a * 1e3:.3f} -> {b * 1e3:.3f} mm within 10 ms "
-                     f"(F_s -> {F:.0f} N)")
+    """Run the assertions ``check()`` (the plant's belt no longer jumps at a worm sliding
+    onset: tests/test_model_friction_onset.py)."""
+    check()
 
 
 def sp(**over):
