@@ -21,6 +21,27 @@ ratio:                       # controllers/ratio.py: PID theta_mp -> T_mp (paper
                              # shifting (belt stretch, worm and bearing give): time
                              # constant 0.5 s, far below the 5 Hz servo loop
   trim_max: 0.1              # -, at most 10 % of ratio (r_g 2, 0.4 N m, 90 N m needs 4 %)
+  trim_rate_shift: 2.0       # 1/s, the trim also runs while shifting: the stretch error
+                             # grows to 1.3 % at r_g 2 (0.2 N m), the servo lag is 0.07 %;
+                             # the shift ends on the ratio, not 1.3 % short of it
+  trim_band_in: 0.001        # -, after a shift the trim runs until |r_g_ref - r_g_est| <
+                             # 0.1 % of r_g_ref, then rests ...
+  trim_band_out: 0.005       # -, ... until the error exceeds 0.5 %: an upward correction
+                             # at held T_ms opens the secondary sheave against its spindle
+                             # friction (upper hysteresis branch: 20.6 kN at 0.4 N m instead
+                             # of the paper's 18 kN); a clamping step's belt stretch (0.17 %
+                             # at r_g 2, 0.2 -> 0.4 N m) or a load step (0.4 % at 90 N m)
+                             # stays inside the band
+  hold_band: 0.3             # rad, hold mode (paper 5.2: the worm friction holds the ratio,
+                             # T_mp ~ 0 while not shifting): reference at rest and |theta_mp
+                             # error| < 0.3 rad (0.25 % of ratio at r_g 2, 0.1 % at 0.5) ...
+  hold_delay: 0.2            # s, ... for 0.2 s: T_mp decays to zero ...
+  hold_tau: 0.5              # s, ... with this time constant (slowly: a sudden drop lets the
+                             # wound-up worm break away)
+  hold_exit: 4.0             # rad, the PID re-engages above this error or when the reference
+                             # moves (a trim outside its band moves it). Above T_mp_max /
+                             # k_worm = 3.2 rad: the motor angle unwinds the worm spring
+                             # (1.1 N m/rad) while the worm itself, and so the ratio, stays
 
 clamping:                    # controllers/clamping.py (paper 5.1)
   K_v: 0.003                 # N m s/rad on omega_ms_ref - omega_ms: 10 rad/s lag -> 0.03 Nm
