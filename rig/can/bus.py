@@ -119,6 +119,7 @@ class CanBus:
         self.counts = {"rx": 0, "tx": 0, "echo": 0, "tx_errors": 0, "rx_errors": 0,
                        "error_frames": 0, "bus_off": 0}
         self._events: deque = deque(maxlen=64)   # (kind, detail), formatted on read
+        self._drain = getattr(bus, "drain", None)  # FastVirtualBus: the queue in one call
 
     def __enter__(self) -> "CanBus":
         return self
@@ -142,9 +143,12 @@ class CanBus:
 
     def send_all(self, msgs) -> int:
         """Send each frame of ``msgs``; returns how many went out."""
+        if not msgs:
+            return 0
         sent = 0
+        send = self.send
         for msg in msgs:
-            sent += self.send(msg)
+            sent += send(msg)
         return sent
 
     def recv_all(self, limit: int | None = None) -> list[can.Message]:
@@ -152,7 +156,7 @@ class CanBus:
         frames removed; never blocks, never raises."""
         out: list[can.Message] = []
         limit = limit or self.max_drain
-        drain = getattr(self.bus, "drain", None)
+        drain = self._drain
         if drain is not None:               # FastVirtualBus: take the queue in one call
             frames = drain(limit)
             if frames:

@@ -14,6 +14,13 @@ it raises rig.errors.UserError once everything readable has been yielded. A file
 that is not MCAP at all, or cannot be opened, raises UserError at once.
 
 JSON null (a non-finite number) comes back as None.
+
+Reading some topics of a log this project wrote (header library "empact-rig"), a chunk's
+message indexes (the records right after it) give the offsets of the wanted messages,
+so the other records of the chunk are not walked; the chunk is still decompressed and
+its CRC checked. Where the indexes cannot be trusted (another writer, which may put
+channel records inside chunks; indexes cut by the end of the file, or not matching the
+chunk) the chunk is walked record by record as before.
 """
 from __future__ import annotations
 
@@ -21,7 +28,9 @@ import io
 import json
 import os
 import struct
+import sys
 import warnings
+from array import array
 from dataclasses import dataclass
 from typing import Iterable, Iterator
 
@@ -30,8 +39,8 @@ import zlib
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
-from mcap.records import (Attachment as _Attachment, Channel, Chunk, Footer, Metadata,
-                          Schema)
+from mcap.records import (Attachment as _Attachment, Channel, Chunk, Footer, Header,
+                          Metadata, Schema)
 from mcap.writer import MCAP0_MAGIC
 
 from rig.errors import UserError
@@ -41,6 +50,8 @@ __all__ = ["LogProblem", "Attachment", "LogReader", "read_log", "read_attachment
 
 _HEAD = struct.Struct("<BQ")
 _MSG = struct.Struct("<HIQQ")
+_IDX = struct.Struct("<HI")                          # message index: channel id, bytes of pairs
+OWN_LIBRARY = "empact-rig"                          # rig/log/mcapfile.py: top-level channels only
 _json_scan = json.JSONDecoder().scan_once           # the C scanner, without loads' wrappers
 _NAMES = {op.value: op.name.lower().replace("_", " ") for op in Opcode}
 
@@ -82,6 +93,7 @@ class LogReader:
         self.problems: list[LogProblem] = []
         self.complete = False            # a footer was read: the writer closed the file
         self.messages_read = 0
+        self.library: str | None = None  # the header's writer library
         self._chan: dict[int, Channel] = {}
         try:
             self._f = open(self.path, "rb")
@@ -121,10 +133,16 @@ class LogReader:
                     f.seek(length, io.SEEK_CUR)      # no topic wanted: skip the data
                 elif op == Opcode.CHUNK:
                     body = f.read(length)
-                    yield from self._chunk(pos, body, want)
+                    offsets = None
+                    if want is not None and self.library is not None \
+                            and self.library.startswith(OWN_LIBRARY):
+                        offsets, end = self._indexes(end, want)
+                    yield from self._chunk(pos, body, want, offsets)
+                elif op == Opcode.HEADER:
+                    self._header(f.read(length))
                 elif op in (Opcode.MESSAGE_INDEX, Opcode.CHUNK_INDEX, Opcode.STATISTICS,
                             Opcode.SUMMARY_OFFSET, Opcode.ATTACHMENT_INDEX,
-                            Opcode.METADATA_INDEX, Opcode.DATA_END, Opcode.HEADER):
+                            Opcode.METADATA_INDEX, Opcode.DATA_END):
                     f.seek(length, io.SEEK_CUR)
                 else:
                     body = f.read(length)
@@ -141,6 +159,49 @@ class LogReader:
                 pos = end
         finally:
             f.close()
+
+    def _header(self, body: bytes) -> None:
+        try:
+            self.library = Header.read(ReadDataStream(io.BytesIO(body))).library
+        except (McapError, struct.error, UnicodeDecodeError, ValueError):
+            self.library = None              # unknown writer: chunks are walked
+
+    def _indexes(self, pos: int, want) -> tuple[list[int] | None, int]:
+        """Read the message index records that follow a chunk (file offset ``pos``):
+        (the chunk offsets of the wanted topics' messages in file order, the offset
+        after the indexes). None (and the file left at ``pos``) when they cannot be
+        trusted: not followed by another record (the file may have been cut between
+        two of them), damaged, or naming an unknown channel."""
+        f, size, chan = self._f, self.size, self._chan
+        start, found = pos, []
+        while pos + 9 <= size:
+            head = f.read(9)
+            op, length = _HEAD.unpack(head)
+            if op != Opcode.MESSAGE_INDEX:
+                f.seek(-9, io.SEEK_CUR)
+                break
+            end = pos + 9 + length
+            if end > size or length < _IDX.size:
+                f.seek(start)
+                return None, start
+            body = f.read(length)
+            cid, nbytes = _IDX.unpack_from(body, 0)
+            ch = chan.get(cid)
+            if ch is None or nbytes % 16 or _IDX.size + nbytes > length:
+                f.seek(start)
+                return None, start
+            if ch.topic in want:
+                pairs = array("Q")
+                pairs.frombytes(body[_IDX.size:_IDX.size + nbytes])
+                if sys.byteorder != "little":
+                    pairs.byteswap()
+                found.extend(pairs[1::2])     # (log_time, offset) pairs
+            pos = end
+        else:       # the file ends here: were all of the chunk's indexes written?
+            f.seek(start)
+            return None, start
+        found.sort()
+        return found, pos
 
     def _cut_message(self, what: str) -> str:
         return (f"truncated: {what}; the writer did not finish the file (killed?); "
@@ -184,7 +245,8 @@ class LogReader:
                 names = []
         self.channels[ch.topic] = names
 
-    def _chunk(self, pos: int, body: bytes, want) -> Iterator[tuple[str, int, dict]]:
+    def _chunk(self, pos: int, body: bytes, want, offsets: list[int] | None = None
+               ) -> Iterator[tuple[str, int, dict]]:
         try:
             chunk = Chunk.read(ReadDataStream(io.BytesIO(body)))
             if chunk.compression == "zstd":
@@ -199,6 +261,11 @@ class LogReader:
         except (McapError, zstandard.ZstdError, struct.error, ValueError) as exc:
             self._problem(pos, f"damaged chunk skipped ({exc})")
             return
+        if offsets is not None:
+            records = self._indexed(data, offsets, want)
+            if records is not None:
+                yield from self._decode_all(pos, data, records)
+                return
         i, n = 0, len(data)
         chan, head, msg_head = self._chan, _HEAD.unpack_from, _MSG.unpack_from
         while i + 9 <= n:
@@ -213,22 +280,56 @@ class LogReader:
                 if ch is None:
                     self._problem(pos, f"message on unknown channel {cid} skipped")
                 elif want is None or ch.topic in want:
-                    try:
-                        text = data[i + 9 + _MSG.size:j].decode()
-                        msg, end = _json_scan(text, 0)
-                        if end != len(text) or type(msg) is not dict:
-                            raise ValueError("extra data")
-                    except (ValueError, StopIteration, UnicodeDecodeError) as exc:
-                        self._problem(pos, f"{ch.topic}: message at log time {log_time} "
-                                           f"is not a JSON object ({exc})")
-                    else:
-                        self.messages_read += 1
+                    msg = self._object(pos, ch.topic, log_time, data[i + 9 + _MSG.size:j])
+                    if msg is not None:
                         yield ch.topic, log_time, msg
             elif op == Opcode.MESSAGE:
                 self._problem(pos, f"short message record at chunk offset {i}")
             elif op in (Opcode.SCHEMA, Opcode.CHANNEL):
                 self._parse(pos, op, data[i + 9:j])
             i = j
+
+    def _indexed(self, data: bytes, offsets: list[int], want) -> list | None:
+        """(channel, log_time, payload start, end) of the message records at ``offsets``
+        in the chunk ``data``; None if any offset is not a wanted message record."""
+        out = []
+        n, chan, head, msg_head = len(data), self._chan, _HEAD.unpack_from, _MSG.unpack_from
+        for i in offsets:
+            if i + 9 + _MSG.size > n:
+                return None
+            op, length = head(data, i)
+            j = i + 9 + length
+            if op != Opcode.MESSAGE or length < _MSG.size or j > n:
+                return None
+            cid, _seq, log_time, _pub = msg_head(data, i + 9)
+            ch = chan.get(cid)
+            if ch is None or ch.topic not in want:
+                return None
+            out.append((ch, log_time, i + 9 + _MSG.size, j))
+        return out
+
+    def _decode_all(self, pos: int, data: bytes, records) -> Iterator[tuple[str, int, dict]]:
+        """The messages of ``records`` (from ``_indexed``), in their order."""
+        obj = self._object
+        for ch, log_time, a, b in records:
+            msg = obj(pos, ch.topic, log_time, data[a:b])
+            if msg is not None:
+                yield ch.topic, log_time, msg
+
+    def _object(self, pos: int, topic: str, log_time: int, payload) -> dict | None:
+        """The JSON object of one message payload (counted as read); None, and a problem,
+        if it is not one."""
+        try:
+            text = bytes(payload).decode()
+            msg, end = _json_scan(text, 0)
+            if end != len(text) or type(msg) is not dict:
+                raise ValueError("extra data")
+        except (ValueError, StopIteration, UnicodeDecodeError) as exc:
+            self._problem(pos, f"{topic}: message at log time {log_time} is not a JSON "
+                               f"object ({exc})")
+            return None
+        self.messages_read += 1
+        return msg
 
     def _decode(self, pos: int, rec, want):
         (cid, _seq, log_time, _pub), payload = rec
@@ -238,17 +339,8 @@ class LogReader:
             return None
         if want is not None and ch.topic not in want:
             return None
-        try:
-            text = bytes(payload).decode()
-            msg, end = _json_scan(text, 0)
-            if end != len(text) or type(msg) is not dict:
-                raise ValueError("extra data")
-        except (ValueError, StopIteration, UnicodeDecodeError) as exc:
-            self._problem(pos, f"{ch.topic}: message at log time {log_time} is not a JSON "
-                               f"object ({exc})")
-            return None
-        self.messages_read += 1
-        return ch.topic, log_time, msg
+        msg = self._object(pos, ch.topic, log_time, payload)
+        return None if msg is None else (ch.topic, log_time, msg)
 
 
 def _report(problems: list[LogProblem], sink: list | None, strict: bool) -> None:
