@@ -426,3 +426,27 @@ def test_real_time_mode_never_blocks_on_a_stuck_writer(tmp_path):
     assert summary["dropped_by_tap"] == tap.dropped
     got = [t for _, t, _ in read_log(path, problems=[])]
     assert len(got) == 40_000 - tap.dropped and got == sorted(got)
+
+
+def test_topic_subsets_read_through_the_indexes_equal_the_full_walk(tmp_path):
+    # reading some topics jumps to them through each chunk's message indexes: the same
+    # messages in the same order as a walk over every record, also on a log cut anywhere,
+    # between two index records included (the cut chunk's indexes are then not trusted)
+    path = tmp_path / "full.mcap"
+    write_run(path, cycles=1500, digits=14)
+    data = path.read_bytes()
+    with open(path, "rb") as fh:
+        chunks = make_reader(fh).get_summary().chunk_indexes
+    c = chunks[1]
+    ends = sorted(c.message_index_offsets.values())
+    cuts = [int(len(data) * f) for f in (0.3, 0.6, 0.9)] + [ends[1], ends[-1]]
+    subsets = (["/can/rx", "/rig/commands"], ["/rig/events"], ["/sim/events", "/can/tx"])
+    cut = tmp_path / "cut.mcap"
+    for at in [len(data)] + cuts:
+        cut.write_bytes(data[:at])
+        every = list(read_log(cut, problems=[]))
+        for topics in subsets:
+            problems = []
+            got = list(read_log(cut, topics=topics, problems=problems))
+            assert got == [m for m in every if m[0] in topics] and got
+            assert len(problems) == (at != len(data))
