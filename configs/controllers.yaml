@@ -53,6 +53,13 @@ clamping:                    # controllers/clamping.py (paper 5.1)
                              # friction / 50 kN/Nm
   fric_eps: 2.0              # rad/s, friction ff ramps in over |omega_ms_ref| < fric_eps
                              # (the reference runs at up to about 35 rad/s while shifting)
+  T_fric_ramp: 0.03          # N m: friction ff while the open-loop clamping torque ramps (the
+                             # spindle travels to take up the force): 0.2 N m settles at
+                             # 9.5 kN instead of 8.7 kN (paper 5.2: about 10 kN), the step
+                             # to 0.4 N m at 18.9 kN (paper: 18 kN, not 20); at the full
+                             # 0.04 N m these are 10.0 and 19.4 kN. Nothing at rest.
+  ramp_eps: 0.05             # N m/s, complete above this ramp rate (the sequences ramp at
+                             # 0.4 N m/s), linear below
   T_ms_min: 0.0              # N m, least secondary servo command
   T_ms_max: 0.6              # N m, continuous rating of M_s (paper section 2): ~30 kN
   rise: 20.0                 # N m/s: open-loop steps (0.2 -> 0.4 Nm) in 10 ms
@@ -95,6 +102,14 @@ slip:                        # controllers/slip.py: clamp_mode "slip" (conclusio
   hold_time: 0.5             # s, ... for 0.5 s (then the PI lowers T_ms again, bumpless)
   omega_p_min: 30.0          # rad/s, below this slip control hands back to open loop
   omega_p_hyst: 10.0         # rad/s, and takes over again above 40 rad/s
+  nu_band: 0.0005            # -, slip error deadband of the PI: inside +-0.05 %-points the
+                             # integrator rests (it wound T_ms down against a stuck spindle,
+                             # which then broke away and let F_s fall in a step)
+  t_pred: 0.05               # s, the guard also fires when nu + 50 ms x dnu/dt > nu_gross:
+                             # at LOW the slip ran from 1.5 to 5 % in 150 ms (flat traction
+                             # curve past its maximum, spindle stick-slip), faster than the
+                             # 6.9 Hz actuation clamps up once nu itself crosses nu_gross
+  tau_dnu: 0.02              # s, low-pass of dnu/dt (slip noise 0.02 %: 0.5 %/s of rate)
 
 speed:                       # controllers/speed.py: PI omega_p -> T_d (paper 5.1)
   kp: 6.0                    # N m s/rad on the MOTOR speed omega_d (collocated: damps the

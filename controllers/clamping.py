@@ -1,6 +1,7 @@
 """Clamping force control through the secondary servo torque T_ms (paper 5.1, plus slip).
 
 T_ms = T_base + K_v (omega_ms_ref - omega_ms) + T_fric sat(omega_ms_ref / fric_eps)
+       + T_fric_ramp sat(dT_base/dt / ramp_eps)        (open loop only)
 
 * T_base, mode "open_loop" (the paper's strategy): the setpoint T_ms, rate-limited
   (rise fast, fall slower).
@@ -14,7 +15,11 @@ T_ms = T_base + K_v (omega_ms_ref - omega_ms) + T_fric sat(omega_ms_ref / fric_e
   (on the simulated rig a spindle stick-slip at 7 kN, 90 N m made M_s jump at 23 rad/s,
   the unbounded term cut T_ms from 0.13 to 0.06 N m and the belt slipped away).
 * Friction feed-forward: the Coulomb level of spindle and chain in the direction of the
-  reference velocity (complete above fric_eps, linear below so it does not chatter).
+  reference velocity (complete above fric_eps, linear below so it does not chatter), and,
+  in open loop, in the direction of the base torque's ramp (the spindle travels to take
+  up the force). Both vanish at rest: a held ratio and a held setpoint get no static
+  offset, so a clamping step ends on the friction hysteresis the paper measured (5.2:
+  0.4 N m gives about 18 kN, not 20).
 
 Modes (``mode`` in the log): 0 open_loop, 1 slip, 2 slip with the gross-slip guard
 holding, 3 slip requested but handed back to open loop (|omega_p| below omega_p_min).
@@ -57,7 +62,7 @@ class ClampingController:
         self.T_ms = self.T_ol = float(T_ms_act)
         self.mode = OPEN_LOOP
         self.hold = 0.0
-        self.slip.lp_nu.reset(nu)
+        self.slip.reset_slip(nu)
         self.slip.lp_T.reset(abs(T_s_est))
 
     def _clip(self, T: float) -> float:
@@ -93,7 +98,7 @@ class ClampingController:
                 if not engaged:
                     sl.start(self.base.y, nu_ref)
                     mode = SLIP
-                if nu > sg.nu_gross:
+                if nu > sg.nu_gross or (sg.t_pred > 0.0 and sl.predicted() > sg.nu_gross):
                     if mode == SLIP:
                         mode = GUARD
                     self.hold = 0.0
@@ -104,15 +109,20 @@ class ClampingController:
                         sl.start(self.base.y, nu_ref)
                         mode = SLIP
         self.mode = mode
+        ramp = 0.0
         if mode == SLIP:
             base = self.base.update(sl.target(nu_ref, g.T_ms_max), fall=sg.fall)
             sl.track(base)
         elif mode == GUARD:
             base = self.base.y
         else:
+            b0 = self.base.y
             base = self.base.update(T_ol)
+            ramp = (base - b0) / (self.dt * g.ramp_eps)
         x = omega_ms_ref / g.fric_eps
         self.fric = g.T_fric * (1.0 if x > 1.0 else (-1.0 if x < -1.0 else x))
+        if ramp != 0.0:
+            self.fric += g.T_fric_ramp * (1.0 if ramp > 1.0 else (-1.0 if ramp < -1.0 else ramp))
         fb = g.K_v * (omega_ms_ref - omega_ms)
         lo = -g.K_v * ((omega_ms_ref if omega_ms_ref >= 0.0 else -omega_ms_ref) + g.fb_margin)
         self.fb = fb = lo if fb < lo else fb

@@ -104,6 +104,8 @@ class ClampingGains:
     T_ms_max: float      # N m
     rise: float          # N m/s, rate at which the base torque may rise
     fall: float          # N m/s, rate at which the base torque may fall
+    T_fric_ramp: float = 0.0   # N m, friction ff while the open-loop base torque ramps
+    ramp_eps: float = 0.1      # N m/s, base-torque rate at which that ff is complete
 
     @classmethod
     def from_section(cls, sec: Section) -> "ClampingGains":
@@ -114,7 +116,10 @@ class ClampingGains:
                 T_ms_min=sec.number("T_ms_min", unit="N m", min=0.0, max=0.6),
                 T_ms_max=sec.number("T_ms_max", unit="N m", positive=True, max=2.0),
                 rise=sec.number("rise", unit="N m/s", positive=True),
-                fall=sec.number("fall", unit="N m/s", positive=True))
+                fall=sec.number("fall", unit="N m/s", positive=True),
+                T_fric_ramp=sec.number("T_fric_ramp", unit="N m", min=0.0, max=0.6,
+                                       default=0.0),
+                ramp_eps=sec.number("ramp_eps", unit="N m/s", positive=True, default=0.1))
         if g.T_ms_min >= g.T_ms_max:
             raise sec.error("T_ms_min", f"must be below T_ms_max ({g.T_ms_max:g} N m)")
         sec.done()
@@ -148,6 +153,9 @@ class SlipGains:
     hold_time: float     # s, ... for this long
     omega_p_min: float   # rad/s, below this slip control hands back to open loop
     omega_p_hyst: float  # rad/s, it takes over again above omega_p_min + hyst
+    nu_band: float = 0.0   # -, slip error deadband of the PI (stick-slip hunting; 0 = off)
+    t_pred: float = 0.0    # s, the guard also fires when nu + t_pred dnu/dt > nu_gross
+    tau_dnu: float = 0.02  # s, low-pass of the slip rate dnu/dt
 
     @classmethod
     def from_section(cls, sec: Section) -> "SlipGains":
@@ -171,7 +179,10 @@ class SlipGains:
                 nu_release=sec.number("nu_release", unit="-", positive=True, max=0.2),
                 hold_time=sec.number("hold_time", unit="s", min=0.0, max=60.0),
                 omega_p_min=sec.number("omega_p_min", unit="rad/s", positive=True),
-                omega_p_hyst=sec.number("omega_p_hyst", unit="rad/s", min=0.0))
+                omega_p_hyst=sec.number("omega_p_hyst", unit="rad/s", min=0.0),
+                nu_band=sec.number("nu_band", unit="-", min=0.0, max=0.005, default=0.0),
+                t_pred=sec.number("t_pred", unit="s", min=0.0, max=0.5, default=0.0),
+                tau_dnu=sec.number("tau_dnu", unit="s", min=0.0, max=0.5, default=0.02))
         if g.g_min >= g.g_max:
             raise sec.error("g_min", f"must be below g_max ({g.g_max:g})")
         if g.nu_ref_max >= g.nu_gross:

@@ -5,8 +5,9 @@ Law (relative correction around a torque feed-forward)::
 
     T_ff   = sf * F_s(T_s_est) / clamp_gain,  F_s = |T_s| cos(beta) / (2 mu_max R_s)  (eq 16)
     T_base = max(T_ff, F_s_min / clamp_gain)                           (clamping floor)
-    u      = PI((nu - nu_ref) / g), limited to [u_min, u_max];  g = mu/mu' at (nu_ref, r_g)
-             (the error counts up_factor times when positive: clamp up fast, release slowly)
+    u      = PI(db(nu - nu_ref) / g), limited to [u_min, u_max]; g = mu/mu' at (nu_ref, r_g)
+             (the error counts up_factor times when positive: clamp up fast, release slowly;
+             db: deadband of +-nu_band, so the PI does not hunt against a stuck spindle)
     T_ms   = T_base * (1 + notch(u)), limited to [floor, T_ms_max]
 
 Why multiplicative: with the load holding T_s, mu F_s is constant, so
@@ -21,7 +22,8 @@ notch removes what is left. More slip than wanted (e > 0) raises u, hence T_ms.
 Where mu' is small or negative (at and past the maximum, paper 3.4: c_br < 0, RHP poles)
 no loop this slow can hold the slip: the reference is limited to slips where
 g <= g_max (a table over r_g built once from the traction curve), and the gross-slip
-guard in controllers/clamping.py clamps up at once above nu_gross.
+guard in controllers/clamping.py clamps up at once above nu_gross, or earlier when the
+slip, extrapolated t_pred ahead at its present rate, would be there.
 
 mu_max(r_g) is plant.traction.mu_peak, R_s(r_g) plant.kinematics.Kinematics.radii_for_ratio,
 g from plant.traction.mu_and_slope; all at the ratio reference, refreshed every 0.001 of
@@ -79,7 +81,8 @@ class SlipLoop:
 
     __slots__ = ("g", "kin", "traction", "beta", "clamp_gain", "T_floor", "pid", "lp_nu",
                  "lp_T", "notch", "T_ff", "T_base", "u_n", "nu_f", "T_s_est", "_r", "_Rs",
-                 "_mu", "nu_lim", "gs", "nu_ref", "_sched", "_table", "_i_before", "_T_target")
+                 "_mu", "nu_lim", "gs", "nu_ref", "_sched", "_table", "_i_before", "_T_target",
+                 "lp_dnu", "dnu", "dt")
 
     def __init__(self, gains: SlipGains, kin: Kinematics, params, dt: float):
         if params.traction is None:
@@ -94,6 +97,9 @@ class SlipLoop:
         self.pid = PID(gains.pid(), dt)
         self.lp_nu = LowPass(gains.tau_nu, dt)
         self.lp_T = LowPass(gains.tau_T, dt)
+        self.lp_dnu = LowPass(gains.tau_dnu, dt)
+        self.dnu = 0.0
+        self.dt = float(dt)
         self.notch = Notch(gains.notch_hz, gains.notch_q, dt)
         self.T_ff = self.T_base = self.u_n = self.nu_f = self.T_s_est = 0.0
         self._r = -1.0
@@ -114,9 +120,26 @@ class SlipLoop:
         self.T_s_est = self.lp_T.update(x)
         return self.T_s_est
 
+    def reset_slip(self, nu: float) -> None:
+        """Filters at rest at slip ``nu`` (bumpless start)."""
+        self.lp_nu.reset(nu)
+        self.nu_f = nu
+        self.lp_dnu.reset(0.0)
+        self.dnu = 0.0
+
     def filter_slip(self, nu: float) -> float:
+        """nu_f [-] (low-passed) and its rate dnu [1/s] (differenced, low-passed)."""
+        nu_prev = self.nu_f
         self.nu_f = self.lp_nu.update(nu)
+        self.dnu = self.lp_dnu.update((self.nu_f - nu_prev) / self.dt)
         return self.nu_f
+
+    def predicted(self) -> float:
+        """nu [-] t_pred ahead at the present rate: the guard's early trigger. Why: at LOW
+        ratio the traction curve is flat beyond its maximum, a spindle stick-slip drops
+        F_s in steps and the slip then runs from 1.5 to 5 % in about 150 ms, faster than
+        the 6.9 Hz actuation can clamp up once nu itself is past nu_gross."""
+        return self.nu_f + self.g.t_pred * self.dnu
 
     def feed_forward(self, r_g: float) -> float:
         """T_base [N m] for the current torque estimate at ratio r_g (floor included)."""
@@ -165,7 +188,11 @@ class SlipLoop:
         """One PI step; the T_ms [N m] the loop asks for (before the rate limit)."""
         # e = (nu - nu_ref) / g, up_factor times larger when positive: more slip than
         # wanted -> more clamping, quickly; less -> release slowly
-        e = (self.nu_f - nu_ref) / self.gs
+        e = self.nu_f - nu_ref
+        band = self.g.nu_band
+        if band > 0.0:                  # deadband: no hunting against the spindle's stiction
+            e = e - band if e > band else (e + band if e < -band else 0.0)
+        e = e / self.gs
         if e > 0.0:
             e *= self.g.up_factor
         self._i_before = self.pid.i

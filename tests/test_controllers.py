@@ -161,11 +161,26 @@ def test_open_loop_follows_setpoint_with_rate_limits(kin):
     c = make_clamp(kin)
     g = gains().clamping
     out = [clamp_step(c, mode="open_loop", T_sp=0.4) for _ in range(30)]
-    assert out[0] == pytest.approx(0.2 + g.rise * DT)
-    assert out[-1] == pytest.approx(0.4)                 # 0.2 Nm in 10 ms
+    # while the base torque ramps (faster than ramp_eps) the friction ff pushes along
+    assert g.rise > g.ramp_eps and g.fall > g.ramp_eps
+    assert out[0] == pytest.approx(0.2 + g.rise * DT + g.T_fric_ramp)
+    assert out[-1] == pytest.approx(0.4)                 # 0.2 Nm in 10 ms, then no ff
     out = [clamp_step(c, mode="open_loop", T_sp=0.2) for _ in range(50)]
-    assert out[-1] == pytest.approx(0.4 - 50 * g.fall * DT)   # falls slower
+    assert out[-1] == pytest.approx(0.4 - 50 * g.fall * DT - g.T_fric_ramp)  # falls slower
     assert c.mode == OPEN_LOOP
+
+
+def test_ramp_friction_ff_is_linear_below_ramp_eps_and_nothing_at_rest(kin):
+    from dataclasses import replace
+    g = replace(gains().clamping, T_fric_ramp=0.03, ramp_eps=0.05)
+    c = ClampingController(g, gains().slip, kin, plant_params(), DT)
+    c.reset(0.2)
+    rate = g.ramp_eps / 2                                # N m/s
+    out = [clamp_step(c, mode="open_loop", T_sp=0.2 + rate * DT * (k + 1))
+           for k in range(100)]
+    assert out[-1] == pytest.approx(0.2 + 100 * rate * DT + g.T_fric_ramp / 2, rel=1e-6)
+    held = [clamp_step(c, mode="open_loop", T_sp=0.2 + 100 * rate * DT) for _ in range(3)]
+    assert held[-1] == pytest.approx(0.2 + 100 * rate * DT, rel=1e-12)   # no static offset
 
 
 def test_velocity_feedback_sign_and_friction_ff(kin):
@@ -226,7 +241,7 @@ def test_slip_floor_holds_with_no_load(kin):
 def test_slip_pi_direction_and_windup_bound(kin):
     """Too much slip raises T_ms; after a long stay at the floor it comes off within a
     bounded time once the slip exceeds its reference."""
-    c = make_clamp(kin)
+    c = make_clamp(kin, t_pred=0.0)          # the PI alone (a slip step would trip the guard)
     for _ in range(20000):                   # 20 s below the reference: at the floor
         clamp_step(c, nu=0.0, T_load=40.0)
     low = clamp_step(c, nu=0.0, T_load=40.0)
@@ -332,7 +347,7 @@ def test_slip_loop_scheduling_gives_the_same_crossover(kin, d_nu):
     sg = gains().slip
     rates = []
     for r_g in (0.5, 2.0):
-        c = make_clamp(kin, kp_rel=0.0, notch_hz=0.0, tau_nu=0.0, tau_T=0.0)
+        c = make_clamp(kin, kp_rel=0.0, notch_hz=0.0, tau_nu=0.0, tau_T=0.0, nu_band=0.0)
         for _ in range(500):                                # settle, no rate limit active
             clamp_step(c, nu=0.01, nu_ref=0.01, r_g=r_g, T_load=100.0)
         assert not c.base.limited
