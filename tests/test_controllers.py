@@ -7,7 +7,7 @@ import pytest
 from controllers.clamping import GUARD, HANDBACK, OPEN_LOOP, SLIP, ClampingController
 from controllers.estimate import Estimator, clamp_for_torque
 from controllers.gains import Gains, load_gains
-from controllers.ratio import RatioReference
+from controllers.ratio import RatioController, RatioReference, RatioTrim
 from controllers.rig_controllers import INTERNAL_KEYS, RigControllers
 from controllers.speed import LoadController, SpeedController
 from plant import traction
@@ -137,6 +137,95 @@ def test_clamp_for_torque_inverts_eq16():
     nu_peak = p.traction.curves[1].nu_max
     T_s = traction.belt_torque(nu_peak, 1.1, F, R_s, p.geometry.beta, p.traction)[0]
     assert T_s == pytest.approx(100.0, rel=1e-9)
+
+
+# -- ratio hold mode and trim bands -----------------------------------------------------
+def test_ratio_hold_decays_T_mp_slowly_and_re_engages(kin):
+    """Reference at rest and position within hold_band: T_mp decays to 0 with hold_tau
+    (the worm friction holds); a moving reference or an error beyond hold_exit re-engages
+    the PID without a bump."""
+    g = gains().ratio
+    assert g.hold_band > 0.0 and g.hold_exit >= g.hold_band
+    rc = RatioController(g, DT)
+    rc.reset(T_mp_act=2.0, theta_mp=10.0, theta_mp_ref=10.0)
+    out = [rc.update(10.0, 0.0, 10.0, 0.0) for _ in range(int(round(g.hold_delay / DT)) + 1)]
+    assert rc.holding
+    T0 = out[-1]
+    out = [rc.update(10.0, 0.0, 10.0, 0.0) for _ in range(int(round(g.hold_tau / DT)))]
+    assert out[-1] == pytest.approx(T0 * math.exp(-1.0), rel=0.01)   # slowly: tau, no drop
+    assert max(abs(b - a) for a, b in zip(out, out[1:])) < 2.0 * DT / g.hold_tau * 1.01
+    for _ in range(int(round(5 * g.hold_tau / DT))):
+        T = rc.update(10.0, 0.0, 10.0, 0.0)
+    assert abs(T) < 0.02
+    # the motor angle unwinding the worm spring (within hold_exit) keeps the hold
+    T = rc.update(10.0, 0.0, 10.0 - 0.9 * g.hold_exit, 0.0)
+    assert rc.holding and abs(T) < 0.02
+    # the reference moves: the PID takes over from the present output, no bump
+    T1 = rc.update(10.001, 0.0, 10.0 - 0.9 * g.hold_exit, 0.0)
+    assert not rc.holding and abs(T1 - T) < 0.01
+    # an error beyond hold_exit re-engages too
+    rc.reset(0.0, 10.0, 10.0)
+    for _ in range(int(round(g.hold_delay / DT)) + 2):
+        rc.update(10.0, 0.0, 10.0, 0.0)
+    assert rc.holding
+    rc.update(10.0, 0.0, 10.0 - 1.01 * g.hold_exit, 0.0)
+    assert not rc.holding
+
+
+def test_ratio_hold_off_when_hold_band_is_zero():
+    from dataclasses import replace
+    g = replace(gains().ratio, hold_band=0.0)
+    rc = RatioController(g, DT)
+    rc.reset(T_mp_act=1.0, theta_mp=0.0, theta_mp_ref=0.0)
+    for _ in range(3000):
+        T = rc.update(0.0, 0.0, 0.0, 0.0)
+    assert not rc.holding and T == pytest.approx(1.0)      # the integrator keeps its torque
+
+
+def test_ratio_trim_hysteresis_bands():
+    """After a shift the trim runs into band_in, then rests until band_out is exceeded."""
+    tr = RatioTrim(rate=2.0, trim_max=0.1, dt=DT, band_in=0.001, band_out=0.005,
+                   rate_shift=1.0)
+    dth = 60.0
+    th = tr.update(2.0, 1.97, dth, at_rest=False, valid=True)   # shifting: rate_shift
+    assert th == pytest.approx(1.0 * DT * 0.03 * dth)
+    th0 = tr.update(2.0, 1.97, dth, True, True)
+    assert th0 - th == pytest.approx(2.0 * DT * 0.03 * dth)    # at rest: rate
+    assert tr.update(2.0, 2.0 * (1 - 0.0009), dth, True, True) == th0   # inside band_in
+    assert not tr.active
+    assert tr.update(2.0, 2.0 * (1 - 0.004), dth, True, True) == th0    # inside band_out
+    th1 = tr.update(2.0, 2.0 * (1 - 0.006), dth, True, True)           # outside: runs
+    assert tr.active and th1 > th0
+    th2 = tr.update(2.0, 2.0 * (1 - 0.004), dth, True, True)           # until band_in
+    assert tr.active and th2 > th1
+    tr.update(2.0, 2.0, dth, True, False)                               # invalid: frozen
+    assert tr.theta == th2
+    # band_in = band_out = 0, no rate_shift: the trim of old, always on at rest only
+    old = RatioTrim(rate=2.0, trim_max=0.1, dt=DT)
+    assert old.update(2.0, 1.97, dth, False, True) == 0.0
+    assert old.update(2.0, 2.0 * (1 - 1e-6), dth, True, True) > 0.0
+
+
+NEW_KEYS = ("trim_band_in:", "trim_band_out:", "trim_rate_shift:", "hold_band:", "hold_exit:",
+            "hold_delay:", "hold_tau:", "T_fric_ramp:", "ramp_eps:", "nu_band:", "t_pred:",
+            "tau_dnu:")
+
+
+def test_ratio_gains_bands_checked_and_defaulted():
+    text = load_gains().source_text
+    for key in ("trim_band_in", "trim_band_out", "trim_rate_shift", "hold_band",
+                "hold_exit", "hold_delay", "hold_tau"):
+        assert f"  {key}:" in text
+    bare = "\n".join(l for l in text.splitlines()
+                     if not l.strip().startswith(NEW_KEYS))
+    g = Gains.from_text(bare, "old.yaml")       # a log's gains from before these keys
+    assert g.ratio.hold_band == 0.0 and g.ratio.trim_band_out == 0.0
+    assert g.ratio.trim_rate_shift == 0.0
+    assert g.clamping.T_fric_ramp == 0.0
+    assert g.slip.nu_band == 0.0 and g.slip.t_pred == 0.0
+    bad = text.replace("  hold_exit: 4.0", "  hold_exit: 0.1")
+    with pytest.raises(ConfigError, match="ratio.hold_exit"):
+        Gains.from_text(bad, "c.yaml")
 
 
 # -- clamping and slip -----------------------------------------------------------------
@@ -288,6 +377,45 @@ def test_gross_slip_guard_clamps_up_at_once_and_releases(kin):
     out = [clamp_step(c, nu=0.01, T_load=20.0) for _ in range(5)]
     assert c.mode == SLIP
     assert abs(out[0] - T) <= sg.fall * DT + 1e-12
+
+
+def test_guard_fires_early_on_a_fast_slip_rise(kin):
+    """The slip running up at 30 %/s from its reference trips the guard t_pred before it
+    reaches nu_gross; a slow rise does not."""
+    sg = gains().slip
+    assert sg.t_pred > 0.0
+    c = make_clamp(kin)
+    for _ in range(3000):
+        clamp_step(c, nu=0.015, nu_ref=0.015, T_load=20.0)
+    nu, k = 0.015, 0
+    while c.mode != GUARD:
+        nu += 0.30 * DT
+        clamp_step(c, nu=nu, nu_ref=0.015, T_load=20.0)
+        k += 1
+        assert k < 1000
+    assert nu < sg.nu_gross - 0.005            # at least 0.5 %-points early
+    slow = make_clamp(kin)
+    nu = 0.015
+    for _ in range(3000):
+        clamp_step(slow, nu=0.015, nu_ref=0.015, T_load=20.0)
+    while nu < sg.nu_gross - 0.002:
+        nu += 0.01 * DT                        # 1 %/s: the PI's business
+        clamp_step(slow, nu=nu, nu_ref=0.015, T_load=20.0)
+    assert slow.mode == SLIP
+
+
+def test_slip_deadband_rests_the_integrator(kin):
+    sg = gains().slip
+    assert sg.nu_band > 0.0
+    c = make_clamp(kin)
+    for _ in range(3000):
+        clamp_step(c, nu=0.015, nu_ref=0.015, T_load=50.0)
+    i0 = c.slip.pid.i
+    for _ in range(1000):
+        clamp_step(c, nu=0.015 - 0.9 * sg.nu_band, nu_ref=0.015, T_load=50.0)
+    assert c.slip.pid.i == i0
+    clamp_step(c, nu=0.015 - 2 * sg.nu_band, nu_ref=0.015, T_load=50.0)
+    assert c.slip.pid.i < i0
 
 
 def test_slip_hands_back_below_minimum_speed(kin):

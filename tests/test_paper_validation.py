@@ -28,7 +28,8 @@ def run(tmp_path_factory):
         hit = STEP.search(m["text"])
         if hit:
             steps[hit.group(3)] = m["t"]
-    series = load_series(str(log), topics=("/plant/truth", "/rig/sensors"))
+    series = load_series(str(log), topics=("/plant/truth", "/rig/sensors", "/rig/setpoints"),
+                         fields={"/rig/setpoints": {"r_g"}})
     return res, steps, series
 
 
@@ -78,6 +79,23 @@ def test_primary_servo_torque_near_zero_while_not_shifting(run):
         assert T < 0.3, (name, T)
 
 
+HOLDS = ("settle", "settle at 0.4 N m", "settle at 90 N m", "settle at LOW",
+         "settle at 200 N m")
+
+
+def test_ratio_held_within_half_a_percent(run):
+    """The worm friction holds the ratio with T_mp ~ 0: the true ratio stays within 0.5 %
+    of the setpoint over the last second of every hold."""
+    _, steps, s = run
+    tr, sp = s["/plant/truth"], s["/rig/setpoints"]
+    for name in HOLDS:
+        a, b = _times(steps, name)
+        m = (tr["log_t"] >= b - 1.0) & (tr["log_t"] < b)
+        ref = np.interp(tr["log_t"][m], sp["log_t"], sp["r_g"])
+        err = np.abs(tr["r_g"][m] / ref - 1.0).max()
+        assert err < 0.005, (name, err)
+
+
 def test_slip_under_5_percent(run):
     _, _, s = run
     tr = s["/plant/truth"]
@@ -88,7 +106,14 @@ def test_slip_under_5_percent(run):
 def slip_run(tmp_path_factory):
     log = tmp_path_factory.mktemp("pvs") / "pvs.mcap"
     res = Session("configs/sequences/paper_validation_slip.yaml", fast=True, log=log).run()
-    return res, load_series(str(log), topics=("/plant/truth", "/rig/setpoints"))
+    steps = {}
+    for topic, t_ns, m in read_log(log, topics=("/rig/events",)):
+        hit = STEP.search(m["text"])
+        if hit:
+            steps[hit.group(3)] = m["t"]
+    return res, load_series(str(log), topics=("/plant/truth", "/rig/setpoints",
+                                              "/rig/controllers"),
+                            fields={"/rig/controllers": {"nu_ref", "clamp_mode"}}), steps
 
 
 def _mean_F_s(series):
@@ -97,10 +122,28 @@ def _mean_F_s(series):
 
 
 def test_slip_control_lowers_clamping_by_30_percent(run, slip_run):
-    res, s_sl = slip_run
+    res, s_sl, _ = slip_run
     assert res.ok, res.reason
     F_ol, F_sl = _mean_F_s(run[2]), _mean_F_s(s_sl)
     assert F_sl < 0.7 * F_ol, (F_ol, F_sl)
     tr = s_sl["/plant/truth"]
     assert np.abs(tr["nu"][tr["omega_p"] > 20]).max() < 0.05
     assert np.nanmax(s_sl["/rig/setpoints"]["nu"]) == pytest.approx(0.02)   # logged as nu
+
+
+def test_slip_control_steady_state_within_half_a_point(slip_run):
+    """Where the clamping floor (F_s_min) does not bind, i.e. at 90 and 200 N m and at LOW
+    after the shift back, the true slip settles within 0.5 %-points of the (per ratio
+    limited) reference over the last second of the hold. At 20 N m the floor holds more
+    clamping than the reference slip needs and nu stays below it, as designed."""
+    res, s, steps = slip_run
+    assert res.ok, res.reason
+    tr, c = s["/plant/truth"], s["/rig/controllers"]
+    for name in ("settle at 90 N m", "settle at LOW", "settle at 200 N m"):
+        a, b = _times(steps, name)
+        m = (tr["log_t"] >= b - 1.0) & (tr["log_t"] < b)
+        mc = (c["log_t"] >= b - 1.0) & (c["log_t"] < b)
+        assert (c["clamp_mode"][mc] == 1.0).all(), name           # the slip loop, no guard
+        ref = np.interp(tr["log_t"][m], c["log_t"], c["nu_ref"])
+        err = np.abs(tr["nu"][m] - ref).max()
+        assert err < 0.005, (name, err)
