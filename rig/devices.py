@@ -295,6 +295,8 @@ class Endpoint:
     # -- events -----------------------------------------------------------------------
     def events(self) -> list[str]:
         """What went wrong since the last call, one line each, naming the frame."""
+        if not self._events:
+            return []
         out = []
         for now, codec, what, a, b in self._events:
             out.append(f"t={now:.6f} {_describe(codec, what, a, b)}")

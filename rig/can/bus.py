@@ -203,6 +203,8 @@ class CanBus:
 
     def events(self) -> list[str]:
         """The bus events since the last call, one line each (for the log)."""
+        if not self._events:
+            return []
         out = [f"bus {self.spec.text}: {kind}: {detail}" for kind, detail in self._events]
         self._events.clear()
         return out
