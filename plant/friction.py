@@ -33,7 +33,8 @@ from dataclasses import dataclass
 from plant.config import Section
 from plant.params import param
 
-__all__ = ["LuGreParams", "FrictionParams", "LuGre", "lugre_update", "steady_force"]
+__all__ = ["LuGreParams", "FrictionParams", "LuGre", "lugre_update", "lugre_core", "lugre_constants",
+           "steady_force"]
 
 # kind -> (coordinate unit, force unit): a rotational element acts on an angle with a torque.
 _UNITS = {"rotational": ("rad", "N m"), "translational": ("m", "N")}
@@ -105,6 +106,13 @@ class FrictionParams:
         return cls(elements=elements)
 
 
+def lugre_constants(p: LuGreParams, h: float) -> tuple:
+    """The constants of :func:`lugre_core` for element p at step h [s] (formed once per
+    element: the step loop of plant/model.py passes them instead of p)."""
+    return (p.sigma0, p.vs, p.vs * p.vs, p.Fc, p.Fs - p.Fc, p.load_c, p.load_s - p.load_c,
+            h, p.sigma0 * h, p.sigma1 / h, p.sigma2)
+
+
 def lugre_update(z: float, v: float, h: float, N: float, p: LuGreParams) -> tuple[float, float, float]:
     """(z+, F, dF/dv) for one step h [s] at sliding velocity v held over the step.
 
@@ -115,12 +123,17 @@ def lugre_update(z: float, v: float, h: float, N: float, p: LuGreParams) -> tupl
         mean z = z (1 - e^{-x})/x + v h (x - 1 + e^{-x})/x^2
         F     = sigma0 mean z + sigma1 (z+ - z)/h + sigma2 v.
     """
-    s0 = p.sigma0
+    return lugre_core(z, v, N, lugre_constants(p, h))
+
+
+def lugre_core(z: float, v: float, N: float, k: tuple) -> tuple[float, float, float]:
+    """:func:`lugre_update` with the element's constants k = lugre_constants(p, h)."""
+    s0, vs, vs2, Fc, dF0, lc, dl, h, s0h, c1, s2 = k
     av = v if v >= 0.0 else -v
-    ex = math.exp(-(v / p.vs) ** 2)
+    ex = math.exp(-(v / vs) ** 2)
     aN = N if N >= 0.0 else -N
-    dg = (p.Fs - p.Fc) + (p.load_s - p.load_c) * aN
-    g = p.Fc + p.load_c * aN + dg * ex
+    dg = dF0 + dl * aN
+    g = Fc + lc * aN + dg * ex
     if g < 1e-300:
         g = 1e-300
     x = s0 * av * h / g                          # lambda h
@@ -141,13 +154,12 @@ def lugre_update(z: float, v: float, h: float, N: float, p: LuGreParams) -> tupl
     zn = z * E + vh * ph
     zm = z * ph + vh * qq
     # d(lambda h)/dv with g'(v) = -2 v dg e^{-(v/vs)^2} / vs^2
-    gp = -2.0 * v * dg * ex / (p.vs * p.vs)
-    dx = s0 * h * ((1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)) / g - av * gp / (g * g))
+    gp = -2.0 * v * dg * ex / vs2
+    dx = s0h * ((1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)) / g - av * gp / (g * g))
     dzn = -z * E * dx + h * ph + vh * dph * dx
     dzm = z * dph * dx + h * qq + vh * dqq * dx
-    c1 = p.sigma1 / h
-    F = s0 * zm + c1 * (zn - z) + p.sigma2 * v
-    return zn, F, s0 * dzm + c1 * dzn + p.sigma2
+    F = s0 * zm + c1 * (zn - z) + s2 * v
+    return zn, F, s0 * dzm + c1 * dzn + s2
 
 
 def steady_force(v: float, p: LuGreParams, N: float = 0.0) -> float:

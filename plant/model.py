@@ -64,9 +64,11 @@ from plant.kinematics import N_Q, Q_NAMES, Kinematics
 from plant.linear import assemble
 from plant.traction import belt_torque, mu as mu_of, slip_partials
 from plant.variator import VariatorModel, VariatorState, clamping_forces
-from plant.friction import lugre_update
+from plant.friction import lugre_constants, lugre_core
 
 __all__ = ["Actuation", "Plant"]
+
+_PI, _asin, _cos = math.pi, math.asin, math.cos
 
 _TP, _TMP, _ARP, _XP, _TS, _TMS, _ARS, _XS, _TD, _TL, _BP, _BS = range(N_Q)
 _CLAMP = (_XP, _BP, _XS, _BS)          # the coordinates the clamping forces act on
@@ -157,6 +159,7 @@ class Plant:
         self._beta = params.geometry.beta
         self._2tb = kin.two_tan_b
         self._L0 = kin.L0
+        self._R0, self._a, self._2a = kin.R0, kin.a, 2 * kin.a
         lin = assemble(params, 1.0, kin)
         self.lin = lin
         k_belt, g_belt = lin.springs["belt"]
@@ -221,9 +224,10 @@ class Plant:
         self._set_initial(float(r_g), float(omega_p))
         self._init_tolerances(st)
         # friction elements as flat tuples for the step loop, states in lists
-        self._fric = [(fe.i0, fe.c0, fe.i1, fe.c1, fe.load, fe.p, fe.inv_kappa, fe.ds,
-                       fe.z_max0, fe.z_max1, fe.p.sigma0 * h, fe.p.Fs, fe.p.load_s)
+        self._fric = [(fe.i0, fe.c0, fe.i1, fe.c1, fe.load, lugre_constants(fe.p, h), fe.inv_kappa,
+                       fe.p.sigma0 * h, fe.p.Fs, fe.p.load_s)
                       for fe in self.friction]
+        self._fric_z = [(fe.p.sigma2, fe.ds, fe.z_max0, fe.z_max1) for fe in self.friction]
         self._fcache = [None] * len(self._fric)  # last exact update while sliding (step)
         self._z = [0.0] * len(self._fric)       # bristle states [m or rad]
         self._m = [0.0] * len(self._fric)       # tangents in the factorised matrix
@@ -324,15 +328,20 @@ class Plant:
         out = (vs, nu, T_s, T_p, F_p, F_s, r_g, R_p, R_s, dL, phi_p, phi_s) for logging
         (phi_p, phi_s the wrapped angles, eq 11).
         """
-        kin = self.kin
-        # variator geometry (eqs 11-12)
+        # variator geometry (eqs 11-12): Kinematics.radii, radius_gradient, belt_length
+        # and length_gradient written out in floats (numpy on scalars costs ~5 us here;
+        # tests/test_model.py checks them against plant/kinematics.py)
         x_p, x_s, b_p, b_s = q[_XP], q[_XS], q[_BP], q[_BS]
-        R_p, R_s = kin.radii(x_p, x_s, b_p, b_s)
-        dL = float(kin.belt_length(R_p, R_s)) - self._L0
-        L_p, L_s = kin.length_gradient(R_p, R_s)
-        L_p, L_s = float(L_p), float(L_s)
-        Rp_x, Rp_b = kin.radius_gradient(x_p, b_p)
-        Rs_x, Rs_b = kin.radius_gradient(x_s, b_s)
+        R0, tb = self._R0, self._2tb
+        Rp_r = R0 + x_p / tb
+        Rs_r = R0 + x_s / tb
+        R_p = Rp_r + b_p * Rp_r / tb
+        R_s = Rs_r + b_s * Rs_r / tb
+        phi = _asin((R_p - R_s) / self._a)
+        L_p, L_s = _PI + 2 * phi, _PI - 2 * phi
+        dL = self._2a * _cos(phi) + L_p * R_p + L_s * R_s - self._L0
+        Rp_x, Rp_b = (1.0 + b_p / tb) / tb, Rp_r / tb
+        Rs_x, Rs_b = (1.0 + b_s / tb) / tb, Rs_r / tb
         r_g = R_p / R_s
 
         # clamping forces (section 4) at the torque predicted from the previous step, then
@@ -478,25 +487,33 @@ class Plant:
                      F_s * self._inv_gain)
             zs, ms, lows = self._z, self._m, self._low
             fr_out = []
-            k = 0
+            put = fr_out.append
             cache = self._fcache
-            for w, (i0, c0, i1, c1, load, p, inv_kappa, _, _, _, s0h, gs0, gs1) in zip(self._wf, fric):
+            k = -1
+            for w, (i0, c0, i1, c1, load, kc, inv_kappa, s0h, gs0, gs1) in zip(self._wf, fric):
+                k += 1
                 N = loads[load]
                 # deep in steady sliding (sigma0 |v| h / g > 50: the bristle is at its
                 # steady state z_ss after every step) at nearly the same speed and load,
                 # the last exact update, moved along its slope, is that update to 1e-6
                 c = cache[k]
-                if (c is not None and w * c[0] > 0.0 and s0h * (w if w > 0.0 else -w) > 50.0 * (gs0 + gs1 * N)
-                        and -1e-3 < (w - c[0]) / c[0] < 1e-3 and -1e-3 < (N - c[1]) / (c[1] + 1.0) < 1e-3):
-                    zn, dF = c[2], c[4]
-                    F = c[3] + dF * (w - c[0])
+                if c is not None:
+                    cw = c[0]
+                    if (w * cw > 0.0 and -1e-3 < (w - cw) / cw < 1e-3
+                            and -1e-3 < (N - c[1]) / (c[1] + 1.0) < 1e-3
+                            and s0h * (w if w > 0.0 else -w) > 50.0 * (gs0 + gs1 * N)):
+                        zn, dF = c[2], c[4]
+                        F = c[3] + dF * (w - cw)
+                    else:
+                        zn, F, dF = lugre_core(zs[k], w, N, kc)
+                        cache[k] = (w, N, zn, F, dF)
                 else:
-                    zn, F, dF = lugre_update(zs[k], w, h, N, p)
+                    zn, F, dF = lugre_core(zs[k], w, N, kc)
                     cache[k] = (w, N, zn, F, dF)
                 f[i0] -= c0 * F
                 if c1:
                     f[i1] -= c1 * F
-                fr_out.append((zn, dF, w, N))
+                put((zn, dF, w, N))
                 m = ms[k]
                 mt = dF if dF > 0.0 else 0.0
                 if mt > m + _TOL_FRICTION * (m + inv_kappa):
@@ -509,7 +526,6 @@ class Plant:
                         refresh = True
                 elif lows[k]:
                     lows[k] = 0
-                k += 1
         if refresh:
             self._refactor(tan, (-dTw_s, dTw_p, kp, ks, sp, ss, T_s, r_g))
         J = self._Jw          # the tangent in the matrix (within tolerance of tan)
@@ -608,9 +624,9 @@ class Plant:
             # the mean velocity over the step (the force used), within |z| <= g_max/sigma0
             nf = len(fric)
             k = 0
-            for wbar, (_, _, _, _, _, p, _, ds, zm0, zm1, _, _, _), (zn, dF, w, N) in zip(
-                    out[2 * N_Q:2 * N_Q + nf], fric, fr_out):
-                z = zn + (dF - p.sigma2) * ds * (wbar - w)
+            for wbar, (s2, ds, zm0, zm1), (zn, dF, w, N) in zip(
+                    out[2 * N_Q:2 * N_Q + nf], self._fric_z, fr_out):
+                z = zn + (dF - s2) * ds * (wbar - w)
                 zm = zm0 + zm1 * N
                 zs[k] = zm if z > zm else (-zm if z < -zm else z)
                 k += 1
