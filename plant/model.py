@@ -232,6 +232,12 @@ class Plant:
         self._z = [0.0] * len(self._fric)       # bristle states [m or rad]
         self._m = [0.0] * len(self._fric)       # tangents in the factorised matrix
         self._low = [0] * len(self._fric)       # steps the tangent stayed below half of m
+        # the bounds of the step's friction tangent around m (see step), renewed with m
+        self._mhi = [_TOL_FRICTION * fe.inv_kappa for fe in self.friction]
+        self._mlo = [-_TANGENT_TOL * fe.inv_kappa for fe in self.friction]
+        self._fzn = [0.0] * len(self._fric)     # this step's exact updates: z+, dF/dv, load
+        self._fdF = [0.0] * len(self._fric)
+        self._fN = [0.0] * len(self._fric)
         self._c_p, self._c_s = kin.c_p, kin.c_s
         self._tan0 = None               # tangents of the current factorisation
         self._E = None                  # belt evaluation at the current state (see step)
@@ -316,6 +322,8 @@ class Plant:
             sc.append(_TOL_RG * x[-1])
             sc += [_TOL_DOWN * (abs(xi) + fl) for xi, fl in zip(x[:4], self._floor)]
             self._tsc = sc
+            lo = [-s for s in sc[8:]] + [-s for s in sc[4:8]]   # lower bounds of x - x0
+            self._band = tuple(v for pair in zip(x, lo, sc[:8]) for v in pair)
 
     def _belt(self, q, v, T_pred: float) -> tuple:
         """Belt and variator at (q, v): generalised forces on (theta_p, theta_s, x_p,
@@ -329,8 +337,8 @@ class Plant:
         (phi_p, phi_s the wrapped angles, eq 11).
         """
         # variator geometry (eqs 11-12): Kinematics.radii, radius_gradient, belt_length
-        # and length_gradient written out in floats (numpy on scalars costs ~5 us here;
-        # tests/test_model.py checks them against plant/kinematics.py)
+        # and length_gradient with the same expressions in floats (numpy on scalars cost
+        # ~5 us here; math.asin and np.arcsin may differ in the last bit)
         x_p, x_s, b_p, b_s = q[_XP], q[_XS], q[_BP], q[_BS]
         R0, tb = self._R0, self._2tb
         Rp_r = R0 + x_p / tb
@@ -451,19 +459,16 @@ class Plant:
         if t0 is None:
             refresh = True
         else:
-            sc = self._tsc
-            c_br = -dTw_s
             # stiffness-like tangents may fall further than rise before a refresh: a
             # matrix value above the true one only over-damps, one below it by more
-            # than 1 - 1/(2 theta) would not be stable (plant/integrator.py)
-            refresh = (c_br - t0[0] > sc[0] or t0[0] - c_br > sc[8]
-                       or dTw_p - t0[1] > sc[1] or t0[1] - dTw_p > sc[9]
-                       or kp - t0[2] > sc[2] or t0[2] - kp > sc[10]
-                       or ks - t0[3] > sc[3] or t0[3] - ks > sc[11]
-                       or sp - t0[4] > sc[4] or t0[4] - sp > sc[4]
-                       or ss - t0[5] > sc[5] or t0[5] - ss > sc[5]
-                       or T_s - t0[6] > sc[6] or t0[6] - T_s > sc[6]
-                       or r_g - t0[7] > sc[7] or t0[7] - r_g > sc[7])
+            # than 1 - 1/(2 theta) would not be stable (plant/integrator.py).
+            # _band: (x0, lower, upper bound of x - x0) for each of the eight scalars
+            (a0, l0, u0, a1, l1, u1, a2, l2, u2, a3, l3, u3,
+             a4, l4, u4, a5, l5, u5, a6, l6, u6, a7, l7, u7) = self._band
+            refresh = not (l0 <= -dTw_s - a0 <= u0 and l1 <= dTw_p - a1 <= u1
+                           and l2 <= kp - a2 <= u2 and l3 <= ks - a3 <= u3
+                           and l4 <= sp - a4 <= u4 and l5 <= ss - a5 <= u5
+                           and l6 <= T_s - a6 <= u6 and l7 <= r_g - a7 <= u7)
 
         f = [fb[0], T_mp, 0.0, fb[2], fb[1], T_ms, 0.0, fb[4], T_d, T_l, fb[3], fb[5]]
 
@@ -485,12 +490,12 @@ class Plant:
             T_ring = self._c_p * F_p - self._c_s * F_s           # on the ratio ring
             loads = (0.0, (T_ring if T_ring >= 0.0 else -T_ring) * self._inv_w, F_p, F_s,
                      F_s * self._inv_gain)
-            zs, ms, lows = self._z, self._m, self._low
-            fr_out = []
-            put = fr_out.append
+            zs, ms, lows, mhi, mlo = self._z, self._m, self._low, self._mhi, self._mlo
+            zns, fdF, Ns = self._fzn, self._fdF, self._fN
             cache = self._fcache
+            wf = self._wf
             k = -1
-            for w, (i0, c0, i1, c1, load, kc, inv_kappa, s0h, gs0, gs1) in zip(self._wf, fric):
+            for w, (i0, c0, i1, c1, load, kc, inv_kappa, s0h, gs0, gs1) in zip(wf, fric):
                 k += 1
                 N = loads[load]
                 # deep in steady sliding (sigma0 |v| h / g > 50: the bristle is at its
@@ -513,16 +518,19 @@ class Plant:
                 f[i0] -= c0 * F
                 if c1:
                     f[i1] -= c1 * F
-                put((zn, dF, w, N))
-                m = ms[k]
+                zns[k], fdF[k], Ns[k] = zn, dF, N
                 mt = dF if dF > 0.0 else 0.0
-                if mt > m + _TOL_FRICTION * (m + inv_kappa):
+                if mt > mhi[k]:             # m + _TOL_FRICTION (m + 1/kappa)
                     ms[k], lows[k] = mt, 0
+                    mhi[k] = mt + _TOL_FRICTION * (mt + inv_kappa)
+                    mlo[k] = 0.5 * mt - _TANGENT_TOL * inv_kappa
                     refresh = True
-                elif mt < 0.5 * m - _TANGENT_TOL * inv_kappa:
+                elif mt < mlo[k]:           # 0.5 m - _TANGENT_TOL / kappa
                     lows[k] += 1
                     if lows[k] >= 3:
                         ms[k], lows[k] = mt, 0
+                        mhi[k] = mt + _TOL_FRICTION * (mt + inv_kappa)
+                        mlo[k] = 0.5 * mt - _TANGENT_TOL * inv_kappa
                         refresh = True
                 elif lows[k]:
                     lows[k] = 0
@@ -624,8 +632,8 @@ class Plant:
             # the mean velocity over the step (the force used), within |z| <= g_max/sigma0
             nf = len(fric)
             k = 0
-            for wbar, (s2, ds, zm0, zm1), (zn, dF, w, N) in zip(
-                    out[2 * N_Q:2 * N_Q + nf], self._fric_z, fr_out):
+            for wbar, (s2, ds, zm0, zm1), zn, dF, w, N in zip(
+                    out[2 * N_Q:2 * N_Q + nf], self._fric_z, zns, fdF, wf, Ns):
                 z = zn + (dF - s2) * ds * (wbar - w)
                 zm = zm0 + zm1 * N
                 zs[k] = zm if z > zm else (-zm if z < -zm else z)
