@@ -144,7 +144,8 @@ def lugre_core(z: float, v: float, N: float, k: tuple) -> tuple[float, float, fl
         qq = 0.5 - x * (1.0 / 6.0 - x * (1.0 / 24.0 - x / 120.0))  # (x - 1 + e^-x)/x^2
         dqq = -1.0 / 6.0 + x * (1.0 / 12.0 - x / 40.0)
     else:
-        om = -math.expm1(-x)                     # 1 - e^-x, to full precision
+        # 1 - e^-x, to full precision; 1.0 exactly beyond x = 40 (e^-40 < half an ulp)
+        om = -math.expm1(-x) if x < 40.0 else 1.0
         E = 1.0 - om
         ph = om / x
         dph = (E * x - om) / (x * x)

@@ -180,7 +180,8 @@ def arc_exact(phi: float, Se: float, c: float, phi_t: float, F_C: float, k: floa
     build: the pulley builds the compression up (eq 30) rather than releasing it (eq 31).
     """
     if phi <= phi_t:
-        S, dS = Se * math.exp(c * phi), c * Se * math.exp(c * phi)
+        ec = math.exp(c * phi)
+        S, dS = Se * ec, c * Se * ec
     else:
         S, dS = Se * math.exp(c * phi_t), 0.0
     ek = math.exp(-k * phi)
