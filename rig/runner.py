@@ -50,6 +50,7 @@ class RigCycle:
         self.setpoints = dict(sequence.setpoints) if hasattr(sequence, "setpoints") else {}
         self.commands: dict = {k: 0.0 for k in COMMAND_KEYS}
         self._ctl_ran = False                # the controllers have run at least once
+        self._signals: dict = {}             # what the sequence's conditions read (reused)
         self.decision = None
         self.status = None
         self.t_run: float | None = None      # rig time when RUNNING began
@@ -158,7 +159,8 @@ class RigCycle:
             if self.t_run is None:
                 self.t_run = t
                 self.ctl.reset(meas)
-            signals = dict(meas)
+            signals = self._signals          # measurements and estimates by name
+            signals.update(meas)
             signals.update(est_d)
             sp, seq_events, status = self.seq.update(t - self.t_run, signals)
             self.setpoints, self.status = sp, status

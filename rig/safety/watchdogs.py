@@ -163,8 +163,11 @@ class Watchdogs:
             out.append(Finding("bus_off", "fault", "CAN bus-off reported by the interface"))
         for key, window, budget, what in self._windowed:
             n = self._delta(key, health)
-            self.counts[key] += n
-            if window.add(t, n) > budget and active:
+            if n:
+                self.counts[key] += n
+            # (an empty window without a new count has nothing to add or expire)
+            total = window.add(t, n) if n or window.items else window.total
+            if total > budget and active:
                 out.append(Finding(key, "fault", f"{window.total} {what} in {cfg.window_s:g} s "
                                                  f"(budget {budget})"))
         stall = float(health.get("stall_s") or 0.0)
@@ -191,7 +194,7 @@ class Watchdogs:
                 out.append(Finding("rejected", "warning",
                                    f"rejected frame tolerated ({reasons}); "
                                    f"{self.counts['rejected']} so far"))
-        else:
+        elif self._rejects.items:
             self._rejects.add(t, 0)
         n = self._delta("unknown_ids", health)
         if n:
@@ -258,11 +261,13 @@ class Watchdogs:
     def _plausible(self, t: float, meas: dict) -> list[Finding]:
         out = []
         cfg = self.cfg
+        stale = self._stale_sig
         for shaft, enc, ratio in self.plausibility:
-            if not self.signal_ok(meas, shaft, enc):
+            a, e = meas.get(shaft), meas.get(enc)
+            if a is None or e is None or shaft in stale or enc in stale:   # signal_ok
                 self._persist(f"plaus:{shaft}", False, t, 0)
                 continue
-            a, e = float(meas[shaft]), float(meas[enc]) / ratio
+            a, e = float(a), float(e) / ratio
             tol = cfg.plausibility_tol_rad_s + cfg.plausibility_frac * max(abs(a), abs(e))
             bad = abs(a - e) > tol
             if (bad or self._since) and self._persist(f"plaus:{shaft}", bad, t,
