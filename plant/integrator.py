@@ -80,6 +80,7 @@ class ThetaStep:
         if not (h > 0.0):
             raise ValueError(f"step h must be > 0, got {h}")
         self.n, self.h, self.theta = n, float(h), float(theta)
+        self._n2 = 2 * n
         self.K, self.D = K, D
         self.wd = theta                  # weight of a damping tangent [A/h units]
         self.wk = h * theta * theta      # weight of a stiffness tangent
@@ -151,9 +152,9 @@ class ThetaStep:
            - wkv K_t v already included.
         """
         buf = self._buf
-        n2 = 2 * self.n
+        n2 = self._n2
         buf[n2:] = f
-        out = self._out = self._PQ @ buf
+        out = self._out = self._PQ.dot(buf)       # (dot: less call overhead than @)
         buf[:n2] = out[:n2]
         return out.tolist()
 
