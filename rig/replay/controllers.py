@@ -90,6 +90,7 @@ def replay_controllers(log: ReplayLog | str, gains=None, gains_label: str | None
     add_frame = rx.append
     fromhex = bytes.fromhex
     lsp: dict = {}
+    signals: dict = {}
     t0 = None
     t = t_run = t_end = None
     episode_over = False
@@ -133,7 +134,7 @@ def replay_controllers(log: ReplayLog | str, gains=None, gains_label: str | None
             t_run = t
             ctl.reset(meas)
         if seq_update is not None:
-            signals = dict(meas)
+            signals.update(meas)             # one dict refilled each cycle, as the runner
             signals.update(r_g=est.r_g, nu=est.nu, F_s_est=est.F_s, F_s=est.F_s,
                            T_p_est=est.T_p, T_s_est=est.T_s)
             sp = seq_update(t - t_run, signals)[0]
