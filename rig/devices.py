@@ -133,6 +133,7 @@ class Endpoint:
         """Check, judge and decode ``frames`` into ``values``; returns how many were taken.
         Never raises: a bad frame is counted by reason and logged as an event."""
         rx, values, stats = self._rx, self.values, self.stats
+        rx_time, rx_stamp = self.rx_time, self.rx_stamp
         taken = 0
         for msg in frames:
             try:
@@ -158,7 +159,7 @@ class Endpoint:
                     self._events.append((now, st.codec, "skip", lost, c))
                 st.expect = (c + 1) & 15
                 st.decode(data, values)
-                for w in st.wraps:
+                for w in st.wraps:           # (most frames have none)
                     v = values[w.key]
                     if first:
                         w.offset = 0.0
@@ -171,10 +172,10 @@ class Endpoint:
                     w.last = v
                     values[w.key] = v + w.offset
                 st.time = now
-                st.stamp = msg.timestamp
+                st.stamp = stamp = msg.timestamp
                 st.accepted += 1
-                self.rx_time[st.name] = now
-                self.rx_stamp[st.name] = msg.timestamp
+                rx_time[st.name] = now
+                rx_stamp[st.name] = stamp
                 taken += 1
             except Exception as exc:  # never out of the receive path
                 stats["decode"] += 1

@@ -111,12 +111,14 @@ class SimDevices:
         """No valid command or heartbeat for device_watchdog_s: torque off and an event."""
         limit = self.cfg.device_watchdog_s
         last_valid = self.last_valid
+        hb = last_valid.get(HEARTBEAT)
         for dev, cmd_frame in self._watched:
             if not dev.enabled:
                 continue
             since = dev.enabled_at
-            hb_age = t - max(last_valid.get(HEARTBEAT, since), since)
-            cmd_age = t - max(last_valid.get(cmd_frame, since), since)
+            hb_age = t - (hb if hb is not None and hb > since else since)
+            cmd = last_valid.get(cmd_frame)
+            cmd_age = t - (cmd if cmd is not None and cmd > since else since)
             if cmd_age > limit or hb_age > limit:
                 what = cmd_frame if cmd_age > limit else HEARTBEAT
                 age = max(cmd_age, hb_age) if cmd_age > limit and hb_age > limit else (
