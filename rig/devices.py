@@ -68,11 +68,12 @@ class _Rx:
 
 
 class _Tx:
-    __slots__ = ("codec", "name", "encode", "period", "phase", "counter", "if_active",
-                 "active", "next", "failing", "sent")
+    __slots__ = ("codec", "name", "encode", "frame_id", "period", "phase", "counter",
+                 "if_active", "active", "next", "failing", "sent")
 
     def __init__(self, codec, period: int, phase: int):
         self.codec, self.name, self.encode = codec, codec.name, codec._encode
+        self.frame_id = codec.frame_id
         self.period, self.phase, self.counter = period, phase, 0
         self.if_active = codec.send_type == "IfActive"
         self.active, self.next = False, 0
@@ -270,7 +271,7 @@ class Endpoint:
             tx.failing = False
             tx.counter = (tx.counter + 1) & 15
             tx.sent += 1
-            out.append(_message(now, tx.codec.frame_id, data))
+            out.append(_message(now, tx.frame_id, data))
         self.stats["sent"] += len(out)
         return out
 
@@ -289,7 +290,7 @@ class Endpoint:
                 continue
             tx.counter = (tx.counter + 1) & 15
             tx.sent += 1
-            out.append(_message(now, tx.codec.frame_id, data))
+            out.append(_message(now, tx.frame_id, data))
         self.stats["sent"] += len(out)
         return out
 

@@ -65,7 +65,8 @@ class RigCycle:
         self._rejected = dict.fromkeys(("length", "checksum", "counter", "decode"), 0)
         self._health = {"rejected": self._rejected, "unknown_ids": 0, "bus_errors": 0,
                         "bus_off": False, "overruns": 0, "stall_s": 0.0}
-        self._get_sensors = itemgetter(*(SENSOR_KEYS + STATUS_KEYS))
+        self._get_sensors = itemgetter(*SENSOR_KEYS)
+        self._get_status = itemgetter(*STATUS_KEYS)
         self._get_est = itemgetter(*ESTIMATE_KEYS)
         self._get_cmd = itemgetter(*(COMMAND_KEYS + ENABLE_KEYS))
         self._seq_done = False
@@ -238,8 +239,8 @@ class RigCycle:
         put = self._ch_tx.put
         for m in out:
             put(t_ns, (m.timestamp, m.arbitration_id, m.is_extended_id, m.is_fd, m.dlc, m.data))
-        s = self._get_sensors(meas)
-        self._ch_sen.put(t_ns, s[:-4] + self._get_est(est_d) + s[-4:])
+        self._ch_sen.put(t_ns, self._get_sensors(meas) + self._get_est(est_d)
+                         + self._get_status(meas))
         if sp:
             self._ch_sp.put(t_ns, self._get_sp(sp))
         self._ch_cmd.put(t_ns, self._get_cmd(cmd) + (d.state.name,))

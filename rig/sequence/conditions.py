@@ -54,7 +54,7 @@ _CMP = {
     ">=": lambda g, v: lambda s, p: g(s, p) >= v,
     "==": lambda g, v: lambda s, p: g(s, p) == v,
 }
-# Faster special cases for the plain forms: the getter is inlined.
+# Faster special cases for the plain forms and abs() of a signal: the getter is inlined.
 _SIG = {
     "<": lambda n, v: lambda s, p: s.get(n, NAN) < v,
     "<=": lambda n, v: lambda s, p: s.get(n, NAN) <= v,
@@ -68,6 +68,13 @@ _SET = {
     ">": lambda n, v: lambda s, p: p[n] > v,
     ">=": lambda n, v: lambda s, p: p[n] >= v,
     "==": lambda n, v: lambda s, p: p[n] == v,
+}
+_ABS_SIG = {
+    "<": lambda n, v: lambda s, p: abs(s.get(n, NAN)) < v,
+    "<=": lambda n, v: lambda s, p: abs(s.get(n, NAN)) <= v,
+    ">": lambda n, v: lambda s, p: abs(s.get(n, NAN)) > v,
+    ">=": lambda n, v: lambda s, p: abs(s.get(n, NAN)) >= v,
+    "==": lambda n, v: lambda s, p: abs(s.get(n, NAN)) == v,
 }
 
 
@@ -218,11 +225,10 @@ class _Parser:
         if not use_abs:
             return (_SIG if source == "signal" else _SET)[op](bare, value)
         if source == "signal":
-            def get(s, p, n=bare):
-                return abs(s.get(n, NAN))
-        else:
-            def get(s, p, n=bare):
-                return abs(p[n])
+            return _ABS_SIG[op](bare, value)
+
+        def get(s, p, n=bare):
+            return abs(p[n])
         return _CMP[op](get, value)
 
 
