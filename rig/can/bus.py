@@ -185,6 +185,7 @@ class CanBus:
         """Device frames to ``out``; error frames and own echoes counted."""
         own = self.own_ids
         counts = self.counts
+        taken = len(out)
         for msg in frames:
             if msg.is_error_frame:
                 counts["error_frames"] += 1
@@ -198,8 +199,8 @@ class CanBus:
             if not msg.is_rx or (msg.arbitration_id in own and not msg.is_extended_id):
                 counts["echo"] += 1
                 continue
-            counts["rx"] += 1
             out.append(msg)
+        counts["rx"] += len(out) - taken
 
     def events(self) -> list[str]:
         """The bus events since the last call, one line each (for the log)."""

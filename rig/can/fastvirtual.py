@@ -60,13 +60,14 @@ class FastVirtualBus(VirtualBus):
     def drain(self, limit: int) -> list:
         """Every frame waiting (at most ``limit``), without blocking or filtering."""
         q = self.queue
-        if q.empty():
+        n = q.qsize()              # this bus is the queue's only consumer: n are there
+        if not n:
             return []
         out = []
         get = q.get_nowait
         try:
-            for _ in range(limit):
+            for _ in range(n if n < limit else limit):
                 out.append(get())
-        except queue.Empty:
+        except queue.Empty:        # (not expected: nobody else takes from this queue)
             pass
         return out
