@@ -116,10 +116,11 @@ class Watchdogs:
 
     # -- helpers -----------------------------------------------------------------------
     def _delta(self, key: str, health: dict) -> int:
-        now = _count(health.get(key))
+        x = health.get(key)
+        now = x if type(x) is int else _count(x)      # (a plain count needs no _count)
         d = now - self._prev.get(key, 0)
         self._prev[key] = now
-        return max(d, 0)
+        return d if d > 0 else 0
 
     def _persist(self, key: str, bad: bool, t: float, hold_s: float) -> bool:
         """True once ``bad`` has held for hold_s (continuously)."""
