@@ -269,3 +269,34 @@ def test_lockstep_is_deterministic():
 def test_unknown_node_is_refused():
     with pytest.raises(ValueError, match="unknown DBC node 'AMP_X'"):
         Endpoint(CFG, ["AMP_X"])
+
+
+def _fields(m: can.Message) -> dict:
+    return {k: getattr(m, k) for k in can.Message.__slots__ if k != "__weakref__"}
+
+
+def test_frames_built_field_by_field_are_what_python_can_builds():
+    # Endpoint.encode and the lockstep bus (rig/can/fastvirtual.py) set can.Message's
+    # fields one by one instead of calling its constructor: every field must be what
+    # python-can itself makes (a new field in a later python-can fails here, not later)
+    import copy
+
+    from rig.can.bus import open_bus, parse_bus_spec
+
+    rig, dev = pair()
+    out = rig.encode(COMMANDS, 0, now=0.25) + dev.encode(MEASURED, 0, now=0.25)
+    assert out
+    for m in out:
+        want = can.Message(timestamp=0.25, arbitration_id=m.arbitration_id,
+                           is_extended_id=False, data=bytes(m.data), check=False)
+        assert _fields(m) == _fields(want) and type(m.data) is bytearray
+    spec = parse_bus_spec("sim")
+    with open_bus(spec) as a, open_bus(spec) as b:
+        for m in out:
+            a.bus.send(m)
+        got = b.bus.drain(100)
+    assert len(got) == len(out)
+    for m, r in zip(out, got):
+        want = copy.deepcopy(m)                   # what python-can's VirtualBus delivers
+        want.channel, want.is_rx = spec.channel, True
+        assert _fields(r) == _fields(want) and r is not m
