@@ -4,8 +4,8 @@ Why a recorded command sequence: the figure is the plant's own cost, so the comm
 a closed-loop run like the paper's validation run (section 5.2: 150 rad/s, 20 N m load,
 T_ms = 0.2 N m, shift from r_g = 0.5 at 2 mm/s of primary sheave speed) are recorded
 once with a small loop, then replayed open loop into fresh plants; the replay gives the
-same trajectory (the plant is deterministic) without the loop's cost. The plant is
-single-threaded Python (numpy on 12 x 12 and 24 x 36 arrays does not start threads), so
+same trajectory (the plant is deterministic) without the loop's cost. The plant's step
+is compiled single-threaded code (plant/stepkernel.py, numba without parallel loops), so
 it runs on one core; the process is not pinned, since on a shared machine pinning only
 queues it behind the other work on that core. The figures are medians over repeats:
 wall clock (the figure asked for) and process CPU time (less sensitive to a loaded
@@ -75,4 +75,4 @@ def run(repeats: int = 5) -> dict:
             "plant_rt_factor_cpu": round(n * _DT / statistics.median(cpu), 1),
             "plant_step_us": round(wall / n * 1e6, 2),
             "plant_newton_per_1000": round(1000.0 * pl.n_newton / n, 2),
-            "plant_lu_per_1000": round(1000.0 * pl._stepper.n_factor / n, 1)}
+            "plant_lu_per_1000": round(1000.0 * pl.n_factor / n, 1)}

@@ -31,6 +31,7 @@ import math
 from dataclasses import dataclass
 
 from plant.config import Section
+from plant.jit import njit
 from plant.params import param
 
 __all__ = ["LuGreParams", "FrictionParams", "LuGre", "lugre_update", "lugre_core", "lugre_constants",
@@ -109,8 +110,9 @@ class FrictionParams:
 def lugre_constants(p: LuGreParams, h: float) -> tuple:
     """The constants of :func:`lugre_core` for element p at step h [s] (formed once per
     element: the step loop of plant/model.py passes them instead of p)."""
-    return (p.sigma0, p.vs, p.vs * p.vs, p.Fc, p.Fs - p.Fc, p.load_c, p.load_s - p.load_c,
-            h, p.sigma0 * h, p.sigma1 / h, p.sigma2)
+    return tuple(float(x) for x in (p.sigma0, p.vs, p.vs * p.vs, p.Fc, p.Fs - p.Fc, p.load_c,
+                                    p.load_s - p.load_c, h, p.sigma0 * h, p.sigma1 / h,
+                                    p.sigma2))
 
 
 def lugre_update(z: float, v: float, h: float, N: float, p: LuGreParams) -> tuple[float, float, float]:
@@ -123,12 +125,15 @@ def lugre_update(z: float, v: float, h: float, N: float, p: LuGreParams) -> tupl
         mean z = z (1 - e^{-x})/x + v h (x - 1 + e^{-x})/x^2
         F     = sigma0 mean z + sigma1 (z+ - z)/h + sigma2 v.
     """
-    return lugre_core(z, v, N, lugre_constants(p, h))
+    return lugre_core(float(z), float(v), float(N), lugre_constants(p, h))
 
 
-def lugre_core(z: float, v: float, N: float, k: tuple) -> tuple[float, float, float]:
-    """:func:`lugre_update` with the element's constants k = lugre_constants(p, h)."""
-    s0, vs, vs2, Fc, dF0, lc, dl, h, s0h, c1, s2 = k
+@njit
+def lugre_core(z: float, v: float, N: float, k) -> tuple[float, float, float]:
+    """:func:`lugre_update` with the element's constants k = lugre_constants(p, h) (a
+    tuple, or the same 11 numbers as an array)."""
+    s0, vs, vs2, Fc, dF0, lc, dl = k[0], k[1], k[2], k[3], k[4], k[5], k[6]
+    h, s0h, c1, s2 = k[7], k[8], k[9], k[10]
     av = v if v >= 0.0 else -v
     ex = math.exp(-(v / vs) ** 2)
     aN = N if N >= 0.0 else -N

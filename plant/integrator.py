@@ -35,16 +35,17 @@ The step is exact for forces held constant over the step (actuator torques are p
 as their exact mean over the step) and stable for h = 0.25 ... 2 ms with no sub-steps.
 
 Cost per step: one (24 x 36) matrix-vector product (the step is affine in state and
-force once the matrix is factorised); a new factorisation (LAPACK dgetrf + dgetri and two
-small products, ~6 us) only when the caller's tangents have moved (:meth:`factor`);
-everything else the caller does with floats.
+force once the matrix is factorised); a new factorisation (LAPACK inverse and two small
+products, :func:`factor_into`, compiled: the plant's step calls it from its own compiled
+code) only when the caller's tangents have moved (:meth:`factor`).
 """
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import lapack
 
-__all__ = ["ThetaStep", "DEFAULT_THETA"]
+from plant.jit import njit
+
+__all__ = ["ThetaStep", "DEFAULT_THETA", "factor_into"]
 
 DEFAULT_THETA = 0.55
 
@@ -86,8 +87,8 @@ class ThetaStep:
         self.wk = h * theta * theta      # weight of a stiffness tangent
         self.wkv = h * theta             # weight of K_t v_n in the force
         self._A0 = M / h + theta * D + h * theta * theta * K
-        self._idx = np.array([j * n + i for i, j in entries], dtype=np.intp)   # F order
-        if len(set(self._idx.tolist())) != len(self._idx):
+        self._ei = np.array([(i, j) for i, j in entries], dtype=np.int64).reshape(-1, 2)
+        if len({(i, j) for i, j in entries}) != len(self._ei):
             raise ValueError("entries must be unique")
         # rhs = f - B @ y with y = [q; v]: the linear force -K q - (D + h theta K) v
         self._B = np.hstack([K, D + h * theta * K])
@@ -128,19 +129,11 @@ class ThetaStep:
     # -- steps ------------------------------------------------------------------------
     def factor(self, vals=None) -> None:
         """Factorise A/h = A0/h + (vals at entries) and form P, Q; kept until the next call."""
-        A = np.array(self._A0, order="F")
-        if vals is not None and len(self._idx):
-            A.reshape(-1, order="F")[self._idx] += vals        # a view of the F array
-        lu, piv, info = lapack.dgetrf(A, overwrite_a=1)
-        if info == 0:
-            Ainv, info = lapack.dgetri(lu, piv, overwrite_lu=1)
-        if info != 0:
-            raise FloatingPointError(f"implicit step matrix is singular (LAPACK info {info})")
-        n2 = 2 * self.n
-        Q = self._Gam @ Ainv
-        PQ = self._PQ
-        np.subtract(self._Phi, Q @ self._B, out=PQ[:, :n2])
-        PQ[:, n2:] = Q
+        v = np.zeros(len(self._ei)) if vals is None else np.asarray(vals, dtype=float)
+        try:
+            factor_into(self._A0, self._ei, v, self._Gam, self._Phi, self._B, self._PQ)
+        except np.linalg.LinAlgError as e:
+            raise FloatingPointError(f"implicit step matrix is singular ({e})") from None
         self.n_factor += 1
 
     def solve(self, f) -> list:
@@ -174,3 +167,16 @@ class ThetaStep:
         self.factor(vals)
         out = self.solve(f)
         return self.y, out
+
+
+@njit
+def factor_into(A0, ei, vals, Gam, Phi, B, PQ):
+    """PQ = [Phi - Q B, Q] with Q = Gam (A0 + vals at the entries ei)^-1: the affine step
+    map of :class:`ThetaStep` for a new tangent (module docstring)."""
+    A = A0.copy()
+    for k in range(ei.shape[0]):
+        A[ei[k, 0], ei[k, 1]] += vals[k]
+    Q = np.dot(Gam, np.linalg.inv(A))
+    n2 = B.shape[1]
+    PQ[:, :n2] = Phi - np.dot(Q, B)
+    PQ[:, n2:] = Q

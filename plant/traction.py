@@ -26,7 +26,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from plant.config import Section
+from plant.jit import njit
 from plant.params import param
 
 __all__ = ["TractionCurve", "TractionParams", "mu", "dmu_dnu", "mu_and_slope", "mu_peak",
@@ -89,16 +92,23 @@ class TractionParams:
         return cls(curves=curves, omega_eps=omega_eps)
 
     def __post_init__(self):
-        # Flat float tuples for the per-step path (attribute look-ups cost more than math).
-        rows = tuple((c.r_g, c.mu_max, c.nu_max, c.k_micro, c.mu_inf, c.nu_w)
-                     for c in self.curves)
+        # The curves as one float array for the compiled functions: a row per curve,
+        # columns r_g, mu_max, nu_max, k_micro, mu_inf, nu_w (see table()).
+        rows = np.array([(c.r_g, c.mu_max, c.nu_max, c.k_micro, c.mu_inf, c.nu_w)
+                         for c in self.curves], dtype=float).reshape(-1, 6)
+        rows.setflags(write=False)
         object.__setattr__(self, "_rows", rows)
-        object.__setattr__(self, "_rg", tuple(r[0] for r in rows))
+
+    def table(self) -> np.ndarray:
+        """The curves as a read-only (n, 6) array [r_g, mu_max, nu_max, k_micro, mu_inf,
+        nu_w], the form the compiled model functions take."""
+        return self._rows
 
 
-def _curve(x: float, row: tuple) -> tuple[float, float]:
-    """(mu, dmu/dx) of one curve at x = |nu| >= 0 (fit in the module docstring)."""
-    _, mu_max, nu_max, k, mu_inf, nu_w = row
+@njit
+def _curve(x: float, rows, i: int):
+    """(mu, dmu/dx) of curve i of ``rows`` at x = |nu| >= 0 (fit in the module docstring)."""
+    mu_max, nu_max, k, mu_inf, nu_w = rows[i, 1], rows[i, 2], rows[i, 3], rows[i, 4], rows[i, 5]
     if x <= nu_max:
         t = x / nu_max
         return (mu_max * t * (k + t * ((3.0 - 2.0 * k) + t * (k - 2.0))),
@@ -109,27 +119,34 @@ def _curve(x: float, row: tuple) -> tuple[float, float]:
     return mu_inf + drop * g, -2.0 * drop * u * g * g / nu_w
 
 
+@njit
+def mu_slope_table(nu: float, r_g: float, rows):
+    """:func:`mu_and_slope` on the curve table ``rows`` (TractionParams.table())."""
+    x = nu if nu >= 0.0 else -nu
+    n = rows.shape[0]
+    if r_g <= rows[0, 0] or n == 1:
+        m, d = _curve(x, rows, 0)
+    elif r_g >= rows[n - 1, 0]:
+        m, d = _curve(x, rows, n - 1)
+    else:
+        i = 1
+        while r_g > rows[i, 0]:
+            i += 1
+        w = (r_g - rows[i - 1, 0]) / (rows[i, 0] - rows[i - 1, 0])
+        m0, d0 = _curve(x, rows, i - 1)
+        m1, d1 = _curve(x, rows, i)
+        m, d = m0 + w * (m1 - m0), d0 + w * (d1 - d0)
+    if nu >= 0.0:
+        return m, d
+    return -m, d
+
+
 def mu_and_slope(nu: float, r_g: float, p: TractionParams) -> tuple[float, float]:
     """(mu, dmu/dnu) [-] at slip nu [-] and ratio r_g [-] (Figure 4 fit, module docstring).
 
     mu feeds eq 16; dmu/dnu is mu' of eq 19 (c_br) and the Jacobian of the belt torque.
     """
-    x = nu if nu >= 0.0 else -nu
-    rows, rg = p._rows, p._rg
-    n = len(rows)
-    if r_g <= rg[0] or n == 1:
-        m, d = _curve(x, rows[0])
-    elif r_g >= rg[-1]:
-        m, d = _curve(x, rows[-1])
-    else:
-        i = 1
-        while r_g > rg[i]:
-            i += 1
-        w = (r_g - rg[i - 1]) / (rg[i] - rg[i - 1])
-        m0, d0 = _curve(x, rows[i - 1])
-        m1, d1 = _curve(x, rows[i])
-        m, d = m0 + w * (m1 - m0), d0 + w * (d1 - d0)
-    return (m, d) if nu >= 0.0 else (-m, d)
+    return mu_slope_table(float(nu), float(r_g), p._rows)
 
 
 def mu(nu: float, r_g: float, p: TractionParams) -> float:
@@ -142,22 +159,28 @@ def dmu_dnu(nu: float, r_g: float, p: TractionParams) -> float:
     return mu_and_slope(nu, r_g, p)[1]
 
 
+@njit
+def mu_peak_table(r_g: float, rows) -> float:
+    """:func:`mu_peak` on the curve table ``rows`` (TractionParams.table())."""
+    n = rows.shape[0]
+    if r_g <= rows[0, 0] or n == 1:
+        return rows[0, 1]
+    if r_g >= rows[n - 1, 0]:
+        return rows[n - 1, 1]
+    i = 1
+    while r_g > rows[i, 0]:
+        i += 1
+    w = (r_g - rows[i - 1, 0]) / (rows[i, 0] - rows[i - 1, 0])
+    return rows[i - 1, 1] + w * (rows[i, 1] - rows[i - 1, 1])
+
+
 def mu_peak(r_g: float, p: TractionParams) -> float:
     """mu_max at ratio r_g [-], interpolated like the curves (section 4: mu_2 = max(mu)).
 
     The maximum of the interpolated curve can lie slightly below this (the curves peak at
     different slips); the clamping model only needs the element-pulley friction level.
     """
-    rows, rg = p._rows, p._rg
-    if r_g <= rg[0] or len(rows) == 1:
-        return rows[0][1]
-    if r_g >= rg[-1]:
-        return rows[-1][1]
-    i = 1
-    while r_g > rg[i]:
-        i += 1
-    w = (r_g - rg[i - 1]) / (rg[i] - rg[i - 1])
-    return rows[i - 1][1] + w * (rows[i][1] - rows[i - 1][1])
+    return mu_peak_table(float(r_g), p._rows)
 
 
 def slip(omega_p: float, omega_s: float, r_g: float, p: TractionParams) -> float:
@@ -177,7 +200,13 @@ def slip(omega_p: float, omega_s: float, r_g: float, p: TractionParams) -> float
 def slip_partials(omega_p: float, omega_s: float, r_g: float,
                   p: TractionParams) -> tuple[float, float, float, float]:
     """(nu, dnu/domega_p [s/rad], dnu/domega_s [s/rad], dnu/dr_g [-]) of :func:`slip`."""
-    D2 = omega_p * omega_p + p.omega_eps * p.omega_eps
+    return slip_partials_eps(float(omega_p), float(omega_s), float(r_g), p.omega_eps)
+
+
+@njit
+def slip_partials_eps(omega_p: float, omega_s: float, r_g: float, omega_eps: float):
+    """:func:`slip_partials` with the regularisation speed omega_eps [rad/s] given."""
+    D2 = omega_p * omega_p + omega_eps * omega_eps
     D = math.sqrt(D2)
     rel = r_g * omega_p - omega_s
     nu = rel / (r_g * D)
@@ -192,7 +221,13 @@ def belt_torque(nu: float, r_g: float, F_s: float, R_s: float, beta: float,
     F_s [N] secondary clamping force, R_s [m] secondary running radius, beta [rad] wedge
     angle. dT_s/dnu = 2 mu' F_s R_s / cos(beta) gives c_br (eq 19) with dnu/domega.
     """
-    m, d = mu_and_slope(nu, r_g, p)
+    return belt_torque_table(float(nu), float(r_g), float(F_s), float(R_s), float(beta), p._rows)
+
+
+@njit
+def belt_torque_table(nu: float, r_g: float, F_s: float, R_s: float, beta: float, rows):
+    """:func:`belt_torque` on the curve table ``rows`` (TractionParams.table())."""
+    m, d = mu_slope_table(nu, r_g, rows)
     g = 2.0 * F_s * R_s / math.cos(beta)
     T_s = g * m
     return T_s, r_g * T_s, g * d

@@ -76,14 +76,18 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
+import numpy as np
+
 from plant.config import Section
+from plant.jit import njit
 from plant.params import param
-from plant.traction import TractionParams, mu_peak
+from plant.traction import TractionParams, mu_peak_table
 
 __all__ = ["VariatorParams", "VariatorModel", "VariatorState", "clamping_forces",
-           "solve_arc", "arc_exact", "elongation_for_F_s"]
+           "clamping_table", "REGIMES", "solve_arc", "arc_exact", "elongation_for_F_s"]
 
 _PI = math.pi
+REGIMES = ("UD", "UR", "OD", "OR")     # VariatorState.regime; clamping_table: the index
 
 
 @dataclass(frozen=True)
@@ -126,7 +130,7 @@ class VariatorModel:
     variator and traction), or ``VariatorModel.from_parts(variator, geometry, traction)``.
     """
     __slots__ = ("a", "L0", "beta", "two_tan_b", "sin_b", "EA", "mu_1", "dR", "m_b", "m_e",
-                 "v_ring", "n_newton", "traction")
+                 "v_ring", "n_newton", "traction", "vc")
 
     def __init__(self, params):
         self._set(params.variator, params.geometry, params.traction)
@@ -148,6 +152,24 @@ class VariatorModel:
         self.m_b = v.m_belt - self.m_e
         self.v_ring, self.n_newton = v.v_ring, v.arc_newton
         self.traction = traction
+
+    def __setattr__(self, name, value):
+        # the constants also live in one array for the compiled clamping_table (order
+        # _V_*), kept in step with the attributes (tests and studies change them)
+        object.__setattr__(self, name, value)
+        if name in _VC_NAMES and all(hasattr(self, n) for n in _VC_NAMES):
+            vc = np.array([float(getattr(self, n)) for n in _VC_NAMES])
+            vc.setflags(write=False)
+            object.__setattr__(self, "vc", vc)
+
+
+_VC_NAMES = ("a", "L0", "beta", "two_tan_b", "sin_b", "EA", "mu_1", "dR", "m_b", "m_e",
+             "v_ring", "n_newton")
+
+
+# positions in VariatorModel.vc
+(_V_A, _V_L0, _V_BETA, _V_2TB, _V_SINB, _V_EA, _V_MU1, _V_DR, _V_MB, _V_ME, _V_VRING,
+ _V_NN) = range(12)
 
 
 class VariatorState(NamedTuple):
@@ -172,6 +194,7 @@ class VariatorState(NamedTuple):
     dF_s_dT_p: float
 
 
+@njit
 def arc_exact(phi: float, Se: float, c: float, phi_t: float, F_C: float, k: float,
               build: bool) -> tuple[float, float]:
     """(Q_0, dQ_0/dphi) of the exact arc relation (eqs 30-31) for an active arc phi [rad].
@@ -190,6 +213,7 @@ def arc_exact(phi: float, Se: float, c: float, phi_t: float, F_C: float, k: floa
     return S - F_C - (Se - F_C) * ek, dS + k * (Se - F_C) * ek
 
 
+@njit
 def _reach(Se: float, c: float, phi_t: float, phi_w: float, F_C: float, k: float,
            build: bool, ect: float) -> tuple[float, float]:
     """(phi_hi, cap): the end of the arc range over which eqs 30-31 rise, and the
@@ -222,6 +246,7 @@ def _reach(Se: float, c: float, phi_t: float, phi_w: float, F_C: float, k: float
     return phi_hi, arc_exact(phi_hi, Se, c, phi_t, F_C, k, build)[0]
 
 
+@njit
 def solve_arc(Q0: float, Se: float, c: float, phi_t: float, phi_w: float, F_C: float,
               k: float, build: bool, n_newton: int = 0) -> float:
     """Active compression arc phi in [0, phi_w] [rad] for compression Q0 [N] (eqs 30-31).
@@ -237,6 +262,7 @@ def solve_arc(Q0: float, Se: float, c: float, phi_t: float, phi_w: float, F_C: f
     return _side(Q0, Se, 1.0, c, phi_t, phi_w, F_C, k, build, n_newton, ect, phi_hi)[0]
 
 
+@njit
 def _side(Q0: float, Se: float, rho: float, c: float, phi_t: float, phi_w: float,
           F_C: float, k: float, build: bool, nn: int, ect: float, phi_hi: float):
     """One pulley: (phi_a, N, dN/dS^_A, dN/dQ_0) for 0 <= Q0 <= its grip (:func:`_reach`).
@@ -277,6 +303,7 @@ def _side(Q0: float, Se: float, rho: float, c: float, phi_t: float, phi_w: float
     return phi, a * e + Se * rest - (Q0 + F_C) * idle, rho * (e + rest), -idle
 
 
+@njit
 def _arc_quadratic(Q0, Se, c, phi_r, phi_t, F_C, k, build, nn):
     """The arc on the two-exponential region [0, phi_r] (0 < Q0 < f(phi_r)): the explicit
     second-order approximation, then nn Newton steps on the exact relation."""
@@ -315,10 +342,19 @@ def clamping_forces(R_p: float, R_s: float, dL: float, T_p: float, omega_p: floa
                     p: VariatorModel) -> VariatorState:
     """Clamping forces from running radii R_p, R_s [m], belt elongation dL [m] (eq 12),
     primary pulley torque T_p [N m] (eq 17) and primary speed omega_p [rad/s] (section 4).
-
-    Explicit and allocation-light (one NamedTuple): called every integration step.
     """
-    a = p.a
+    r = clamping_table(float(R_p), float(R_s), float(dL), float(T_p), float(omega_p), p.vc,
+                       p.traction.table())
+    return VariatorState(r[0], r[1], r[2], r[3], r[4], r[5], r[6], REGIMES[int(r[7])],
+                         r[8], r[9], r[10], r[11])
+
+
+@njit
+def clamping_table(R_p, R_s, dL, T_p, omega_p, vc, rows):
+    """:func:`clamping_forces` on the constants ``vc`` (VariatorModel.vc) and the traction
+    table ``rows``: the fields of VariatorState as floats, the regime as its index in
+    REGIMES. Explicit, no allocation: called every integration step."""
+    a = vc[_V_A]
     sphi = (R_p - R_s) / a
     sphi = -1.0 if sphi < -1.0 else (1.0 if sphi > 1.0 else sphi)
     phi = math.asin(sphi)
@@ -328,24 +364,24 @@ def clamping_forces(R_p: float, R_s: float, dL: float, T_p: float, omega_p: floa
     under = r_g <= 1.0
     phi_min = phi_p if under else phi_s
     v2 = (omega_p * R_p) ** 2                                  # belt speed squared
-    F_B, F_C = p.m_b * v2, p.m_e * v2                          # centrifugal, per unit angle
-    m = p.mu_1 * math.tanh(omega_p * p.dR * (1.0 - r_g) / p.v_ring)
+    F_B, F_C = vc[_V_MB] * v2, vc[_V_ME] * v2                          # centrifugal, per unit angle
+    m = vc[_V_MU1] * math.tanh(omega_p * vc[_V_DR] * (1.0 - r_g) / vc[_V_VRING])
     emp = math.exp(m * phi_min)                                # S^_B / S^_A (eq 27)
-    k = mu_peak(r_g, p.traction) / p.sin_b                     # mu_2 / sin(beta)
+    k = mu_peak_table(r_g, rows) / vc[_V_SINB]                     # mu_2 / sin(beta)
 
     # tension (eqs 24, 25, 27): EA dL = F_B L0 + S^_A G L0 / L
     E1m = (emp - 1.0) / m if (m > 1e-12 or m < -1e-12) else phi_min
     G = (R_p * (E1m + emp * (phi_p - phi_min)) + R_s * (E1m + (phi_s - phi_min))
          + a * cphi * (1.0 + emp))
     L = R_p * phi_p + R_s * phi_s + 2.0 * a * cphi             # eq 11
-    gain = p.EA * L / (p.L0 * G)                               # dS^_A / d dL
-    SA = (dL - F_B * p.L0 / p.EA) * gain
+    gain = vc[_V_EA] * L / (vc[_V_L0] * G)                               # dS^_A / d dL
+    SA = (dL - F_B * vc[_V_L0] / vc[_V_EA]) * gain
     if SA <= 0.0:
         SA, gain = 0.0, 0.0
     SB = SA * emp
 
     # compression (eq 29): T_p = (Q_A - Q_B) R_p + (S_B - S_A)(R_p + delta_R)
-    ring = (emp - 1.0) * (R_p + p.dR) / R_p                    # ring torque / (R_p S^_A)
+    ring = (emp - 1.0) * (R_p + vc[_V_DR]) / R_p                    # ring torque / (R_p S^_A)
     q = T_p / R_p - SA * ring
     drive = q >= 0.0
     # builder (b) and releaser (r): the primary exit is strand A (S^_A), the secondary's B
@@ -367,7 +403,7 @@ def clamping_forces(R_p: float, R_s: float, dL: float, T_p: float, omega_p: floa
         # (at an interior maximum d cap/d phi = 0, so the arc's motion drops out)
         ph = hi_b if cap_b < cap_r else hi_r
         Q0, dQ_dSA, dQ_dT = cap, (cap + F_C * (1.0 - math.exp(-k * ph))) / SA, 0.0
-    nn = p.n_newton
+    nn = int(vc[_V_NN])
     phi_b, Nb, dNb_S, dNb_Q = _side(Q0, Se_b, rho_b, c_b, phi_min, w_b, F_C, k, True, nn,
                                     ect_b, hi_b)
     phi_r, Nr, dNr_S, dNr_Q = _side(Q0, Se_r, rho_r, c_r, phi_min, w_r, F_C, k, False, nn,
@@ -378,7 +414,7 @@ def clamping_forces(R_p: float, R_s: float, dL: float, T_p: float, omega_p: floa
         N_p, dNp_S, dNp_Q, phi_1, N_s, dNs_S, dNs_Q, phi_2 = Nr, dNr_S, dNr_Q, phi_r, Nb, dNb_S, dNb_Q, phi_b
 
     # clamping forces (section 4.1.4): F = integral of n / (2 tan beta)
-    inv = 1.0 / p.two_tan_b
+    inv = 1.0 / vc[_V_2TB]
     if N_p > 0.0:
         F_p = N_p * inv
         dFp_ddL, dFp_dT = (dNp_S + dNp_Q * dQ_dSA) * gain * inv, dNp_Q * dQ_dT * inv
@@ -390,15 +426,10 @@ def clamping_forces(R_p: float, R_s: float, dL: float, T_p: float, omega_p: floa
     else:
         F_s = dFs_ddL = dFs_dT = 0.0
     S_A, S_B = F_B + SA, F_B + SB
-    if under:
-        regime = "UD" if drive else "UR"
-    else:
-        regime = "OD" if drive else "OR"
+    regime = (0.0 if drive else 1.0) if under else (2.0 if drive else 3.0)   # REGIMES
     if S_A <= S_B:
-        return VariatorState(F_p, F_s, S_A, S_B, Q0, phi_1, phi_2, regime,
-                             dFp_ddL, dFs_ddL, dFp_dT, dFs_dT)
-    return VariatorState(F_p, F_s, S_B, S_A, Q0, phi_1, phi_2, regime,
-                         dFp_ddL, dFs_ddL, dFp_dT, dFs_dT)
+        return (F_p, F_s, S_A, S_B, Q0, phi_1, phi_2, regime, dFp_ddL, dFs_ddL, dFp_dT, dFs_dT)
+    return (F_p, F_s, S_B, S_A, Q0, phi_1, phi_2, regime, dFp_ddL, dFs_ddL, dFp_dT, dFs_dT)
 
 
 def elongation_for_F_s(R_p: float, R_s: float, F_s: float, T_p: float, omega_p: float,

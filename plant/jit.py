@@ -1,0 +1,27 @@
+"""The compiler of the plant's per-step functions (numba, nopython mode).
+
+Why: the plant must run far faster than real time at the rig's 1 ms step (issue 2:
+plant_rt_factor >= 50 on one core) and the model is scalar arithmetic in loops, which
+CPython runs at ~50 us per step. Compiled, the same functions run in a few us. They stay
+ordinary Python functions (callable from tests and from the slower tools), written once:
+``NUMBA_DISABLE_JIT=1`` runs the identical code interpreted, for debugging.
+
+Compiled code is cached next to the sources (``cache=True``, numba's __pycache__ files),
+so only the first process after an install or an edit pays the compile (about 10 s).
+IEEE semantics are kept (no fastmath): the trajectories are deterministic and the same
+in every process.
+"""
+from __future__ import annotations
+
+from numba import njit as _njit
+
+__all__ = ["njit"]
+
+
+def njit(fn=None, **kw):
+    """numba.njit with the plant's options: cached, no fastmath, errors as exceptions."""
+    opts = dict(cache=True, nogil=True, fastmath=False, error_model="numpy")
+    opts.update(kw)
+    if fn is None:
+        return lambda f: _njit(**opts)(f)
+    return _njit(**opts)(fn)
