@@ -4,9 +4,12 @@ lockstep: the smoke sequence on the simulated rig in lockstep, --fast, with logg
     lockstep_rt_factor = rig seconds per wall second (median of 3 runs).
 loop: 60 s at 1 kHz against the simulator as a second process over udp_multicast in a
     private network namespace: the rig loop's lateness p50/p99/max, overruns, CPU per
-    cycle, and the simulator's own figures beside them. The rig's feedback staleness
-    limits are raised for it (rig.netns.vm_rehearsal_config): a stall of the simulator
-    process on these VMs must not end the minute being measured.
+    cycle, the simulator's own figures beside them, frames sent against received (the
+    truth of loop_frames_lost, rig.frame_audit; loop_counter_lost is the alive
+    counters' view, which hides gaps of 16), and cyclictest run at the same time. The
+    timing limits are raised for it (rig.netns.vm_rehearsal_config, VM_NOTE): a stall
+    of either process on these VMs must not end the minute being measured;
+    loop_shipped_limits_exceeded says how often the shipped limits would have.
 """
 from __future__ import annotations
 
@@ -15,6 +18,7 @@ import statistics
 import sys
 import tempfile
 import time
+from collections import defaultdict
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -36,40 +40,176 @@ def lockstep(repeats: int = 3) -> dict:
             "lockstep_us_per_cycle": round(statistics.median(walls), 1)}
 
 
-def loop(seconds: float = 60.0) -> dict:
+def loop(seconds: float = 60.0, sequence: str = "configs/sequences/steady_60s.yaml",
+         cyclictest: bool = True) -> dict:
+    """The cross-process minute (see the module docstring); ``cyclictest``: run it beside
+    (when installed) for the machine's own figure at the same time."""
     from rig import netns
     ok, why = netns.available()
     if not ok:
         return {"loop_skipped": why}
-    seq = REPO / "configs/sequences/steady_60s.yaml"
-    exe = sys.executable
     with tempfile.TemporaryDirectory() as tmp:
-        cfg = netns.vm_rehearsal_config(Path(tmp), netns.VM_STALE_MS)
-        script = (f"{exe} -m rig.cli sim --bus {netns.BUS} --duration {seconds + 30:.0f} "
-                  f"--config {cfg} --log {tmp}/sim.mcap > {tmp}/sim.out 2>&1 & SIM=$!; sleep 2; "
-                  f"{exe} -m rig.cli run {seq} --bus {netns.BUS} --quiet --json --config {cfg} "
-                  f"--log {tmp}/rig.mcap > {tmp}/rig.json 2> {tmp}/rig.err; "
-                  f"kill -TERM $SIM; wait $SIM")
-        t0 = time.monotonic()
-        p = netns.run(script, timeout=seconds + 120, cwd=str(REPO))
-        wall = time.monotonic() - t0
-        try:
-            res = json.loads(Path(tmp, "rig.json").read_text().strip().splitlines()[-1])
-        except (OSError, ValueError, IndexError):
-            err = Path(tmp, "rig.err").read_text() if Path(tmp, "rig.err").exists() else p.stderr
-            return {"loop_error": err.strip()[-300:]}
-        sim_out = Path(tmp, "sim.out").read_text()
-    t = res["timing"]
-    return {"loop_ok": res["ok"], "loop_reason": res["reason"],
-            "loop_config": f"rig.yaml with feedback stale_ms {netns.VM_STALE_MS} (VM rehearsal)",
-            "loop_cycles": t["cycles"],
-            "loop_lateness_us_p50": round(t["lateness_us_p50"], 1),
-            "loop_lateness_us_p99": round(t["lateness_us_p99"], 1),
-            "loop_lateness_us_max": round(t["lateness_us_max"], 1),
-            "overruns": t["overruns"], "missed": t["missed"],
-            "cpu_us_per_cycle": round(t["wall_compute_us_mean"], 1),
-            "loop_frames_lost": res.get("frames", {}).get("lost"),
-            "loop_frames_rejected": sum(res.get("frames", {}).get(k, 0) for k in
-                                        ("length", "checksum", "counter", "decode")),
-            "loop_sim_summary": sim_out.strip().splitlines()[-1][:200] if sim_out.strip() else "",
-            "loop_wall_s": round(wall, 1)}
+        run = run_two_processes(Path(tmp), REPO / sequence, sim_s=seconds + 30,
+                                cyclictest_loops=int(seconds * 1000) if cyclictest else 0,
+                                timeout=seconds + 120)
+    if "error" in run:
+        return {"loop_error": run["error"]}
+    res, t, audit = run["rig"], run["rig"]["timing"], run["audit"]
+    sim = run["sim"]
+    out = {"loop_ok": res["ok"], "loop_reason": res["reason"],
+           "loop_config": netns.VM_NOTE.format(ms=netns.VM_STALL_MS),
+           "loop_cycles": t["cycles"],
+           "loop_lateness_us_p50": round(t["lateness_us_p50"], 1),
+           "loop_lateness_us_p99": round(t["lateness_us_p99"], 1),
+           "loop_lateness_us_max": round(t["lateness_us_max"], 1),
+           "overruns": t["overruns"], "missed": t["missed"], "stalls": t["stalls"],
+           "cpu_us_per_cycle": round(t["wall_compute_us_mean"], 1),
+           "loop_frames_sent": audit["sent"], "loop_frames_received": audit["received"],
+           "loop_frames_lost": audit["lost"] - audit["lost_before_loop"],
+           "loop_frames_lost_before_loop": audit["lost_before_loop"],
+           "loop_frames_unmatched": audit["unmatched"],
+           "loop_frames_not_sent": audit["not_sent"],
+           "loop_frames_lost_by_frame": {k: v["lost"] for k, v in audit["by_frame"].items()
+                                         if v["lost"]},
+           "loop_counter_lost": res.get("frames", {}).get("lost"),
+           "loop_counter_skips": res.get("frames", {}).get("counter_skip"),
+           "loop_frames_rejected": sum(res.get("frames", {}).get(k, 0) for k in
+                                       ("length", "checksum", "counter", "decode")),
+           "loop_kernel_rcvbuf_drops": run["rcvbuf_errors"],
+           "loop_rcvbuf_bytes": sim.get("rcvbuf"),
+           "loop_sim_cycles": sim["loop"]["cycles"], "loop_sim_missed": sim["loop"]["missed"],
+           "loop_sim_lateness_us_p99": round(sim["loop"]["lateness_us_p99"], 1),
+           "loop_sim_lateness_us_max": round(sim["loop"]["lateness_us_max"], 1),
+           "loop_sim_rx_counter_lost": sim["device_rx"]["lost"],
+           "loop_sim_tx_errors": sim["bus"]["tx_errors"],
+           "loop_shipped_limits_exceeded": run["shipped"],
+           "loop_wall_s": run["wall_s"]}
+    if "cyclictest" in run:
+        out["cyclictest"] = run["cyclictest"]
+    return out
+
+
+def run_two_processes(out: Path, sequence: Path, sim_s: float, cyclictest_loops: int = 0,
+                      timeout: float = 180.0, stall_ms: float | None = None) -> dict:
+    """`rig sim` and `rig run SEQUENCE` as two processes over udp_multicast in a private
+    network namespace, with the VM rehearsal config (rig.netns); returns the rig's JSON
+    result, the simulator's report, the frame audit (rig.frame_audit), the kernel's UDP
+    receive-buffer drops in the namespace, the shipped limits' exceedances and
+    cyclictest's figures when asked. Refused (UserError) where no namespace can be made."""
+    import shutil
+    from rig import netns
+    from rig.errors import UserError
+    ok, why = netns.available()
+    if not ok:
+        raise UserError(f"no private network namespace: {why}")
+    ms = netns.VM_STALL_MS if stall_ms is None else stall_ms
+    cfg = netns.vm_rehearsal_config(out, ms, device_watchdog_ms=ms, stall_ms=ms)
+    exe = sys.executable
+    ct = ""
+    if cyclictest_loops and shutil.which("cyclictest"):
+        ct = (f"cyclictest -m -p 80 -i 1000 -l {cyclictest_loops} -q -h 2000 "
+              f"> {out}/cyclictest.txt 2>&1 & CT=$!; ")
+    script = (f"cat /proc/net/snmp > {out}/snmp0; "
+              f"{exe} -m rig.cli sim --bus {netns.BUS} --duration {sim_s:.0f} --config {cfg} "
+              f"--log {out}/sim.mcap --report {out}/sim.json > {out}/sim.out 2>&1 & SIM=$!; "
+              f"sleep 2; {ct}"
+              f"{exe} -m rig.cli run {sequence} --bus {netns.BUS} --quiet --json --config {cfg} "
+              f"--log {out}/rig.mcap > {out}/rig.json 2> {out}/rig.err; "
+              f"cat /proc/net/snmp > {out}/snmp1; kill -TERM $SIM; wait $SIM; "
+              + ("wait $CT; " if ct else "") + "true")
+    t0 = time.monotonic()
+    p = netns.run(script, timeout=timeout, cwd=str(REPO))
+    wall = time.monotonic() - t0
+    try:
+        res = json.loads((out / "rig.json").read_text().strip().splitlines()[-1])
+        sim = json.loads((out / "sim.json").read_text())
+    except (OSError, ValueError, IndexError):
+        err = next((f.read_text() for f in (out / "rig.err", out / "sim.out") if f.exists()
+                    and f.read_text().strip()), p.stderr)
+        return {"error": err.strip()[-300:]}
+    run = {"rig": res, "sim": sim, "wall_s": round(wall, 1), "dir": str(out),
+           "rcvbuf_errors": _udp_rcvbuf_errors(out / "snmp0", out / "snmp1")}
+    run["audit"], run["shipped"] = _audit(out, Path(cfg))
+    if ct:
+        run["cyclictest"] = _cyclictest((out / "cyclictest.txt").read_text())
+    return run
+
+
+def _audit(out: Path, cfg: Path) -> tuple[dict, dict]:
+    """Frames sent against received (rig.frame_audit), and how often the shipped
+    configs/rig.yaml limits would have been exceeded: the rig's feedback gaps (rig loop
+    clock) against each frame's stale_ms, the devices' command/heartbeat gaps (simulator
+    clock) against sim.device_watchdog_ms, the rig's stalls against watchdogs.stall_ms."""
+    import numpy as np
+    from rig.frame_audit import gaps_over, sent_vs_received
+    from rig.log.reader import read_log
+    from rig.rigconfig import load_rig_config
+    rc = load_rig_config(str(cfg))
+    shipped = load_rig_config()
+    db = rc.can.db
+    rec = np.load(out / "sim.json.npz")
+    rx, rig_times, sim_times = [], defaultdict(list), defaultdict(list)
+    stalls = 0
+    first_ns = loop_start = None        # the rig's first cycle: its start-up backlog
+    for topic, ns, m in read_log(out / "rig.mcap", ["/can/rx", "/rig/timing"]):
+        if topic == "/can/rx":
+            fid = m["arbitration_id"]
+            rx.append((fid, m["timestamp"], bytes.fromhex(m["data"])))
+            if first_ns is None or ns == first_ns:
+                first_ns, loop_start = ns, m["timestamp"]
+            if fid in db.by_id:
+                rig_times[db.by_id[fid].name].append(ns / 1e9)
+        elif (m.get("stall_us") or 0) > shipped.watchdogs.stall_ms * 1e3:
+            stalls += 1
+    for _, ns, m in read_log(out / "sim.mcap", ["/can/rx"]):
+        codec = db.by_id.get(m["arbitration_id"])
+        if codec is not None:
+            sim_times[codec.name].append(ns / 1e9)
+    audit = sent_vs_received((rec["ids"], rec["stamps"], rec["data"]), rx, db, loop_start)
+    feedback = gaps_over(rig_times, {n: t.stale_s for n, t in shipped.can.timing.items()})
+    wd = shipped.sim.device_watchdog_s
+    devices = gaps_over(sim_times, dict.fromkeys(sim_times, wd))
+    return audit, {"feedback_stale": sum(v["over"] for v in feedback.values()),
+                   "feedback_max_gap_ms": max((v["max_gap_ms"] for v in feedback.values()),
+                                              default=0.0),
+                   "device_watchdog": sum(v["over"] for v in devices.values()),
+                   "device_max_gap_ms": max((v["max_gap_ms"] for v in devices.values()),
+                                            default=0.0),
+                   "stall": stalls}
+
+
+def _udp_rcvbuf_errors(before: Path, after: Path) -> int | None:
+    """UDP datagrams the kernel dropped in the namespace for a full receive buffer
+    (/proc/net/snmp Udp: RcvbufErrors; the namespace holds only the two nodes)."""
+    def read(path):
+        lines = [ln.split() for ln in path.read_text().splitlines() if ln.startswith("Udp:")]
+        return int(lines[1][lines[0].index("RcvbufErrors")])
+    try:
+        return read(after) - read(before)
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def _cyclictest(text: str) -> dict:
+    """cyclictest -q -h N output: p50/p99 from the histogram, max from its summary [us]."""
+    import re
+    hist, over = [], 0
+    for line in text.splitlines():
+        m = re.match(r"^(\d+)\s+(\d+)\s*$", line)
+        if m:
+            hist.append((int(m.group(1)), int(m.group(2))))
+        elif line.startswith("# Histogram Overflows"):
+            over = int(line.split(":")[1].split()[0])
+    mx = re.search(r"# Max Latencies:\s*(\d+)", text) or re.search(r"Max:\s*(\d+)", text)
+    total = sum(c for _, c in hist) + over
+
+    def pct(q):
+        acc = 0
+        for us, c in hist:
+            acc += c
+            if acc >= q * total:
+                return us
+        return None
+    return {"cyclictest_us_p50": pct(0.5), "cyclictest_us_p99": pct(0.99),
+            "cyclictest_us_max": int(mx.group(1)) if mx else None,
+            "cyclictest_samples": total, "cyclictest_over_2ms": over}

@@ -15,6 +15,15 @@ from pathlib import Path
 
 RIG_YAML = Path(__file__).resolve().parents[1] / "configs" / "rig.yaml"
 VM_STALE_MS = 50      # ms: rig-side feedback staleness for a rehearsal on a VM that stalls
+VM_STALL_MS = 150     # ms: hold-up of a process (the host preempting this VM, back to back)
+                      # a whole-chain rehearsal (rig bench loop) tolerates: feedback
+                      # staleness, the devices' watchdog and the loop's stall limit
+VM_NOTE = ("VM rehearsal: configs/rig.yaml with the rig's feedback staleness, the simulated "
+           "devices' watchdog (sim.device_watchdog_ms) and the loop stall limit "
+           "(watchdogs.stall_ms) raised to {ms:g} ms and the overrun budget opened, because "
+           "this VM's host preempts it for tens of ms at a time (cyclictest's max); a real "
+           "rig keeps the shipped limits (feedback 5-40 ms, devices 20 ms, stall 50 ms). "
+           "loop_shipped_limits_exceeded counts what the shipped limits would have faulted")
 
 SETUP = ("ip link set lo up && ip link set lo multicast on && "
          "ip route add 224.0.0.0/4 dev lo")
@@ -47,12 +56,16 @@ def run(script: str, timeout: float, cwd: str | None = None) -> subprocess.Compl
                           capture_output=True, text=True, timeout=timeout, cwd=cwd)
 
 
-def vm_rehearsal_config(out: Path, stale_ms: float | None = VM_STALE_MS) -> Path:
+def vm_rehearsal_config(out: Path, stale_ms: float | None = VM_STALE_MS,
+                        device_watchdog_ms: float | None = None,
+                        stall_ms: float | None = None) -> Path:
     """configs/rig.yaml for a two-process rehearsal on a machine like these VMs, which
     stall for tens of ms now and then: the rig-side feedback staleness limits raised to
     ``stale_ms`` and the overrun budget opened, so a stall of the simulator process is
-    not taken for a lost device (the devices' own watchdog, sim.device_watchdog_ms, is
-    unchanged). ``stale_ms=None``: the shipped limits. The DBC is copied beside it."""
+    not taken for a lost device; ``device_watchdog_ms`` and ``stall_ms`` (None: as
+    shipped) raise the devices' own watchdog and the loop's single-stall limit, so a
+    stall of the rig process is not taken for a lost controller either.
+    ``stale_ms=None``: the shipped limits. The DBC is copied beside it."""
     text = RIG_YAML.read_text(encoding="utf-8")
     if stale_ms is not None:
         def raise_limit(m):
@@ -60,6 +73,12 @@ def vm_rehearsal_config(out: Path, stale_ms: float | None = VM_STALE_MS) -> Path
             return m.group(0) if ms == 0 else f"stale_ms: {max(ms, stale_ms):g}"
         text = re.sub(r"stale_ms:\s*([0-9.]+)", raise_limit, text)
         text = re.sub(r"overrun_budget:\s*\d+", "overrun_budget: 1000", text)
+    for key, ms in (("device_watchdog_ms", device_watchdog_ms), ("stall_ms", stall_ms)):
+        if ms is not None:
+            text, n = re.subn(rf"(\n\s+{key}:\s*)([0-9.]+)",
+                              lambda m: f"{m.group(1)}{max(float(m.group(2)), ms):g}", text)
+            if n != 1:
+                raise ValueError(f"{RIG_YAML}: no single '{key}:' to raise")
     out = Path(out)
     path = out / "rig.yaml"
     path.write_text(text, encoding="utf-8")

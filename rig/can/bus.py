@@ -9,6 +9,13 @@ SPEC is one of
                          udp_multicast:239.74.163.2 (cross-process without kernel CAN)
 Bitrate, FD and per-interface keyword options come from rig.yaml ``bus:`` (BusConfig).
 
+udp_multicast: the socket's receive buffer is sized for a stall of STALL_BUDGET_S at the
+bus's worst-case frame rate (the kernel's default, 212 992 bytes, holds 256 datagrams:
+about 50 ms of this rig's traffic, own echoes included; a receiver that is held up longer,
+by a stall or by its own start-up between opening the bus and its first cycle, loses
+the newest frames) and every queued frame is drained each cycle. ``kernel_drops()``
+reads the kernel's count of datagrams it could not queue (Linux /proc/net/udp).
+
 Frames whose ID this node transmits are never taken for device frames: udp_multicast
 (and socketcan with receive_own_messages) hand a sender its own frames back. Each DBC frame
 has one sender, so the node's TX ID set identifies them; python-can's ``is_rx = False``
@@ -20,6 +27,8 @@ from __future__ import annotations
 import errno
 import itertools
 import os
+import socket
+from array import array
 from collections import deque
 from dataclasses import dataclass
 
@@ -31,6 +40,12 @@ from rig.errors import UserError
 __all__ = ["BusSpec", "parse_bus_spec", "open_bus", "CanBus", "MAX_DRAIN"]
 
 MAX_DRAIN = 256          # frames taken per recv_all() call at most (2+ cycles of traffic)
+STALL_BUDGET_S = 1.0     # s: a udp_multicast receiver held up this long loses no frame
+                         # (a stall, or its start-up between opening the bus and its
+                         # first cycle: 0.6-1 s measured on these VMs)
+WORST_FRAME_BITS = 135   # classic 8-byte frame, 11-bit ID, worst-case stuffing
+DATAGRAM_BYTES = 1024    # kernel memory per queued udp_multicast frame (832 measured on
+                         # Linux 6.18 loopback: skb truesize of a 162-byte datagram)
 CAN_ERR_BUSOFF = 0x040   # SocketCAN error class bit in an error frame's ID (linux/can/error.h)
 _sim_ids = itertools.count(1)
 
@@ -94,7 +109,43 @@ def open_bus(spec: BusSpec | str, config: BusConfig | None = None, own_ids=(),
     except Exception as exc:  # every interface fails its own way: one line for the operator
         raise UserError(f"--bus {spec.text}: cannot open {spec.interface} channel "
                         f"{spec.channel!r}: {_reason(exc, spec)}") from None
-    return CanBus(bus, spec, own_ids, max_drain)
+    notes = []
+    if spec.interface == "udp_multicast":
+        max_drain = max(max_drain, _size_udp_buffer(bus, config, notes))
+    cb = CanBus(bus, spec, own_ids, max_drain)
+    for note in notes:
+        cb._events.append(("rcvbuf", note))
+    return cb
+
+
+def _udp_socket(bus):
+    """The UDP socket under python-can's UdpMulticastBus (None if it is not there)."""
+    return getattr(getattr(bus, "_multicast", None), "_socket", None)
+
+
+def _size_udp_buffer(bus, config: BusConfig, notes: list) -> int:
+    """SO_RCVBUF for STALL_BUDGET_S of a saturated bus; returns the frames it holds. A
+    kernel cap (net.core.rmem_max, unprivileged) is one note: a longer hold-up loses
+    frames."""
+    sock = _udp_socket(bus)
+    if sock is None:
+        return MAX_DRAIN
+    want = int(config.bitrate / WORST_FRAME_BITS * STALL_BUDGET_S) * DATAGRAM_BYTES
+    for opt in (socket.SO_RCVBUF, getattr(socket, "SO_RCVBUFFORCE", None)):
+        if opt is None:
+            continue
+        try:   # Linux doubles the value asked for (its bookkeeping) and reports that
+            sock.setsockopt(socket.SOL_SOCKET, opt, want // 2)
+        except OSError:
+            continue   # SO_RCVBUFFORCE needs CAP_NET_ADMIN
+        if sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF) >= want:
+            break
+    got = sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+    if got < want:
+        notes.append(f"receive buffer {got} bytes, not {want}: the kernel caps it "
+                     f"(sysctl net.core.rmem_max); a hold-up over "
+                     f"{got / want * STALL_BUDGET_S * 1e3:.0f} ms of a full bus loses frames")
+    return max(MAX_DRAIN, got // 512)   # a datagram takes more: every frame of a full queue
 
 
 def _reason(exc: BaseException, spec: BusSpec) -> str:
@@ -120,6 +171,40 @@ class CanBus:
                        "error_frames": 0, "bus_off": 0}
         self._events: deque = deque(maxlen=64)   # (kind, detail), formatted on read
         self._drain = getattr(bus, "drain", None)  # FastVirtualBus: the queue in one call
+        self.echoes = None   # record_echoes(): (ids, kernel stamps, data) of own frames
+
+    def record_echoes(self) -> None:
+        """Keep the ID, receive stamp and data of every own frame the bus hands back
+        (udp_multicast: the kernel stamps a datagram once, so the stamp is the same in
+        every receiver's socket): what this node put on the bus, to compare with what
+        another node received (rig.bench.loop)."""
+        self.echoes = (array("H"), array("d"), bytearray())
+
+    def kernel_drops(self) -> int | None:
+        """Datagrams the kernel dropped for this node's socket (receive buffer full), from
+        /proc/net/udp; None where that cannot be read (not udp, not Linux)."""
+        sock = _udp_socket(self.bus)
+        if sock is None:
+            return None
+        try:
+            inode = str(os.fstat(sock.fileno()).st_ino)
+            for name in ("/proc/net/udp", "/proc/net/udp6"):
+                with open(name, encoding="ascii") as f:
+                    for line in f:
+                        fields = line.split()
+                        if len(fields) > 12 and fields[9] == inode:
+                            return int(fields[-1])
+        except (OSError, ValueError):
+            return None
+        return None
+
+    def rcvbuf(self) -> int | None:
+        """The socket's receive buffer [bytes] (udp_multicast), else None."""
+        sock = _udp_socket(self.bus)
+        try:
+            return None if sock is None else sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+        except OSError:
+            return None
 
     def __enter__(self) -> "CanBus":
         return self
@@ -198,6 +283,11 @@ class CanBus:
                 continue
             if not msg.is_rx or (msg.arbitration_id in own and not msg.is_extended_id):
                 counts["echo"] += 1
+                if self.echoes is not None:
+                    ids, stamps, data = self.echoes
+                    ids.append(msg.arbitration_id)
+                    stamps.append(msg.timestamp)
+                    data += bytes(msg.data).ljust(8, b"\0")[:8]
                 continue
             out.append(msg)
         counts["rx"] += len(out) - taken

@@ -21,6 +21,10 @@ def register(sub) -> None:
     p.add_argument("--ratio", type=float, default=0.5, help="initial ratio r_g (default 0.5)")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="stop after S seconds (default: until SIGINT/SIGTERM)")
+    p.add_argument("--report", metavar="PATH",
+                   help="write a JSON report at exit: loop timing, missed cycles, frames "
+                        "sent per ID, bus and kernel drop counts; with udp_multicast also "
+                        "PATH.npz, every frame sent with its kernel stamp (rig bench loop)")
     p.add_argument("--no-rt", action="store_true", help="do not ask for SCHED_FIFO etc.")
     p.add_argument("--cpu", type=int, default=None,
                    help="CPU for the simulator's loop (default: another than the rig's "
@@ -58,6 +62,8 @@ def run(args) -> int:
     loop_cfg = dataclasses.replace(rc.loop, cpu=cpu, spin_us=0.0,
                                    sched_fifo_priority=max(0, rc.loop.sched_fifo_priority - 10))
     bus = open_bus(spec, rc.can.bus, own_ids=Endpoint.devices(rc.can, dt).tx_ids)
+    if args.report:
+        bus.record_echoes()
     tap = None
     if args.log:
         tap = LogTap(args.log, blocking=False, avoid_cpu=cpu)
@@ -79,11 +85,14 @@ def run(args) -> int:
             print(line, file=sys.stderr)
     max_cycles = None if args.duration is None else int(round(args.duration / dt))
     print(f"rig sim: devices on {spec.text}, {1 / dt:.0f} Hz", file=sys.stderr, flush=True)
+    stats = None
     try:
         stats = loop.run(node.cycle, max_cycles=max_cycles)
     finally:
         if rt is not None:
             rt.restore()
+        if args.report:
+            _report(args.report, stats or loop.stats(), node, bus, rc.can.db)
         bus.close()
         if tap is not None:
             tap.close()
@@ -94,3 +103,27 @@ def run(args) -> int:
     for text in node.events[-5:]:
         print(f"  {text}", file=sys.stderr)
     return 0
+
+
+def _report(path: str, stats: dict, node, bus, db) -> None:
+    """What this node did, for a comparison with what the rig received: frames sent per
+    frame name (what reached the bus: its own echoes where the interface gives them back,
+    else what the interface accepted in total), missed cycles (a frame due on a missed
+    cycle is late, never sent twice nor skipped: frames go by the node's cycle count)."""
+    import json
+    import numpy as np
+    sent = None
+    if bus.echoes is not None and bus.echoes[0]:
+        ids, stamps, data = bus.echoes
+        np.savez(path + ".npz", ids=np.frombuffer(ids, dtype=np.uint16),
+                 stamps=np.frombuffer(stamps, dtype=np.float64),
+                 data=np.frombuffer(bytes(data), dtype=np.uint8).reshape(-1, 8))
+        names = {i: f.name for i, f in db.by_id.items()}
+        sent = {names.get(int(i), hex(int(i))): int(n)
+                for i, n in zip(*np.unique(np.frombuffer(ids, dtype=np.uint16),
+                                           return_counts=True))}
+    rep = {"loop": stats, "bus": dict(bus.counts), "kernel_drops": bus.kernel_drops(),
+           "rcvbuf": bus.rcvbuf(), "sent_by_frame": sent, "device_rx": dict(node.ep.stats),
+           "device_rx_by_frame": node.ep.frame_stats(), "events": node.events[-20:]}
+    with open(path, "w", encoding="utf-8") as f:
+        json.dump(rep, f)
