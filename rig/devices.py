@@ -29,14 +29,14 @@ from typing import Iterable, Mapping
 
 import can
 
-from rig.can.codec import CHECKSUM, LENGTH, RANGE, REASONS
+from rig.can.codec import CHECKSUM, COUNTER, LENGTH, RANGE, REASONS
 from rig.can.config import CanConfig
 from rig.can.dbc import DEVICE_NODES, RIG_NODE
 
 __all__ = ["Endpoint", "REJECT_REASONS"]
 
 REJECT_REASONS = ("length", "checksum", "counter", "decode")
-_COUNTER = -4
+_COUNTER = COUNTER
 _REASON_NAME = {**REASONS, _COUNTER: "counter"}
 _INF = math.inf
 _EPS = 1e-9   # s: float loop clocks (k * dt) must not make a frame stale a cycle early
@@ -52,12 +52,12 @@ class _Wrap:
 
 
 class _Rx:
-    __slots__ = ("codec", "name", "check", "decode", "expect", "time", "stamp", "limit",
+    __slots__ = ("codec", "name", "take", "expect", "time", "stamp", "limit",
                  "wraps", "accepted", "rejected", "lost")
 
     def __init__(self, codec, limit: float):
         self.codec, self.name = codec, codec.name
-        self.check, self.decode = codec.check, codec.decode_into
+        self.take = codec.take      # check, counter, decode in one compiled call
         self.expect = -1            # next alive counter; -1 = not synchronised yet
         self.time = -_INF           # loop time of the last accepted frame
         self.stamp = 0.0            # its bus timestamp (interface clock)
@@ -133,56 +133,57 @@ class Endpoint:
     def ingest(self, frames: Iterable[can.Message], now: float) -> int:
         """Check, judge and decode ``frames`` into ``values``; returns how many were taken.
         Never raises: a bad frame is counted by reason and logged as an event."""
-        rx, values, stats = self._rx, self.values, self.stats
+        rx_get, values = self._rx.get, self.values
         rx_time, rx_stamp = self.rx_time, self.rx_stamp
         taken = 0
         for msg in frames:
             try:
-                st = rx.get(msg.arbitration_id)
+                st = rx_get(msg.arbitration_id)
                 if st is None or msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame:
                     self._other(msg, now)
                     continue
-                data = msg.data
-                c = st.check(data)
-                if c < 0:
-                    self._reject(st, c, data, now)
-                    continue
                 e = st.expect
-                first = e < 0
-                if not first and c != e:
-                    if c == (e - 1) & 15:
-                        self._reject(st, _COUNTER, data, now, c)
-                        continue
-                    lost = (c - e) & 15
-                    st.lost += lost
-                    stats["counter_skip"] += 1
-                    stats["lost"] += lost
-                    self._events.append((now, st.codec, "skip", lost, c))
+                c = st.take(msg.data, values, e)     # decoded into values when c >= 0
+                if c < 0:
+                    self._reject(st, c, msg.data, now, (e - 1) & 15 if c == _COUNTER else None)
+                    continue
+                if c != e and e >= 0:
+                    self._skip(st, (c - e) & 15, c, now)
                 st.expect = (c + 1) & 15
-                st.decode(data, values)
-                for w in st.wraps:           # (most frames have none)
-                    v = values[w.key]
-                    if first:
-                        w.offset = 0.0
-                    else:
-                        d = v - w.last
-                        if d > w.half:
-                            w.offset -= w.span
-                        elif d < -w.half:
-                            w.offset += w.span
-                    w.last = v
-                    values[w.key] = v + w.offset
-                st.time = now
-                st.stamp = stamp = msg.timestamp
+                if st.wraps:
+                    self._unwrap(st, e < 0)
+                st.time = rx_time[st.name] = now
+                st.stamp = rx_stamp[st.name] = msg.timestamp
                 st.accepted += 1
-                rx_time[st.name] = now
-                rx_stamp[st.name] = stamp
                 taken += 1
             except Exception as exc:  # never out of the receive path
-                stats["decode"] += 1
+                self.stats["decode"] += 1
                 self._events.append((now, None, "error", repr(exc), None))
-        stats["accepted"] += taken
+        self.stats["accepted"] += taken
         return taken
+
+    def _skip(self, st: _Rx, lost: int, counter: int, now: float) -> None:
+        """An alive counter jumped: frames were lost on the way (the frame is taken)."""
+        st.lost += lost
+        self.stats["counter_skip"] += 1
+        self.stats["lost"] += lost
+        self._events.append((now, st.codec, "skip", lost, counter))
+
+    def _unwrap(self, st: _Rx, first: bool) -> None:
+        """Wrapping angles continued from their previous value (nearest turn)."""
+        values = self.values
+        for w in st.wraps:
+            v = values[w.key]
+            if first:
+                w.offset = 0.0
+            else:
+                d = v - w.last
+                if d > w.half:
+                    w.offset -= w.span
+                elif d < -w.half:
+                    w.offset += w.span
+            w.last = v
+            values[w.key] = v + w.offset
 
     def _reject(self, st: _Rx, code: int, data, now: float, counter: int | None = None) -> None:
         reason = _REASON_NAME.get(code, "decode")
@@ -242,31 +243,15 @@ class Endpoint:
                [tx for tx in self._tx if tx.if_active or cycle % tx.period == tx.phase])
         for tx in due:
             if tx.if_active:
-                active = False
-                for key in tx.codec.keys:
-                    if values.get(key):
-                        active = True
-                        break
-                if active:
-                    send = not tx.active or cycle >= tx.next
-                else:
-                    send = tx.active
-                tx.active = active
-                if not send:
+                frame_values = self._if_active(tx, values, cycle)
+                if frame_values is None:
                     continue
-                if active:
-                    tx.next = cycle + tx.period
-                frame_values = {k: values.get(k, 0) for k in tx.codec.keys}
             else:
                 frame_values = values
             try:
                 data = tx.encode(frame_values, tx.counter)
             except Exception:
-                self.stats["encode_errors"] += 1
-                if not tx.failing:
-                    tx.failing = True
-                    self._events.append((now, tx.codec, "encode",
-                                         tx.codec._explain_encode(frame_values), None))
+                self._encode_failed(tx, frame_values, now)
                 continue
             tx.failing = False
             tx.counter = (tx.counter + 1) & 15
@@ -274,6 +259,31 @@ class Endpoint:
             out.append(_message(now, tx.frame_id, data))
         self.stats["sent"] += len(out)
         return out
+
+    @staticmethod
+    def _if_active(tx: _Tx, values: Mapping, cycle: int) -> dict | None:
+        """An IfActive frame (e-stop): its values when it goes on this cycle, else None.
+        It goes when a value becomes true, every period while one stays true, and once
+        more when they clear."""
+        active = False
+        for key in tx.codec.keys:
+            if values.get(key):
+                active = True
+                break
+        send = (not tx.active or cycle >= tx.next) if active else tx.active
+        tx.active = active
+        if not send:
+            return None
+        if active:
+            tx.next = cycle + tx.period
+        return {k: values.get(k, 0) for k in tx.codec.keys}
+
+    def _encode_failed(self, tx: _Tx, frame_values: Mapping, now: float) -> None:
+        self.stats["encode_errors"] += 1
+        if not tx.failing:
+            tx.failing = True
+            self._events.append((now, tx.codec, "encode",
+                                 tx.codec._explain_encode(frame_values), None))
 
     def encode_now(self, values: Mapping, now: float = 0.0) -> list[can.Message]:
         """Every cyclic frame at once, whatever its schedule: the last word of a run
@@ -324,10 +334,11 @@ def _due_table(txs: tuple) -> tuple[int, tuple | None]:
                         for k in range(hyper))
 
 
-def _message(now: float, frame_id: int, data: bytes) -> can.Message:
+def _message(now: float, frame_id: int, data: bytearray) -> can.Message:
     """What ``can.Message(timestamp=now, arbitration_id=frame_id, is_extended_id=False,
     data=data, check=False)`` builds, field by field (the keyword constructor is most of
-    the cost of sending a frame on the lockstep bus)."""
+    the cost of sending a frame on the lockstep bus). ``data``: the fresh bytearray of a
+    compiled encoder, which the frame keeps (no copy)."""
     m = _new_message(can.Message)
     m.timestamp = now
     m.arbitration_id = frame_id
@@ -335,7 +346,7 @@ def _message(now: float, frame_id: int, data: bytes) -> can.Message:
     m.bitrate_switch = m.error_state_indicator = False
     m.channel = None
     m.is_rx = True
-    m.data = bytearray(data)
+    m.data = data
     m.dlc = len(data)
     return m
 

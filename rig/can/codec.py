@@ -27,10 +27,10 @@ from typing import Mapping
 from rig.can.crc import TABLE, XOR_OUT, id_salt
 
 __all__ = ["SignalSpec", "FrameCodec", "EncodeError", "LENGTH", "CHECKSUM", "RANGE",
-           "REASONS"]
+           "COUNTER", "REASONS"]
 
-# check() results below zero: why a payload was refused.
-LENGTH, CHECKSUM, RANGE = -1, -2, -3
+# check() results below zero: why a payload was refused (take() adds COUNTER).
+LENGTH, CHECKSUM, RANGE, COUNTER = -1, -2, -3, -4
 REASONS = {LENGTH: "length", CHECKSUM: "checksum", RANGE: "decode"}
 
 
@@ -127,18 +127,24 @@ class FrameCodec:
         self._encode = namespace["encode"]
         self.check = namespace["check"]
         self.decode_into = namespace["decode_into"]
+        self.take = namespace["take"]
 
     # -- the hot path ----------------------------------------------------------------
     def encode(self, values: Mapping, counter: int) -> bytes:
-        """Payload for ``values`` (a mapping with every key of ``keys``) and alive counter."""
+        """Payload for ``values`` (a mapping with every key of ``keys``) and alive counter.
+        (``_encode``, the compiled form, gives it as the bytearray a can.Message holds.)"""
         try:
-            return self._encode(values, counter)
+            return bytes(self._encode(values, counter))
         except (KeyError, TypeError, ValueError, OverflowError):
             raise EncodeError(self._explain_encode(values)) from None
 
     # check(data) -> alive counter 0..15, or LENGTH / CHECKSUM / RANGE  (compiled)
     # decode_into(data, out) -> None: writes every value signal into out (compiled;
     #   call only after check(data) >= 0)
+    # take(data, out, expect) -> check, then the alive counter judged against ``expect``
+    #   (the counter due; -1: any): a repeat of the previous one, (expect - 1) mod 16, is
+    #   COUNTER; otherwise decode_into(data, out) and the counter (compiled: the receive
+    #   path in one call)
 
     # -- slow path: tests, logs and messages ------------------------------------------
     def decode(self, data: bytes) -> dict:
@@ -223,15 +229,14 @@ def _generate(fc: FrameCodec) -> str:
         shift = f" << {s.start}" if s.start else ""
         enc.append(f"    x |= ({raw} & {s.mask:#x}){shift}")
     enc.append(f"    x |= (counter & 15) << {fc.alive.start}")
+    # the payload with the checksum byte still 0, then the CRC over ID and payload in
+    # one expression, written into its byte
+    enc.append(f"    d = bytearray(x.to_bytes({n}, 'little'))")
+    crc = str(fc.salt)
     for i in range(n):
-        src = "c" if i else str(fc.salt)
-        if i == k:
-            enc.append(f"    c = T[{src}]")
-        else:
-            byte = f"((x >> {8 * i}) & 255)" if i else "(x & 255)"
-            enc.append(f"    c = T[{src} ^ {byte}]")
-    enc.append(f"    x |= (c ^ {XOR_OUT}) << {8 * k}")
-    enc.append(f"    return x.to_bytes({n}, 'little')")
+        crc = f"T[{crc}]" if i == k else f"T[{crc} ^ d[{i}]]"
+    enc.append(f"    d[{k}] = {crc} ^ {XOR_OUT}")
+    enc.append("    return d")
 
     chk = ["def check(data):", f"    if len(data) != {n}: return {LENGTH}"]
     for i in range(n):
@@ -246,6 +251,10 @@ def _generate(fc: FrameCodec) -> str:
     chk.append(f"    return (x >> {fc.alive.start}) & 15")
 
     dec = ["def decode_into(data, out):", "    x = int.from_bytes(data, 'little')"]
+    # take(): check's lines up to its last, the counter judged, then decode_into's body
+    take = ["def take(data, out, expect):"] + chk[1:-1] + [
+        f"    a = (x >> {fc.alive.start}) & 15",
+        f"    if a != expect and a == ((expect - 1) & 15) and expect >= 0: return {COUNTER}"]
     for s in fc.signals:
         raw = _sext("x", s)
         if s.is_bool:
@@ -255,4 +264,5 @@ def _generate(fc: FrameCodec) -> str:
         else:
             val = f"{raw} * {s.scale!r}" + (f" + {s.offset!r}" if s.offset else "")
         dec.append(f"    out[{s.name!r}] = {val}")
-    return "\n".join(enc + [""] + chk + [""] + dec) + "\n"
+    take += dec[2:] + ["    return a"]
+    return "\n".join(enc + [""] + chk + [""] + dec + [""] + take) + "\n"

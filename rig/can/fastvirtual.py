@@ -32,11 +32,13 @@ class FastVirtualBus(VirtualBus):
             self.queue = fast
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        self._check_if_open()
+        if not self._open:           # VirtualBus._check_if_open, inline
+            self._check_if_open()
         stamp = msg.timestamp if self.preserve_timestamps else time.time()
         own = self.queue
+        skip_own = not self.receive_own_messages
         for bus_queue in self.channel:
-            if bus_queue is own and not self.receive_own_messages:
+            if bus_queue is own and skip_own:
                 continue
             # the fields can.Message(..., check=False) would set, copied as they are
             copy = _new_message(can.Message)

@@ -8,8 +8,9 @@ add noise from configs/rig.yaml `sim.noise`; quantisation is the DBC scaling its
 """
 from __future__ import annotations
 
-import random
 from dataclasses import dataclass, field
+
+import numpy as np
 
 from plant.config import Section
 
@@ -25,6 +26,7 @@ DEVICES = {
 HEARTBEAT = "RIG_HEARTBEAT"
 STATUS_SIGNAL = {"AMP_P": "mp_status", "AMP_S": "ms_status", "INV_D": "d_status",
                  "INV_L": "l_status"}
+NOISE_BLOCK = 1024   # cycles of sensor noise drawn at once (one numpy call, not one per value)
 NOISY = ("omega_p", "omega_s", "T_in", "T_ds", "T_lm", "omega_mp", "omega_ms", "omega_d",
          "omega_l", "theta_mp", "theta_ms", "theta_d", "theta_l")
 
@@ -74,7 +76,7 @@ class SimDevices:
         self.cfg = cfg
         self.devices = {name: Device(name) for name in DEVICES}
         self.last_valid: dict[str, float] = {}       # frame name -> time of last valid frame
-        self.rng = random.Random(cfg.seed)
+        self.rng = np.random.Generator(np.random.PCG64(cfg.seed))
         self.events: list[str] = []                  # drained by the node each cycle
         # prepared once for the per-cycle calls (same order as DEVICES and cfg.noise)
         self._obeying = {frame: tuple((self.devices[name], en, tq)
@@ -82,11 +84,22 @@ class SimDevices:
                          for frame, _, _ in DEVICES.values()}
         self._watched = tuple((self.devices[name], frame) for name, (frame, _, _) in DEVICES.items())
         self._noise = tuple((key, sigma) for key, sigma in cfg.noise.items() if sigma > 0.0)
+        self._sigma = np.array([sigma for _, sigma in self._noise])
+        self._draws: list = []                       # rows of noise not used yet (reversed)
         self._status = tuple((sig, self.devices[name]) for name, sig in STATUS_SIGNAL.items())
+        self.status_values: dict[str, int] = {}      # status nibbles, kept by _refresh()
+        self._refresh()
+
+    def _refresh(self) -> None:
+        """The status nibbles after any change of a device's state (feedback reads them
+        every cycle, the state changes a few times a run)."""
+        for sig, dev in self._status:
+            self.status_values[sig] = dev.status
 
     def command(self, frame: str, values: dict, t: float) -> None:
         """A valid (checksum and counter passed) command frame arrived at time t."""
         self.last_valid[frame] = t
+        changed = False
         for dev, en_sig, tq_sig in self._obeying.get(frame, ()):
             en = bool(values.get(en_sig, 0))
             if en and not dev.last_enable_cmd:          # enable edge re-arms a device
@@ -94,11 +107,16 @@ class SimDevices:
                     self.events.append(f"{dev.name}: re-enabled after "
                                        f"{'watchdog' if dev.watchdog else 'trip'}")
                 dev.watchdog = dev.tripped = False
-            if en and not dev.last_enable_cmd:
                 dev.enabled_at = t
+                changed = True
             dev.last_enable_cmd = en
-            dev.enabled = en and not (dev.watchdog or dev.tripped)
-            dev.torque_ref = float(values.get(tq_sig, 0.0)) if dev.enabled else 0.0
+            enabled = en and not (dev.watchdog or dev.tripped)
+            if enabled != dev.enabled:
+                dev.enabled = enabled
+                changed = True
+            dev.torque_ref = float(values.get(tq_sig, 0.0)) if enabled else 0.0
+        if changed:
+            self._refresh()
 
     def trip(self, name: str, reason: str) -> None:
         """Hardware protection fired (fault injection: amplifier trip)."""
@@ -106,6 +124,7 @@ class SimDevices:
         if not dev.tripped:
             dev.tripped, dev.enabled, dev.torque_ref = True, False, 0.0
             self.events.append(f"{name}: tripped ({reason}), torque off")
+            self._refresh()
 
     def check_watchdogs(self, t: float) -> None:
         """No valid command or heartbeat for device_watchdog_s: torque off and an event."""
@@ -126,6 +145,7 @@ class SimDevices:
                 dev.watchdog, dev.enabled, dev.torque_ref = True, False, 0.0
                 self.events.append(f"watchdog: {dev.name} no valid {what} for "
                                    f"{age * 1e3:.0f} ms (limit {limit * 1e3:.0f} ms), torque off")
+                self._refresh()
 
     def torques(self) -> tuple[float, float, float, float]:
         d = self.devices
@@ -133,12 +153,17 @@ class SimDevices:
                 d["INV_L"].torque_ref)
 
     def feedback(self, sensors: dict) -> dict:
-        """Sensor values as the devices report them: noise added, status nibbles set."""
+        """Sensor values as the devices report them: noise added, status nibbles set.
+        The noise (normal, sigma from config, seeded: the same sequence every run) is
+        drawn NOISE_BLOCK cycles at a time."""
         out = dict(sensors)
-        gauss = self.rng.gauss
-        for key, sigma in self._noise:
-            if key in out:
-                out[key] += gauss(0.0, sigma)
-        for sig, dev in self._status:
-            out[sig] = dev.status
+        if self._noise:
+            draws = self._draws
+            if not draws:
+                block = self.rng.standard_normal((NOISE_BLOCK, len(self._noise))) * self._sigma
+                draws.extend(reversed(block.tolist()))
+            for (key, _), e in zip(self._noise, draws.pop()):
+                if key in out:
+                    out[key] += e
+        out.update(self.status_values)
         return out

@@ -77,8 +77,7 @@ class SimNode:
             if scale != self._traction_scale:
                 self._traction_scale = scale
                 self.plant.gross_slip(scale)
-        T_mp, T_ms, T_d, T_l = self.devices.torques()
-        self.plant.step(Actuation(T_mp=T_mp, T_ms=T_ms, T_d=T_d, T_l=T_l))
+        self.plant.step(Actuation(*self.devices.torques()))   # (T_mp, T_ms, T_d, T_l)
         self.k += 1
         self.t = self.k * self.dt
 
@@ -91,8 +90,10 @@ class SimNode:
         if self.injector is not None:
             out = self.injector.apply_tx(out, self.t)
         self.bus.send_all(out)
-        events = self.devices.events + self.ep.events() + self.bus.events()
-        if self.devices.events:
+        dev_events, ep_events, bus_events = self.devices.events, self.ep.events(), self.bus.events()
+        events = (dev_events + ep_events + bus_events) if (
+            dev_events or ep_events or bus_events) else ()
+        if dev_events:
             self.devices.events = []
         if self.tap is not None:
             t_ns = round(self.t * 1e9)
