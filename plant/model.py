@@ -257,6 +257,14 @@ class Plant:
         self._kargs = (ST, KC, self.var.vc, self._tp.table(), self._E, self._J, self._band,
                        FC, FS, FP, FW, st._A0, st._ei, st._Gam, st._Phi, st._B, st._PQ,
                        self._buf)
+        self._warm()
+
+    def _warm(self) -> None:
+        """Compile (or load from the cache) the step now, on copies of the state: a
+        real-time loop must not meet the compiler, or the cache load, in its first cycle."""
+        args = tuple(a if not a.flags.writeable else a.copy() for a in self._kargs)
+        self._kernel(0.0, 0.0, 0.0, 0.0, *args)
+        self._evaluation()
 
     def _init_tolerances(self, st: ThetaStep) -> None:
         """Weights kappa = v^T A0^-1 u of the rank-one tangent terms (Sherman-Morrison):
