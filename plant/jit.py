@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from numba import njit as _njit
 
-__all__ = ["njit"]
+__all__ = ["njit", "cached"]
 
 
 def njit(fn=None, **kw):
@@ -25,3 +25,12 @@ def njit(fn=None, **kw):
     if fn is None:
         return lambda f: _njit(**opts)(f)
     return _njit(**opts)(fn)
+
+
+def cached(dispatcher) -> bool:
+    """True when numba's cache holds compiled code for this function's current source (so
+    the next call loads it instead of compiling): for a one-line note before a compile."""
+    try:
+        return bool(dispatcher._cache._cache_file._load_index())   # {} on a stale source
+    except Exception:     # numba internals changed: say nothing rather than guess
+        return True

@@ -36,6 +36,11 @@ def run(args) -> int:
 
     if args.fast and args.bus != "sim":
         raise UserError("--fast is for the simulated rig (--bus sim) only: a real rig runs in real time")
+    if args.bus == "sim":
+        from plant import jit, stepkernel
+        if not jit.cached(stepkernel.step_kernel):
+            print("rig run: compiling the plant model (once after an install or an edit, "
+                  "about 20 s)", file=sys.stderr)
     session = Session(args.sequence, bus=args.bus, fast=args.fast, log=args.log,
                       config=args.config, gains=args.gains, params=args.params,
                       inject=args.inject, progress=None if args.quiet else Progress())
