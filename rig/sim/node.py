@@ -13,7 +13,6 @@ tell it from the hardware except by the bus it was given. One cycle:
 from __future__ import annotations
 
 import math
-from operator import itemgetter
 
 from plant.model import Actuation, Plant
 from rig.devices import Endpoint
@@ -46,8 +45,7 @@ class SimNode:
                 self._ch_rx = tap.channel("/can/rx", CAN_FIELDS)
                 self._ch_tx = tap.channel("/can/tx", CAN_FIELDS)
             self._ch_ev = tap.channel("/sim/events", ("t", "text:string"))
-            self._truth_keys = tuple(self.plant.truth.keys()) if log_truth else ()
-            self._truth_row = itemgetter(*self._truth_keys) if log_truth else None
+            self._truth_keys = self.plant.truth_keys if log_truth else ()
             self._ch_truth = tap.channel("/plant/truth", self._truth_keys) if log_truth else None
 
     # -- the three phases ----------------------------------------------------------------
@@ -104,7 +102,7 @@ class SimNode:
             for text in events:
                 self._ch_ev.put(t_ns, (self.t, text))
             if self._ch_truth is not None:
-                self._ch_truth.put(t_ns, self._truth_row(self.plant.truth))
+                self._ch_truth.put(t_ns, self.plant.truth_values())
         if events:
             self.events.extend(events)
         return out
