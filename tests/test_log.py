@@ -450,3 +450,45 @@ def test_topic_subsets_read_through_the_indexes_equal_the_full_walk(tmp_path):
             got = list(read_log(cut, topics=topics, problems=problems))
             assert got == [m for m in every if m[0] in topics] and got
             assert len(problems) == (at != len(data))
+
+
+def test_batches_decode_a_chunk_at_once_and_place_a_bad_payload_where_it_was(tmp_path):
+    # Batch: a chunk's messages of each topic decoded in one go; a payload that is not a
+    # JSON object is left out with a problem at its place: messages() reports it after
+    # the messages before it and before those after it, from the indexes or a walk
+    from rig.log.mcapfile import McapFile
+    path = tmp_path / "bad.mcap"
+    f = McapFile(path)
+    sid = f.add_schema("x", b'{"type": "object"}')
+    f.add_channel(1, "/a", sid)
+    f.add_channel(2, "/b", sid)
+    sent = []
+    for k in range(40):
+        for cid, topic in ((1, "/a"), (2, "/b")):
+            bad = topic == "/a" and k == 25
+            f.add_message(cid, k * MS, b'{"k": 1' if bad else b'{"k": %d}' % k)
+            if not bad:
+                sent.append((topic, k * MS, {"k": k}))
+        if k in (9, 19):
+            f.close_chunk()
+    f.finish()
+    for topics in (None, ["/a", "/b"], ["/a"]):
+        want = [m for m in sent if topics is None or m[0] in topics]
+        r = LogReader(path)
+        got, seen = [], []
+        for m in r.messages(topics):
+            got.append(m)
+            seen.append(len(r.problems))
+        assert got == want
+        assert len(r.problems) == 1 and "/a: message at log time 25000000" in str(r.problems[0])
+        first_after = next(i for i, m in enumerate(got) if m[1] >= 25 * MS)
+        assert seen == [0] * first_after + [1] * (len(got) - first_after)
+        r = LogReader(path)
+        batches = list(r.batches(topics))
+        assert len(batches) == 3 and len(r.problems) == 1
+        by_topic = [(t, ts, m) for b in batches for t, (_, times, msgs) in b.topics.items()
+                    for ts, m in zip(times, msgs)]
+        assert sorted(by_topic, key=lambda m: (m[1], m[0])) == want
+        (at, p), = batches[2].problems
+        offs = batches[2].get("/a")[0]
+        assert str(p) == str(r.problems[0]) and offs[4] < at < offs[5]   # /a k = 24, 26

@@ -136,6 +136,35 @@ def test_corrupted_chunk_ends_the_comparison_there(log, own, tmp_path):
     assert any("damaged" in n for n in plant["notes"])
 
 
+@pytest.mark.parametrize("damage", ["none", "truncated", "corrupted"])
+def test_reading_ahead_in_a_second_process_gives_the_same_report(log, tmp_path, damage):
+    # rig.replay.feed: the log read and the frames through the device layer in a child
+    # process, or in this one: the same cycles, so the same report, damaged logs included
+    path = {"none": lambda: log,
+            "truncated": lambda: truncated_copy(log, tmp_path / "cut.mcap", 0.5),
+            "corrupted": lambda: corrupted_copy(log, tmp_path / "bad.mcap", 0.5)[0]}[damage]()
+    one = replay_controllers(path, parallel=False)
+    two = replay_controllers(path, parallel=True)
+    assert (one.pop("processes"), two.pop("processes")) == (1, 2)
+    for rep in (one, two):
+        del rep["wall_seconds"], rep["rt_factor"]
+    assert one == two
+    assert one["cycles_compared"] > 500 and one["identical"] is True
+    assert bool(one["problems"]) == (damage != "none")
+
+
+def test_a_log_entry_that_is_no_can_frame_ends_the_cycles_with_a_line():
+    from rig.replay.feed import _frames
+    rx: list = []
+    good = {"timestamp": 0.5, "arbitration_id": 272, "is_extended_id": False,
+            "is_fd": False, "dlc": 2, "data": "0a0b"}
+    assert _frames(rx, [good, good]) is None and len(rx) == 2
+    assert rx[1].data == b"\x0a\x0b" and rx[1].arbitration_id == 272
+    rx.clear()
+    why = _frames(rx, [good, dict(good, data="zz"), good])
+    assert len(rx) == 1 and why.startswith("/can/rx: a message is not a CAN frame")
+
+
 def test_memory_stays_bounded(log, tmp_path):
     # the first 40 % of the log (tracemalloc is slow); the peak is one chunk's worth
     part = ReplayLog(truncated_copy(log, tmp_path / "part.mcap", 0.4))
@@ -144,7 +173,7 @@ def test_memory_stays_bounded(log, tmp_path):
                                                         "/rig/commands"], problems=[]))
     tracemalloc.start()
     try:
-        rep = replay_controllers(part)
+        rep = replay_controllers(part, parallel=False)   # all of the work in this process
         _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()

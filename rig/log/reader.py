@@ -15,6 +15,13 @@ that is not MCAP at all, or cannot be opened, raises UserError at once.
 
 JSON null (a non-finite number) comes back as None.
 
+``LogReader.batches(topics)`` gives the same messages a chunk at a time (``Batch``: per
+topic the offsets, log times and objects), for a consumer that works per chunk. Either
+way a chunk's payloads of one topic are decoded in one JSON call (joined into one
+array; where that fails, one by one, so a bad payload is left out and reported where
+it was), and the next chunk is decompressed and CRC-checked on a thread while this one
+is decoded (zstd and zlib release the GIL: a second core takes that work).
+
 Reading some topics of a log this project wrote (header library "empact-rig"), a chunk's
 message indexes (the records right after it) give the offsets of the wanted messages,
 so the other records of the chunk are not walked; the chunk is still decompressed and
@@ -31,7 +38,10 @@ import struct
 import sys
 import warnings
 from array import array
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from itertools import repeat
 from typing import Iterable, Iterator
 
 import zstandard
@@ -45,12 +55,14 @@ from mcap.writer import MCAP0_MAGIC
 
 from rig.errors import UserError
 
-__all__ = ["LogProblem", "Attachment", "LogReader", "read_log", "read_attachments",
+__all__ = ["LogProblem", "Attachment", "LogReader", "Batch", "read_log", "read_attachments",
            "read_metadata"]
 
 _HEAD = struct.Struct("<BQ")
 _MSG = struct.Struct("<HIQQ")
 _IDX = struct.Struct("<HI")                          # message index: channel id, bytes of pairs
+_REC = struct.Struct("<BQHIQ")                       # message record: opcode, length, channel, seq, log time
+_loads = json.loads
 OWN_LIBRARY = "empact-rig"                          # rig/log/mcapfile.py: top-level channels only
 _json_scan = json.JSONDecoder().scan_once           # the C scanner, without loads' wrappers
 _NAMES = {op.value: op.name.lower().replace("_", " ") for op in Opcode}
@@ -95,6 +107,7 @@ class LogReader:
         self.messages_read = 0
         self.library: str | None = None  # the header's writer library
         self._chan: dict[int, Channel] = {}
+        self._zstd = zstandard.ZstdDecompressor()
         try:
             self._f = open(self.path, "rb")
         except OSError as exc:
@@ -106,12 +119,101 @@ class LogReader:
             what = "empty file" if not magic else "not an MCAP file (bad magic)"
             raise UserError(f"{self.path}: offset 0: {what}")
 
-    def _problem(self, offset: int, message: str) -> None:
-        self.problems.append(LogProblem(self.path, offset, message))
+    def _problem(self, offset: int, message: str, sink: list | None = None,
+                 at: int = -1) -> None:
+        """A problem at file ``offset``: kept now, or put in ``sink`` (a batch's list)
+        as (``at``, problem): it precedes the batch's messages from chunk offset ``at``."""
+        p = LogProblem(self.path, offset, message)
+        if sink is None:
+            self.problems.append(p)
+        else:
+            sink.append((at, p))
+
+    def close(self) -> None:
+        """Close the file (a pass abandoned before its end)."""
+        self._f.close()
 
     def messages(self, topics: Iterable[str] | None = None) -> Iterator[tuple[str, int, dict]]:
-        """Every message in file order (log-time order within a channel as written)."""
+        """Every message in file order (log-time order within a channel as written); a
+        problem joins ``problems`` when the walk reaches it."""
+        problems = self.problems
+        for b in self._walk(topics):
+            found = b.problems
+            if len(b.topics) == 1 and not found:
+                (topic, (_, times, msgs)), = b.topics.items()
+                yield from zip(repeat(topic), times, msgs)
+                continue
+            items = [(o, topic, t, m) for topic, (offs, times, msgs) in b.topics.items()
+                     for o, t, m in zip(offs, times, msgs)]
+            items.sort(key=_first)
+            k = 0
+            for o, topic, t, m in items:
+                while k < len(found) and found[k][0] <= o:
+                    problems.append(found[k][1])
+                    k += 1
+                yield topic, t, m
+            problems.extend(p for _, p in found[k:])
+
+    def batches(self, topics: Iterable[str] | None = None) -> Iterator["Batch"]:
+        """The messages chunk by chunk (a Batch each; a message outside chunks is a batch
+        of its own), every JSON payload of a topic decoded in one go; the problems met in
+        a batch join ``problems`` before it is yielded (``Batch.problems`` says where)."""
+        for b in self._walk(topics):
+            self.problems.extend(p for _, p in b.problems)
+            yield b
+
+    def _walk(self, topics) -> Iterator["Batch"]:
+        """The batches in file order. The next chunk is decompressed and CRC-checked on
+        a thread (both release the GIL) while this one is decoded: on a second core
+        that work is off the caller's. Problems join ``problems`` in file order."""
         want = None if topics is None else set(topics)
+        pending: deque = deque()             # items read ahead, the last one a chunk
+        pool = None
+        try:
+            for item in self._top(want):
+                if item[0] == "chunk":
+                    if pool is None:
+                        pool = ThreadPoolExecutor(1, thread_name_prefix="mcap-inflate")
+                    item = ("chunk", item[1], pool.submit(_inflate, self._zstd, item[2]),
+                            item[3])
+                    while pending:           # everything up to the chunk read before
+                        b = self._item(pending.popleft(), want)
+                        if b is not None:
+                            yield b
+                    pending.append(item)
+                elif pending:
+                    pending.append(item)
+                else:
+                    b = self._item(item, want)
+                    if b is not None:
+                        yield b
+            while pending:
+                b = self._item(pending.popleft(), want)
+                if b is not None:
+                    yield b
+        finally:
+            if pool is not None:
+                pool.shutdown(wait=True, cancel_futures=True)
+
+    def _item(self, item, want) -> "Batch | None":
+        kind = item[0]
+        if kind == "chunk":
+            _, pos, fut, index = item
+            data = fut.result()
+            if type(data) is str:
+                self._problem(pos, f"damaged chunk skipped ({data})")
+                return None
+            return self._chunk(pos, data, want, index)
+        if kind == "single":
+            return self._single(item[1], item[2], want)
+        _, pos, message = item                      # a problem
+        self._problem(pos, message() if callable(message) else message)
+        return None
+
+    def _top(self, want) -> Iterator[tuple]:
+        """The top-level records in file order, as work for ``_item``: ("chunk", pos,
+        record body, index), ("single", pos, message record), ("problem", pos, text or
+        a function giving it when it is reported)."""
         f, size = self._f, self.size
         pos = len(MCAP0_MAGIC)
         try:
@@ -119,25 +221,26 @@ class LogReader:
                 head = f.read(9)
                 if len(head) < 9:
                     if not self.complete:
-                        self._problem(pos, self._cut_message("end of file before the footer"))
+                        yield "problem", pos, lambda: self._cut_message(
+                            "end of file before the footer")
                     return
                 op, length = _HEAD.unpack(head)
                 end = pos + 9 + length
                 if end > size:
                     name = _NAMES.get(op, f"opcode {op}")
-                    self._problem(pos, self._cut_message(
+                    yield "problem", pos, lambda: self._cut_message(
                         f"{name} record of {length} bytes cut by the end of the file "
-                        f"({size} bytes)"))
+                        f"({size} bytes)")
                     return
                 if op == Opcode.CHUNK and want is not None and not want:
                     f.seek(length, io.SEEK_CUR)      # no topic wanted: skip the data
                 elif op == Opcode.CHUNK:
                     body = f.read(length)
-                    offsets = None
+                    index = None
                     if want is not None and self.library is not None \
                             and self.library.startswith(OWN_LIBRARY):
-                        offsets, end = self._indexes(end, want)
-                    yield from self._chunk(pos, body, want, offsets)
+                        index, end = self._indexes(end, want)
+                    yield "chunk", pos, body, index
                 elif op == Opcode.HEADER:
                     self._header(f.read(length))
                 elif op in (Opcode.MESSAGE_INDEX, Opcode.CHUNK_INDEX, Opcode.STATISTICS,
@@ -146,16 +249,17 @@ class LogReader:
                     f.seek(length, io.SEEK_CUR)
                 else:
                     body = f.read(length)
-                    rec = self._parse(pos, op, body)
+                    found: list = []
+                    rec = self._parse(pos, op, body, found)
+                    for _, p in found:
+                        yield "problem", p.offset, p.message
                     if isinstance(rec, Footer):
                         self.complete = True
                         if f.read(8) != MCAP0_MAGIC:
-                            self._problem(end, "no MCAP magic after the footer")
+                            yield "problem", end, "no MCAP magic after the footer"
                         return
                     if op == Opcode.MESSAGE and rec is not None:   # unchunked message
-                        out = self._decode(pos, rec, want)
-                        if out is not None:
-                            yield out
+                        yield "single", pos, rec
                 pos = end
         finally:
             f.close()
@@ -166,14 +270,14 @@ class LogReader:
         except (McapError, struct.error, UnicodeDecodeError, ValueError):
             self.library = None              # unknown writer: chunks are walked
 
-    def _indexes(self, pos: int, want) -> tuple[list[int] | None, int]:
+    def _indexes(self, pos: int, want) -> tuple[dict | None, int]:
         """Read the message index records that follow a chunk (file offset ``pos``):
-        (the chunk offsets of the wanted topics' messages in file order, the offset
+        ({channel id: its messages' chunk offsets} for the wanted topics, the offset
         after the indexes). None (and the file left at ``pos``) when they cannot be
         trusted: not followed by another record (the file may have been cut between
         two of them), damaged, or naming an unknown channel."""
         f, size, chan = self._f, self.size, self._chan
-        start, found = pos, []
+        start, found = pos, {}
         while pos + 9 <= size:
             head = f.read(9)
             op, length = _HEAD.unpack(head)
@@ -187,7 +291,7 @@ class LogReader:
             body = f.read(length)
             cid, nbytes = _IDX.unpack_from(body, 0)
             ch = chan.get(cid)
-            if ch is None or nbytes % 16 or _IDX.size + nbytes > length:
+            if ch is None or nbytes % 16 or _IDX.size + nbytes > length or cid in found:
                 f.seek(start)
                 return None, start
             if ch.topic in want:
@@ -195,19 +299,19 @@ class LogReader:
                 pairs.frombytes(body[_IDX.size:_IDX.size + nbytes])
                 if sys.byteorder != "little":
                     pairs.byteswap()
-                found.extend(pairs[1::2])     # (log_time, offset) pairs
+                offs = pairs[1::2].tolist()  # (log_time, offset) pairs
+                found[cid] = offs if _ascending(offs) else sorted(offs)
             pos = end
         else:       # the file ends here: were all of the chunk's indexes written?
             f.seek(start)
             return None, start
-        found.sort()
         return found, pos
 
     def _cut_message(self, what: str) -> str:
         return (f"truncated: {what}; the writer did not finish the file (killed?); "
                 f"{self.messages_read} messages read before the cut")
 
-    def _parse(self, pos: int, op: int, body: bytes):
+    def _parse(self, pos: int, op: int, body: bytes, sink: list | None = None, at: int = -1):
         s = ReadDataStream(io.BytesIO(body))
         try:
             if op == Opcode.SCHEMA:
@@ -231,7 +335,7 @@ class LogReader:
                 return None                      # unknown records are skipped (spec)
             return r
         except (McapError, struct.error, UnicodeDecodeError, ValueError) as exc:
-            self._problem(pos, f"damaged {_NAMES.get(op, op)} record skipped ({exc})")
+            self._problem(pos, f"damaged {_NAMES.get(op, op)} record skipped ({exc})", sink, at)
             return None
 
     def _add_channel(self, ch: Channel) -> None:
@@ -245,78 +349,97 @@ class LogReader:
                 names = []
         self.channels[ch.topic] = names
 
-    def _chunk(self, pos: int, body: bytes, want, offsets: list[int] | None = None
-               ) -> Iterator[tuple[str, int, dict]]:
-        try:
-            chunk = Chunk.read(ReadDataStream(io.BytesIO(body)))
-            if chunk.compression == "zstd":
-                data = zstandard.ZstdDecompressor().decompress(
-                    chunk.data, max_output_size=chunk.uncompressed_size)
-            elif chunk.compression == "":
-                data = chunk.data
-            else:
-                raise McapError(f"unsupported compression {chunk.compression!r}")
-            if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
-                raise McapError("CRC mismatch")
-        except (McapError, zstandard.ZstdError, struct.error, ValueError) as exc:
-            self._problem(pos, f"damaged chunk skipped ({exc})")
-            return
-        if offsets is not None:
-            records = self._indexed(data, offsets, want)
-            if records is not None:
-                yield from self._decode_all(pos, data, records)
-                return
+    def _chunk(self, pos: int, data: bytes, want, index: dict | None = None) -> "Batch":
+        """The wanted messages of the chunk record at file offset ``pos`` (``data``: its
+        records, decompressed and checked)."""
+        b = Batch(pos)
+        raw = self._indexed(data, index) if index is not None else None
+        if raw is None:
+            raw = self._records(pos, data, want, b.problems)
+        for topic, (offs, times, payloads) in raw.items():
+            b.topics[topic] = (offs, times, self._objects(pos, topic, offs, times, payloads,
+                                                          b.problems))
+        if len(b.problems) > 1:
+            b.problems.sort(key=_first)
+        return b
+
+    def _records(self, pos: int, data: bytes, want, sink: list) -> dict:
+        """Walk every record of a chunk: {topic: (offsets, log_times, payloads)} of the
+        wanted messages; problems into ``sink``."""
+        out: dict = {}
         i, n = 0, len(data)
         chan, head, msg_head = self._chan, _HEAD.unpack_from, _MSG.unpack_from
         while i + 9 <= n:
             op, length = head(data, i)
             j = i + 9 + length
             if j > n:
-                self._problem(pos, f"chunk record at {i} overruns its chunk: rest skipped")
-                return
+                self._problem(pos, f"chunk record at {i} overruns its chunk: rest skipped",
+                              sink, i)
+                break
             if op == Opcode.MESSAGE and length >= _MSG.size:
                 cid, _seq, log_time, _pub = msg_head(data, i + 9)
                 ch = chan.get(cid)
                 if ch is None:
-                    self._problem(pos, f"message on unknown channel {cid} skipped")
+                    self._problem(pos, f"message on unknown channel {cid} skipped", sink, i)
                 elif want is None or ch.topic in want:
-                    msg = self._object(pos, ch.topic, log_time, data[i + 9 + _MSG.size:j])
-                    if msg is not None:
-                        yield ch.topic, log_time, msg
+                    cols = out.get(ch.topic)
+                    if cols is None:
+                        cols = out[ch.topic] = ([], [], [])
+                    cols[0].append(i)
+                    cols[1].append(log_time)
+                    cols[2].append(data[i + 9 + _MSG.size:j])
             elif op == Opcode.MESSAGE:
-                self._problem(pos, f"short message record at chunk offset {i}")
+                self._problem(pos, f"short message record at chunk offset {i}", sink, i)
             elif op in (Opcode.SCHEMA, Opcode.CHANNEL):
-                self._parse(pos, op, data[i + 9:j])
+                self._parse(pos, op, data[i + 9:j], sink, i)
             i = j
-
-    def _indexed(self, data: bytes, offsets: list[int], want) -> list | None:
-        """(channel, log_time, payload start, end) of the message records at ``offsets``
-        in the chunk ``data``; None if any offset is not a wanted message record."""
-        out = []
-        n, chan, head, msg_head = len(data), self._chan, _HEAD.unpack_from, _MSG.unpack_from
-        for i in offsets:
-            if i + 9 + _MSG.size > n:
-                return None
-            op, length = head(data, i)
-            j = i + 9 + length
-            if op != Opcode.MESSAGE or length < _MSG.size or j > n:
-                return None
-            cid, _seq, log_time, _pub = msg_head(data, i + 9)
-            ch = chan.get(cid)
-            if ch is None or ch.topic not in want:
-                return None
-            out.append((ch, log_time, i + 9 + _MSG.size, j))
         return out
 
-    def _decode_all(self, pos: int, data: bytes, records) -> Iterator[tuple[str, int, dict]]:
-        """The messages of ``records`` (from ``_indexed``), in their order."""
-        obj = self._object
-        for ch, log_time, a, b in records:
-            msg = obj(pos, ch.topic, log_time, data[a:b])
-            if msg is not None:
-                yield ch.topic, log_time, msg
+    def _indexed(self, data: bytes, index: dict) -> dict | None:
+        """{topic: (offsets, log_times, payloads)} of the message records the indexes name
+        in the chunk ``data``; None if any offset is not a message record of its
+        channel."""
+        out = {}
+        n, chan, head = len(data), self._chan, _REC.unpack_from
+        for cid, offs in index.items():
+            times, payloads = [], []
+            add_t, add_p = times.append, payloads.append
+            for i in offs:
+                if i + _REC.size > n:
+                    return None
+                op, length, c, _seq, log_time = head(data, i)
+                j = i + 9 + length
+                if op != 5 or c != cid or length < _MSG.size or j > n:
+                    return None
+                add_t(log_time)
+                add_p(data[i + 9 + _MSG.size:j])
+            out[chan[cid].topic] = (offs, times, payloads)
+        return out
 
-    def _object(self, pos: int, topic: str, log_time: int, payload) -> dict | None:
+    def _objects(self, pos: int, topic: str, offs, times, payloads, sink: list) -> list:
+        """The JSON objects of one topic's payloads, in one decode when all are objects
+        (else one by one: a payload that is not an object is left out, with a problem at
+        its offset, and ``offs``/``times`` are thinned to match)."""
+        try:
+            msgs = _loads(b"[" + b",".join(payloads) + b"]")
+            if len(msgs) == len(payloads) and all(type(m) is dict for m in msgs):
+                self.messages_read += len(msgs)
+                return msgs
+        except (ValueError, UnicodeDecodeError):
+            pass
+        keep_o, keep_t, msgs = [], [], []
+        for o, t, p in zip(offs, times, payloads):
+            m = self._object(pos, topic, t, p, sink, o)
+            if m is not None:
+                keep_o.append(o)
+                keep_t.append(t)
+                msgs.append(m)
+        offs[:] = keep_o
+        times[:] = keep_t
+        return msgs
+
+    def _object(self, pos: int, topic: str, log_time: int, payload,
+                sink: list | None = None, at: int = -1) -> dict | None:
         """The JSON object of one message payload (counted as read); None, and a problem,
         if it is not one."""
         try:
@@ -326,12 +449,13 @@ class LogReader:
                 raise ValueError("extra data")
         except (ValueError, StopIteration, UnicodeDecodeError) as exc:
             self._problem(pos, f"{topic}: message at log time {log_time} is not a JSON "
-                               f"object ({exc})")
+                               f"object ({exc})", sink, at)
             return None
         self.messages_read += 1
         return msg
 
-    def _decode(self, pos: int, rec, want):
+    def _single(self, pos: int, rec, want) -> "Batch | None":
+        """A batch of the one message outside chunks at file offset ``pos``."""
         (cid, _seq, log_time, _pub), payload = rec
         ch = self._chan.get(cid)
         if ch is None:
@@ -340,7 +464,54 @@ class LogReader:
         if want is not None and ch.topic not in want:
             return None
         msg = self._object(pos, ch.topic, log_time, payload)
-        return None if msg is None else (ch.topic, log_time, msg)
+        if msg is None:
+            return None
+        b = Batch(pos)
+        b.topics[ch.topic] = ([pos], [log_time], [msg])
+        return b
+
+
+class Batch:
+    """The wanted messages of one chunk (or one message outside chunks), by topic:
+    ``topics[topic] = (offsets, log_times, msgs)`` in file order, where an offset (in
+    the chunk; the file's for a message outside chunks) orders messages across topics.
+    ``problems``: (offset, LogProblem) met in it, each before the messages from that
+    offset on (-1: before all); ``pos``: the record's file offset."""
+    __slots__ = ("pos", "topics", "problems")
+
+    def __init__(self, pos: int):
+        self.pos = pos
+        self.topics: dict[str, tuple] = {}
+        self.problems: list[tuple[int, LogProblem]] = []
+
+    def get(self, topic: str) -> tuple:
+        """(offsets, log_times, msgs) of ``topic`` (empty lists when none)."""
+        return self.topics.get(topic) or ((), (), ())
+
+
+def _inflate(zstd, body: bytes):
+    """A chunk record's records, decompressed and CRC-checked; a str says why not."""
+    try:
+        chunk = Chunk.read(ReadDataStream(io.BytesIO(body)))
+        if chunk.compression == "zstd":
+            data = zstd.decompress(chunk.data, max_output_size=chunk.uncompressed_size)
+        elif chunk.compression == "":
+            data = chunk.data
+        else:
+            raise McapError(f"unsupported compression {chunk.compression!r}")
+        if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
+            raise McapError("CRC mismatch")
+    except (McapError, zstandard.ZstdError, struct.error, ValueError) as exc:
+        return str(exc)
+    return data
+
+
+def _first(item):
+    return item[0]
+
+
+def _ascending(a) -> bool:
+    return all(x < y for x, y in zip(a, a[1:]))
 
 
 def _report(problems: list[LogProblem], sink: list | None, strict: bool) -> None:

@@ -3,14 +3,26 @@
 One log of the simulated rig (configs/sequences/smoke.yaml, lockstep, ~14 s of log) is
 made in a temporary directory, then ``rig replay --controllers`` runs on it ``repeats``
 times (the whole path: open the log, rebuild the configuration, one pass): the median
-is ``replay_rt_factor`` (logged seconds per wall second). The breakdown, per logged
-1 ms cycle [us], times the same work in parts on the same log: the reader alone
-(decompression, the walk over every record, JSON of the three topics used), the raw
-frames into objects and through the device layer, then on cycles held in memory each
-step of the loop (estimates, sequence re-run, controllers, supervisor command path).
+is ``replay_rt_factor`` (logged seconds per wall second). That path uses both cores of
+this machine (``replay_processes``: rig.replay.feed reads the log and runs the device
+layer in a child process, the decompression on a thread of its own);
+``replay_rt_factor_one_process`` is the same pass in one process (``parallel=False``).
+``replay_cpu_*_us_per_cycle``: CPU time per logged cycle of the parent (estimates,
+sequence, controllers, supervisor, comparison) and of the child (reading, frames,
+device layer), which a busy machine inflates less than the wall times.
+
+The breakdown, per logged 1 ms cycle [us], times the same work in parts on the same
+log, one process: the reader (``read``: decompression and CRC, ``inflate``, the chunk
+indexes and JSON of the three topics used), the raw frames into objects (``frames``)
+and through the device layer (``ingest``), then on cycles held in memory each step of
+the loop (estimates, sequence re-run, controllers, supervisor command path), with the
+cyclic GC off (those cycles held in memory would make it walk millions of objects; the
+replay itself holds one chunk's worth).
 """
 from __future__ import annotations
 
+import gc
+import os
 import statistics
 import tempfile
 import time
@@ -21,37 +33,47 @@ __all__ = ["run"]
 SMOKE = Path(__file__).resolve().parents[2] / "configs" / "sequences" / "smoke.yaml"
 
 
-def _read_parts(log) -> tuple[float, float, list]:
-    """(reader pass [s], frames + ingest [s], the cycles as (t_ns, frames, setpoints,
-    commands) for the step timing)."""
+def _read_parts(log) -> tuple[float, float, float, float, list]:
+    """(reader pass [s], decompression + CRC [s], frames into objects [s], device layer
+    ingest [s], the cycles as (t, frames, commands) for the step timing)."""
     from rig.devices import Endpoint
-    from rig.replay.controllers import TOPICS
-    from rig.replay.logfile import Frame
+    from rig.log.reader import _inflate
+    from rig.replay.feed import TOPICS, _frames
 
-    t0 = time.perf_counter()
-    for _ in log.reader().messages(TOPICS):
-        pass
-    read = time.perf_counter() - t0
-    ep = Endpoint.rig(log.rig.can, log.dt)
-    cycles, rx, sp = [], [], {}
-    fromhex = bytes.fromhex
-    frames_s = 0.0
     pc = time.perf_counter
+    t0 = pc()
+    for _ in log.reader().batches(TOPICS):
+        pass
+    read = pc() - t0
+    r = log.reader()
+    inflate = 0.0
+    for item in r._top(set(TOPICS)):
+        if item[0] == "chunk":
+            a = pc()
+            _inflate(r._zstd, item[2])
+            inflate += pc() - a
+    ep = Endpoint.rig(log.rig.can, log.dt)
+    cycles, raw = [], []
+    frames_s = ingest_s = 0.0
+    t_first = None
     for topic, t_ns, m in log.reader().messages(TOPICS):
         if topic == "/can/rx":
+            raw.append(m)
+        elif topic == "/rig/commands":
+            if t_first is None:
+                t_first = t_ns
+            t = (t_ns - t_first) / 1e9
+            rx: list = []
             a = pc()
-            rx.append(Frame(m["timestamp"], m["arbitration_id"], m["is_extended_id"],
-                            m["is_fd"], m["dlc"], fromhex(m["data"])))
-            frames_s += pc() - a
-        elif topic == "/rig/setpoints":
-            sp = m
-        else:
-            a = pc()
-            ep.ingest(rx, t_ns * 1e-9)
-            frames_s += pc() - a
-            cycles.append((t_ns, rx, sp, m))
-            rx = []
-    return read, frames_s, cycles
+            _frames(rx, raw)
+            b = pc()
+            ep.ingest(rx, t)
+            c = pc()
+            frames_s += b - a
+            ingest_s += c - b
+            cycles.append((t, rx, m))
+            raw = []
+    return read, inflate, frames_s, ingest_s, cycles
 
 
 def _steps(log, cycles) -> dict:
@@ -71,8 +93,8 @@ def _steps(log, cycles) -> dict:
     T = dict.fromkeys(("estimates", "sequence", "controllers", "commands"), 0.0)
     pc = time.perf_counter
     t_run = None
-    for t_ns, rx, _, m in cycles:
-        t = t_ns * 1e-9
+    signals: dict = {}
+    for t, rx, m in cycles:
         ep.ingest(rx, t)
         a = pc()
         est.update(meas)
@@ -83,7 +105,7 @@ def _steps(log, cycles) -> dict:
             t_run = t
             ctl.reset(meas)
         a = pc()
-        signals = dict(meas)
+        signals.update(meas)
         signals.update(r_g=est.r_g, nu=est.nu, F_s_est=est.F_s, F_s=est.F_s,
                        T_p_est=est.T_p, T_s_est=est.T_s)
         sp = seq.update(t - t_run, signals)[0]
@@ -99,36 +121,59 @@ def _steps(log, cycles) -> dict:
     return T
 
 
-def run(repeats: int = 3) -> dict:
+def _timed(path, parallel):
+    """(wall [s], parent CPU [s], child CPU [s], report) of one whole replay."""
     from rig.replay import ReplayLog, replay_controllers
+    t0, c0, k0 = time.perf_counter(), time.process_time(), os.times()
+    rep = replay_controllers(ReplayLog(path), parallel=parallel)
+    k1 = os.times()
+    child = (k1.children_user + k1.children_system) - (k0.children_user + k0.children_system)
+    return time.perf_counter() - t0, time.process_time() - c0, child, rep
+
+
+def run(repeats: int = 5) -> dict:
+    from rig.replay import ReplayLog
     from rig.session import Session
 
     with tempfile.TemporaryDirectory(prefix="rig-bench-replay-") as tmp:
         path = str(Path(tmp) / "smoke.mcap")
         made = Session(str(SMOKE), fast=True, log=path).run()
-        walls, rep = [], None
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            rep = replay_controllers(ReplayLog(path))
-            walls.append(time.perf_counter() - t0)
+        two = [_timed(path, None) for _ in range(repeats)]
+        one = [_timed(path, False) for _ in range(repeats)]
         log = ReplayLog(path)
-        parts = [_read_parts(log) for _ in range(repeats)]
-        cycles = parts[-1][2]
-        steps = [_steps(log, cycles) for _ in range(repeats)]
-    wall = statistics.median(walls)
+        gc.disable()       # the parts hold every cycle: the GC would walk them all
+        try:
+            parts = [_read_parts(log)[:-1] for _ in range(repeats)]
+            cycles = _read_parts(log)[-1]
+            steps = [_steps(log, cycles) for _ in range(repeats)]
+        finally:
+            gc.enable()
+    rep = two[-1][3]
     n = rep["cycles"]
 
     def us(seconds: float) -> float:
         return round(seconds / n * 1e6, 1)
 
+    def med(rows, i):
+        return statistics.median(r[i] for r in rows)
+
     out = {
-        "replay_rt_factor": round(rep["log_seconds"] / wall, 2),
-        "replay_identical": rep["identical"],
+        "replay_rt_factor": round(rep["log_seconds"] / med(two, 0), 2),
+        "replay_processes": 2 if rep.get("processes", 1) == 2 else 1,
+        "replay_rt_factor_one_process": round(rep["log_seconds"] / med(one, 0), 2),
+        "replay_identical": rep["identical"] and one[-1][3]["identical"],
         "replay_log_s": round(rep["log_seconds"], 3),
         "replay_made_log_wall_s": round(made.wall_time, 2),
-        "replay_us_per_cycle": us(wall),
-        "replay_read_us_per_cycle": us(statistics.median(p[0] for p in parts)),
-        "replay_frames_us_per_cycle": us(statistics.median(p[1] for p in parts)),
+        "replay_us_per_cycle": us(med(two, 0)),
+        "replay_one_process_us_per_cycle": us(med(one, 0)),
+        "replay_cpu_parent_us_per_cycle": us(med(two, 1)),
+        "replay_cpu_child_us_per_cycle": us(med(two, 2)),
+        "replay_cpu_one_process_us_per_cycle": us(med(one, 1)),
+        "replay_read_us_per_cycle": us(med(parts, 0)),
+        "replay_inflate_us_per_cycle": us(med(parts, 1)),
+        "replay_frames_us_per_cycle": us(med(parts, 2)),
+        "replay_ingest_us_per_cycle": us(med(parts, 3)),
+        "replay_load_average": round(os.getloadavg()[0], 2),
     }
     for key in steps[0]:
         out[f"replay_{key}_us_per_cycle"] = us(statistics.median(s[key] for s in steps))

@@ -29,8 +29,8 @@ import math
 import time
 
 from controllers.rig_controllers import COMMAND_KEYS, RigControllers
-from rig.devices import Endpoint
-from rig.replay.logfile import Frame, ReplayLog, fmt_t as _t
+from rig.replay.feed import TOPICS, Feed
+from rig.replay.logfile import ReplayLog, fmt_t as _t
 from rig.replay.progress import NoProgress
 from rig.replay.stats import Diff
 from rig.safety.supervisor import Decision, State, Supervisor
@@ -38,20 +38,25 @@ from rig.sequence import SequenceRunner
 
 __all__ = ["replay_controllers", "TOPICS", "LOG_DIGITS"]
 
-TOPICS = ("/can/rx", "/rig/setpoints", "/rig/commands")
 LOG_DIGITS = 14          # rig.log.schema default: what "identical" is judged at
 _FMT = f"%.{LOG_DIGITS}g"
 
 
+class _Stop(Exception):
+    """The comparison ends before the log does."""
+
+
 def replay_controllers(log: ReplayLog | str, gains=None, gains_label: str | None = None,
                        progress=None, use_sequence: bool = True, params=None,
-                       params_label: str | None = None) -> dict:
+                       params_label: str | None = None, parallel: bool | None = None) -> dict:
     """Replay and compare; returns the report (README "Replay and export" documents it).
 
     ``gains``: controllers.gains.Gains to try (default: the log's own); ``params``: the
     plant parameters the controllers' kinematics and estimates use (default: the
     log's); the labels name them in the report. ``use_sequence=False`` takes the logged
-    (rounded) setpoints instead of re-running the sequence."""
+    (rounded) setpoints instead of re-running the sequence. ``parallel``: read the log
+    and run the device layer in a second process (rig.replay.feed.Feed; None: for
+    logs of a few MB and more); the report is the same either way."""
     if not isinstance(log, ReplayLog):
         log = ReplayLog(log)
     log.require(("/can/rx", "/rig/commands"), "replay the controllers")
@@ -60,7 +65,6 @@ def replay_controllers(log: ReplayLog | str, gains=None, gains_label: str | None
     own = gains is None
     g = log.gains if own else gains
     params = log.params if params is None else params
-    ep = Endpoint.rig(rc.can, dt)
     ctl = RigControllers(g, params, dt)
     sup = Supervisor(rc.limits, rc.watchdogs, rc.safe_stop, dt)
     dec = Decision(State.RUNNING, True, True, True, True, passthrough=True)
@@ -76,97 +80,97 @@ def replay_controllers(log: ReplayLog | str, gains=None, gains_label: str | None
     source = "sequence" if seq_update is not None else "log"
 
     diffs = {k: Diff() for k in COMMAND_KEYS}
-    pairs = tuple((k, diffs[k].add) for k in COMMAND_KEYS)
+    adds = tuple(diffs[k].add for k in COMMAND_KEYS)
     est = ctl.est
-    est_update, ingest, meas = est.update, ep.ingest, ep.values
+    est_update, meas = est.update, {}
+    meas_update = meas.update
     ctl_step, commands = ctl.step, sup.commands
     fmt = _FMT
     isfinite = math.isfinite
 
-    reader = log.reader()
-    problems = reader.problems
-    seen = 0
-    rx: list = []
-    add_frame = rx.append
-    fromhex = bytes.fromhex
+    feed = Feed(log, parallel)
+    names = feed.keys
     lsp: dict = {}
     signals: dict = {}
-    t0 = None
     t = t_run = t_end = None
     episode_over = False
-    cycles = compared = 0
+    cycles = compared = same = 0      # same: cycles whose four commands all match
     stop_reason = None
     wall0 = time.perf_counter()
-    for topic, t_ns, m in reader.messages(TOPICS):
-        if topic == "/can/rx":
-            add_frame(Frame(m["timestamp"], m["arbitration_id"], m["is_extended_id"],
-                            m["is_fd"], m["dlc"], fromhex(m["data"])))
-            continue
-        if topic == "/rig/setpoints":
-            lsp = m
-            continue
-        # /rig/commands closes the cycle (the runner logs rx, ..., setpoints, commands)
-        if len(problems) != seen:
-            seen = len(problems)
-            stop_reason = (f"the log is damaged before t = {_t(t)} s ({problems[-1]}): "
-                           "the controllers' inputs after it are incomplete, the comparison "
-                           "ends there")
-            break
-        if t0 is None:
-            t0 = t_ns
-        t = (t_ns - t0) / 1e9            # the loop's own formula (rig/loop.py: info.t)
-        ingest(rx, t)
-        rx.clear()
-        est_update(meas)
-        cycles += 1
-        if not cycles & 1023:
-            progress.update(t)
-        if m.get("state") != "RUNNING":
-            if t_run is not None:
-                episode_over = True
-            continue
-        if episode_over:
-            notes.append(f"a second RUNNING episode starts at t = {_t(t)} s: not compared "
-                         "(it follows a stop whose hold setpoints the log does not carry)")
-            stop_reason = None
-            break
-        if t_run is None:
-            t_run = t
-            ctl.reset(meas)
-        if seq_update is not None:
-            signals.update(meas)             # one dict refilled each cycle, as the runner
-            signals.update(r_g=est.r_g, nu=est.nu, F_s_est=est.F_s, F_s=est.F_s,
-                           T_p_est=est.T_p, T_s_est=est.T_s)
-            sp = seq_update(t - t_run, signals)[0]
-            for k, v in sp.items():
-                lv = lsp.get(k)
-                if v != lv and (type(v) is str or lv is None or not isfinite(v)
-                                or float(fmt % v) != lv):
-                    notes.append(f"setpoints: the re-run sequence gives {k} = {v!r} at t = "
-                                 f"{_t(t)} s where the log has {lv!r}: the logged setpoints "
-                                 f"({LOG_DIGITS} digits) are used from there")
-                    seq_update, source, sp = None, "sequence, then log", lsp
-                    break
-        else:
-            sp = lsp
-        ctrl = ctl_step(meas, sp, True)      # estimated: est_update(meas) above
-        out = commands(dec, ctrl, meas)
-        dec.events.clear()
-        compared += 1
-        t_end = t
-        for k, add in pairs:
-            x, y = out[k], m[k]
-            if x == y:
-                add(0.0, t)
-            elif y is None:
-                add(0.0 if not isfinite(x) else math.inf, t)
-            elif isfinite(x) and float(fmt % x) == y:
-                add(0.0, t)
-            else:
-                add(x - y if isfinite(x) else math.nan, t)
+    try:
+        for batch in feed:
+            for t, row, new_sp, running, logged in batch:
+                if new_sp is not None:
+                    lsp = new_sp
+                if type(row) is tuple:
+                    meas_update(zip(names, row))
+                else:
+                    meas_update(row)
+                est_update(meas)
+                cycles += 1
+                if not cycles & 1023:
+                    progress.update(t)
+                if not running:
+                    if t_run is not None:
+                        episode_over = True
+                    continue
+                if episode_over:
+                    notes.append(f"a second RUNNING episode starts at t = {_t(t)} s: not "
+                                 "compared (it follows a stop whose hold setpoints the log "
+                                 "does not carry)")
+                    raise _Stop
+                if t_run is None:
+                    t_run = t
+                    ctl.reset(meas)
+                if seq_update is not None:
+                    signals.update(meas)     # one dict refilled each cycle, as the runner
+                    signals.update(r_g=est.r_g, nu=est.nu, F_s_est=est.F_s, F_s=est.F_s,
+                                   T_p_est=est.T_p, T_s_est=est.T_s)
+                    sp = seq_update(t - t_run, signals)[0]
+                    if sp != lsp:
+                        for k, v in sp.items():
+                            lv = lsp.get(k)
+                            if v != lv and (type(v) is str or lv is None or not isfinite(v)
+                                            or float(fmt % v) != lv):
+                                notes.append(
+                                    f"setpoints: the re-run sequence gives {k} = {v!r} at t "
+                                    f"= {_t(t)} s where the log has {lv!r}: the logged "
+                                    f"setpoints ({LOG_DIGITS} digits) are used from there")
+                                seq_update, source, sp = None, "sequence, then log", lsp
+                                break
+                else:
+                    sp = lsp
+                out = commands(dec, ctl_step(meas, sp, True), meas)   # estimated above
+                dec.events.clear()
+                compared += 1
+                t_end = t
+                x0, x1, x2, x3 = out["T_mp"], out["T_ms"], out["T_d"], out["T_l"]
+                if x0 == logged[0] and x1 == logged[1] and x2 == logged[2] \
+                        and x3 == logged[3]:
+                    same += 1                # all four identical: counted at the end
+                    continue
+                for add, x, y in zip(adds, (x0, x1, x2, x3), logged):
+                    if x == y:
+                        add(0.0, t)
+                    elif y is None:
+                        add(0.0 if not isfinite(x) else math.inf, t)
+                    elif isfinite(x) and float(fmt % x) == y:
+                        add(0.0, t)
+                    else:
+                        add(x - y if isfinite(x) else math.nan, t)
+    except _Stop:
+        pass
+    finally:
+        feed.close()
+    if feed.damaged is not None and not episode_over:
+        stop_reason = (f"the log is damaged before t = {_t(t)} s ({feed.damaged}): the "
+                       "controllers' inputs after it are incomplete, the comparison ends "
+                       "there")
+    for d in diffs.values():
+        d.n += same
     wall = time.perf_counter() - wall0
     progress.close()
-    log.take_problems(reader)
+    log.take_problems(feed.problems)
     if stop_reason:
         notes.append(stop_reason)
     if compared == 0:
@@ -187,6 +191,7 @@ def replay_controllers(log: ReplayLog | str, gains=None, gains_label: str | None
         "log_seconds": log_s,
         "wall_seconds": wall,
         "rt_factor": log_s / wall if wall > 0 else None,
+        "processes": 2 if feed.parallel else 1,
         "problems": list(log.problems),
         "notes": notes,
     }

@@ -102,10 +102,11 @@ class ReplayLog:
     def reader(self) -> LogReader:
         return LogReader(self.path)
 
-    def take_problems(self, reader: LogReader) -> list[str]:
-        """The problems of a finished (or abandoned) pass, each kept once."""
+    def take_problems(self, reader) -> list[str]:
+        """The problems of a finished (or abandoned) pass (a LogReader, or the problems
+        themselves), each kept once."""
         new = []
-        for p in reader.problems:
+        for p in getattr(reader, "problems", reader):
             text = str(p)
             if text not in self.problems:
                 self.problems.append(text)
