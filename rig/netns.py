@@ -21,9 +21,11 @@ VM_STALL_MS = 150     # ms: hold-up of a process (the host preempting this VM, b
 VM_NOTE = ("VM rehearsal: configs/rig.yaml with the rig's feedback staleness, the simulated "
            "devices' watchdog (sim.device_watchdog_ms) and the loop stall limit "
            "(watchdogs.stall_ms) raised to {ms:g} ms and the overrun budget opened, because "
-           "this VM's host preempts it for tens of ms at a time (cyclictest's max); a real "
-           "rig keeps the shipped limits (feedback 5-40 ms, devices 20 ms, stall 50 ms). "
-           "loop_shipped_limits_exceeded counts what the shipped limits would have faulted")
+           "on these shared 2-vCPU VMs either process is held up for tens of ms now and then "
+           "(cyclictest beside gives the machine's own timer latency; the Python loops see "
+           "longer hold-ups when the machine is loaded); a real rig keeps the shipped limits "
+           "(feedback 5-40 ms, devices 20 ms, stall 50 ms). loop_shipped_limits_exceeded "
+           "counts what the shipped limits would have faulted")
 
 SETUP = ("ip link set lo up && ip link set lo multicast on && "
          "ip route add 224.0.0.0/4 dev lo")
