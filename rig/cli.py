@@ -7,7 +7,14 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
+
+# One thread per BLAS library: the model's matrices are 12 x 12 to 36 x 36, where worker
+# threads gain nothing and, spinning beside a real-time loop, take its CPU. Set before
+# numpy is imported (an operator's own setting wins).
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
 from rig import __version__
 from rig.errors import ConfigError, UserError
