@@ -27,6 +27,8 @@ ENABLE_KEYS = ("en_mp", "en_ms", "en_d", "en_l")
 TIMING_FIELDS = (("cycle", "integer"), ("lateness_us", "number"), ("compute_us", "number"),
                  ("overruns", "integer"), ("missed", "integer"), ("stall_us", "number"))
 EVENT_FIELDS = (("t", "number"), ("level", "string"), ("text", "string"))
+_STATE_NAME = {st: st.name for st in State}     # (Enum.name is a property: looked up once)
+_RUNNING = State.RUNNING
 
 
 class RigCycle:
@@ -131,15 +133,16 @@ class RigCycle:
 
         # state: the shared estimates
         est = self.est.update(meas)
-        est_d = {"r_g": est.r_g, "nu": est.nu, "F_s_est": est.F_s, "F_s": est.F_s,
+        F_s = est.F_s
+        est_d = {"r_g": est.r_g, "nu": est.nu, "F_s_est": F_s, "F_s": F_s,
                  "T_p_est": est.T_p, "T_s_est": est.T_s}
 
         # safety
         rx_time = ep.rx_time
         ages = {name: (t - rx_time[name], lim) for name, lim in self._rx_limits}
         stats, bc, health, rej = ep.stats, self.bus.counts, self._health, self._rejected
-        for r in rej:
-            rej[r] = stats[r]
+        rej["length"], rej["checksum"], rej["counter"], rej["decode"] = (
+            stats["length"], stats["checksum"], stats["counter"], stats["decode"])
         health["unknown_ids"] = stats["unknown_id"]
         health["bus_errors"] = bc["rx_errors"] + bc["tx_errors"] + bc["error_frames"]
         health["bus_off"] = self._bus_off or bc["bus_off"] > 0
@@ -156,7 +159,7 @@ class RigCycle:
 
         # sequence (its clock starts when the rig runs)
         state = d.state
-        if state == State.RUNNING:
+        if state == _RUNNING:
             if self.t_run is None:
                 self.t_run = t
                 self.ctl.reset(meas)
@@ -191,10 +194,11 @@ class RigCycle:
         cmd = self.sup.commands(d, ctrl, meas)
         cmd["rig_state"] = self.sup.rig_state()   # the heartbeat's content; its rate is the DBC's
         self.commands = cmd
-        for ev in d.events:                       # after commands(): it adds clamp warnings
-            self.event(t, ev.level, ev.text)
-            if ev.level == "fault":
-                self.faults.append(ev.text)
+        if d.events:                              # after commands(): it adds clamp warnings
+            for ev in d.events:
+                self.event(t, ev.level, ev.text)
+                if ev.level == "fault":
+                    self.faults.append(ev.text)
 
         # encode, frames out
         out = ep.encode(cmd, cycle=info.cycle, now=t)
@@ -233,22 +237,25 @@ class RigCycle:
                 put(t_ns, (m.timestamp, m.arbitration_id, m.is_extended_id, m.is_fd, m.dlc, m.data))
 
     def _log(self, t, t_ns, info, frames, out, meas, est_d, sp, cmd, d) -> None:
-        put = self._ch_rx.put
+        app = self._ch_rx.append                  # (every channel's append is the tap's)
+        cid = self._ch_rx.id
         for m in frames:
-            put(t_ns, (m.timestamp, m.arbitration_id, m.is_extended_id, m.is_fd, m.dlc, m.data))
-        put = self._ch_tx.put
+            app((cid, t_ns, (m.timestamp, m.arbitration_id, m.is_extended_id, m.is_fd, m.dlc,
+                             m.data)))
+        cid = self._ch_tx.id
         for m in out:
-            put(t_ns, (m.timestamp, m.arbitration_id, m.is_extended_id, m.is_fd, m.dlc, m.data))
-        self._ch_sen.put(t_ns, self._get_sensors(meas) + self._get_est(est_d)
-                         + self._get_status(meas))
+            app((cid, t_ns, (m.timestamp, m.arbitration_id, m.is_extended_id, m.is_fd, m.dlc,
+                             m.data)))
+        app((self._ch_sen.id, t_ns, self._get_sensors(meas) + self._get_est(est_d)
+             + self._get_status(meas)))
         if sp:
-            self._ch_sp.put(t_ns, self._get_sp(sp))
-        self._ch_cmd.put(t_ns, self._get_cmd(cmd) + (d.state.name,))
+            app((self._ch_sp.id, t_ns, self._get_sp(sp)))
+        app((self._ch_cmd.id, t_ns, self._get_cmd(cmd) + (_STATE_NAME[d.state],)))
         if d.passthrough or ctrl_ran(d):
-            self._ch_ctl.put(t_ns, self.ctl.internal_values() if self._ctl_ran
-                             else (0.0,) * len(INTERNAL_KEYS))
-        self._ch_tim.put(t_ns, (info.cycle, info.lateness_us, info.compute_us, info.overruns,
-                                info.missed, info.stall_us))
+            app((self._ch_ctl.id, t_ns, self.ctl.internal_values() if self._ctl_ran
+                 else (0.0,) * len(INTERNAL_KEYS)))
+        app((self._ch_tim.id, t_ns, (info.cycle, info.lateness_us, info.compute_us,
+                                     info.overruns, info.missed, info.stall_us)))
 
 
 def ctrl_ran(d) -> bool:

@@ -56,13 +56,15 @@ _HDR = struct.Struct("!i")        # multiprocessing.Connection's frame header
 
 
 class LogChannel:
-    """Handle of one topic: ``ch.put(t_ns, values)``."""
-    __slots__ = ("id", "topic", "fields", "put")
+    """Handle of one topic: ``ch.put(t_ns, values)``. A cycle that logs many rows may
+    instead call ``ch.append((ch.id, t_ns, values))`` (the same, one call less)."""
+    __slots__ = ("id", "topic", "fields", "put", "append")
 
     def __init__(self, cid: int, topic: str, fields: tuple, append):
         self.id = cid
         self.topic = topic
         self.fields = fields
+        self.append = append        # the tap's batch list's append
         # put(t_ns, values): one tuple appended to the tap's batch list
         self.put = lambda t_ns, values, _a=append, _c=cid: _a((_c, t_ns, values))
 

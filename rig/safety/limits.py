@@ -93,6 +93,10 @@ class Limits:
         # the per-cycle clamp, prepared once: (command key, soft limit, its motor's speed key)
         speed = {key: wkey for key, _, wkey in _POWER}
         self._clamps = tuple((key, self.bands[key].soft, speed.get(key)) for key in _COMMAND_KEYS)
+        self._within = _within_source(self)
+        namespace: dict = {}
+        exec(compile(self._within, "<limits within>", "exec"), namespace)  # noqa: S102
+        self.within = namespace["within"]
 
     @classmethod
     def from_section(cls, sec: Section) -> "Limits":
@@ -128,13 +132,11 @@ class Limits:
         without a limit pass unchanged; the input dict is not modified.
         """
         out = dict(cmd)
+        return out, self.clamp_into(out, meas)
+
+    def clamp_into(self, out: dict, meas: dict | None = None) -> list[Clamped]:
+        """``clamp`` on ``out`` itself (the caller's fresh dict): what was clamped."""
         clamped: list[Clamped] = []
-
-        def put(key: str, value: float, limit: float, what: str = "soft limit") -> None:
-            if value != out[key]:
-                clamped.append(Clamped(key, float(out[key]), value, limit, what))
-                out[key] = value
-
         p_soft = self.bands["power"].soft
         for key, soft, wkey in self._clamps:
             asked = out.get(key)
@@ -142,20 +144,25 @@ class Limits:
                 continue
             lim = soft
             w = abs(float(meas.get(wkey) or 0.0)) if meas and wkey is not None else 0.0
-            shown, what = lim, "soft limit"
             if w > 0.0 and p_soft / w < lim:
-                lim, shown, what = p_soft / w, p_soft, f"power soft limit at {w:.4g} rad/s, W:"
+                lim = p_soft / w
+            if type(asked) is float and -lim <= asked <= lim:
+                continue                        # (the usual case: nothing to clamp)
+            shown, what = soft, "soft limit"
+            if lim != soft:
+                shown, what = p_soft, f"power soft limit at {w:.4g} rad/s, W:"
             v = float(asked)
             if not math.isfinite(v):
-                put(key, 0.0, lim, "not a number, sent 0; soft limit")
+                _put(out, clamped, key, 0.0, lim, "not a number, sent 0; soft limit")
             elif v > lim or v < -lim or v != asked:
-                put(key, lim if v > lim else (-lim if v < -lim else v), shown, what)
+                _put(out, clamped, key, lim if v > lim else (-lim if v < -lim else v), shown,
+                     what)
         if "r_g" in out and out["r_g"] is not None:
             v = float(out["r_g"])
-            put("r_g", min(max(v, self.r_g_min), self.r_g_max),
-                self.r_g_max if v > self.r_g_max else self.r_g_min,
-                "ratio max" if v > self.r_g_max else "ratio min")
-        return out, clamped
+            _put(out, clamped, "r_g", min(max(v, self.r_g_min), self.r_g_max),
+                 self.r_g_max if v > self.r_g_max else self.r_g_min,
+                 "ratio max" if v > self.r_g_max else "ratio min")
+        return clamped
 
     def setpoint_error(self, key: str, value: float) -> str | None:
         """Why a sequence setpoint is out of range (None when fine): r_g, omega_p, T_ms."""
@@ -174,6 +181,8 @@ class Limits:
         watchdogs' job. Slip is judged only while |omega_p| >= nu_omega_min.
         """
         est = est or {}
+        if self.within(meas, est):              # (the usual case: nothing over a limit)
+            return []
         out: list[Exceeded] = []
         for name, in_meas, key, band in self._checks:
             value = meas.get(key) if in_meas else est.get(key)
@@ -204,3 +213,35 @@ class Limits:
             out.append(Exceeded(name, value, band.hard, "hard", band.unit))
         elif a > band.soft:
             out.append(Exceeded(name, value, band.soft, "soft", band.unit))
+
+
+def _put(out: dict, clamped: list, key: str, value: float, limit: float, what: str) -> None:
+    """A clamp of ``out[key]`` to ``value``, recorded in ``clamped`` (when it changes it)."""
+    if value != out[key]:
+        clamped.append(Clamped(key, float(out[key]), value, limit, what))
+        out[key] = value
+
+
+def _within_source(limits: Limits) -> str:
+    """Source of ``within(meas, est) -> bool``: True when no value ``exceeded`` judges is
+    over its soft limit (then it has nothing to report), False when one may be (NaN
+    included; ``exceeded`` then judges them all). One straight line per check, the soft
+    limits as literals: the check every cycle makes."""
+    def lit(x: float) -> str:
+        return repr(float(x)) if math.isfinite(x) else "1e999"     # (inf: no limit)
+
+    # (a key missing from the dicts: KeyError, False, and exceeded() reads with .get)
+    lines = ["def within(meas, est):", "  try:"]
+    for name, in_meas, key, band in limits._checks:
+        soft = lit(band.soft)
+        lines.append(f"    v = {'meas' if in_meas else 'est'}[{key!r}]")
+        lines.append(f"    if v is not None and not -{soft} <= v <= {soft}: return False")
+    soft = lit(limits.bands["power"].soft)
+    for _, tkey, wkey in _POWER:
+        lines.append(f"    T, w = meas[{tkey!r}], meas[{wkey!r}]")
+        lines.append(f"    if T is not None and w is not None and not -{soft} <= T * w <= {soft}:"
+                     " return False")
+    lines.append("  except KeyError:")
+    lines.append("    return False")
+    lines.append("  return True")
+    return "\n".join(lines) + "\n"

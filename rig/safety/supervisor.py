@@ -36,6 +36,7 @@ from rig.safety.watchdogs import AMPS, Watchdogs, frame_signals
 WARN_REARM_S = 1.0  # s: a warning condition absent this long ends its episode
 _ZERO = {"T_mp": 0.0, "T_ms": 0.0, "T_d": 0.0, "T_l": 0.0}
 _isfinite = math.isfinite
+_INF = math.inf
 
 
 class State(enum.IntEnum):
@@ -366,11 +367,15 @@ class Supervisor:
                 base["T_mp"] = float(ctrl["T_mp"]) if ctrl.get("T_mp") is not None else self.last["T_mp"]
         else:
             base = dict(_ZERO)
-        for k, v in base.items():
-            if not _isfinite(v):               # NaN/inf never reaches a device
-                base[k] = self.last[k]
-                self._not_finite.add(k)
-        out, clamped = self.limits.clamp(base, meas)
+        T_mp, T_ms, T_d, T_l = base["T_mp"], base["T_ms"], base["T_d"], base["T_l"]
+        if not (-_INF < T_mp < _INF and -_INF < T_ms < _INF and -_INF < T_d < _INF
+                and -_INF < T_l < _INF):
+            for k, v in base.items():
+                if not _isfinite(v):               # NaN/inf never reaches a device
+                    base[k] = self.last[k]
+                    self._not_finite.add(k)
+        out = base
+        clamped = self.limits.clamp_into(out, meas)
         for c in clamped:
             if self._episodes.seen(f"clamp:{c.key}", self._t or 0.0):
                 ev = Event(self._t, "warning", f"warning: {c.text()}")

@@ -93,6 +93,8 @@ class Watchdogs:
         self.cfg, self.limits = cfg, limits
         self.frame_signals = {k: frozenset(v) for k, v in (frame_signals or {}).items()}
         self.plausibility = list(plausibility or [])
+        self._plaus = tuple((shaft, enc, ratio, f"plaus:{shaft}")
+                            for shaft, enc, ratio in self.plausibility)
         self.bits = dict(AMP_STATUS_BITS, **(status_bits or {}))
         self._overruns = _Window(cfg.window_s)
         self._bus_errors = _Window(cfg.window_s)
@@ -246,34 +248,38 @@ class Watchdogs:
                     out.append(Finding(f"amp:{amp}", "fault",
                                        f"amplifier {amp} not enabled (status 0x{st:x})"))
                 continue
-            elif since:
-                self._persist(en_key, False, t, 0)
+            elif since and en_key in since:     # (_persist(en_key, False, ...))
+                del since[en_key]
             # torque feedback follows the command
-            act, cmd = meas.get(akey), last_cmd.get(tk)
-            if not tracking or act is None or cmd is None or not on or akey in stale:
+            if not tracking or not on:
                 continue
-            bad = abs(act - cmd) > floor + frac * abs(cmd)
-            if (bad or since) and self._persist(track_key, bad, t, cfg.tracking_ms / 1000.0):
-                out.append(Finding(track_key, "fault",
-                                   f"{tk}_act = {act:.4g} N m does not follow the command "
-                                   f"{cmd:.4g} N m"))
+            act, cmd = meas.get(akey), last_cmd.get(tk)
+            if act is None or cmd is None or akey in stale:
+                continue
+            if abs(act - cmd) > floor + frac * abs(cmd):
+                if self._persist(track_key, True, t, cfg.tracking_ms / 1000.0):
+                    out.append(Finding(track_key, "fault",
+                                       f"{tk}_act = {act:.4g} N m does not follow the command "
+                                       f"{cmd:.4g} N m"))
+            elif since and track_key in since:
+                del since[track_key]
         return out
 
     def _plausible(self, t: float, meas: dict) -> list[Finding]:
         out = []
         cfg = self.cfg
-        stale = self._stale_sig
-        for shaft, enc, ratio in self.plausibility:
+        stale, since = self._stale_sig, self._since
+        tol0, frac = cfg.plausibility_tol_rad_s, cfg.plausibility_frac
+        for shaft, enc, ratio, key in self._plaus:
             a, e = meas.get(shaft), meas.get(enc)
             if a is None or e is None or shaft in stale or enc in stale:   # signal_ok
-                self._persist(f"plaus:{shaft}", False, t, 0)
+                if since:
+                    since.pop(key, None)
                 continue
             a, e = float(a), float(e) / ratio
-            tol = cfg.plausibility_tol_rad_s + cfg.plausibility_frac * max(abs(a), abs(e))
-            bad = abs(a - e) > tol
-            if (bad or self._since) and self._persist(f"plaus:{shaft}", bad, t,
-                                                      cfg.plausibility_ms / 1000.0):
-                out.append(Finding(f"plaus:{shaft}", "fault",
-                                   f"{shaft} = {a:.4g} rad/s implausible: {enc} says "
-                                   f"{e:.4g} rad/s at the shaft (stuck sensor?)"))
+            aa, ae = abs(a), abs(e)
+            bad = abs(a - e) > tol0 + frac * (aa if aa > ae else ae)
+            if (bad or since) and self._persist(key, bad, t, cfg.plausibility_ms / 1000.0):
+                out.append(Finding(key, "fault", f"{shaft} = {a:.4g} rad/s implausible: {enc} "
+                                                 f"says {e:.4g} rad/s at the shaft (stuck sensor?)"))
         return out

@@ -83,6 +83,7 @@ class SimDevices:
                                       for name, (f, en, tq) in DEVICES.items() if f == frame)
                          for frame, _, _ in DEVICES.values()}
         self._watched = tuple((self.devices[name], frame) for name, (frame, _, _) in DEVICES.items())
+        self._watched_frames = tuple(sorted({frame for _, frame in self._watched}))
         self._noise = tuple((key, sigma) for key, sigma in cfg.noise.items() if sigma > 0.0)
         self._sigma = np.array([sigma for _, sigma in self._noise])
         self._draws: list = []                       # rows of noise not used yet (reversed)
@@ -131,6 +132,16 @@ class SimDevices:
         limit = self.cfg.device_watchdog_s
         last_valid = self.last_valid
         hb = last_valid.get(HEARTBEAT)
+        # every frame a device watches is fresh: no device can be over its limit (its
+        # ages below run from the later of the frame and its enable)
+        fresh = hb is not None and t - hb <= limit
+        for frame in self._watched_frames:
+            if not fresh:
+                break
+            stamp = last_valid.get(frame)
+            fresh = stamp is not None and t - stamp <= limit
+        if fresh:
+            return
         for dev, cmd_frame in self._watched:
             if not dev.enabled:
                 continue
