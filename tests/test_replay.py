@@ -159,7 +159,7 @@ def test_a_log_entry_that_is_no_can_frame_ends_the_cycles_with_a_line():
     good = {"timestamp": 0.5, "arbitration_id": 272, "is_extended_id": False,
             "is_fd": False, "dlc": 2, "data": "0a0b"}
     assert _frames(rx, [good, good]) is None and len(rx) == 2
-    assert rx[1].data == b"\x0a\x0b" and rx[1].arbitration_id == 272
+    assert rx[1] == (0.5, 272, False, False, 2, b"\x0a\x0b")
     rx.clear()
     why = _frames(rx, [good, dict(good, data="zz"), good])
     assert len(rx) == 1 and why.startswith("/can/rx: a message is not a CAN frame")

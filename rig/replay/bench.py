@@ -4,12 +4,12 @@ One log of the simulated rig (configs/sequences/smoke.yaml, lockstep, ~14 s of l
 made in a temporary directory, then ``rig replay --controllers`` runs on it ``repeats``
 times (the whole path: open the log, rebuild the configuration, one pass): the median
 is ``replay_rt_factor`` (logged seconds per wall second). That path uses both cores of
-this machine (``replay_processes``: rig.replay.feed reads the log and runs the device
-layer in a child process, the decompression on a thread of its own);
+this machine (``replay_processes``: rig.replay.feed reads the log in a child process,
+its decompression on a thread of its own);
 ``replay_rt_factor_one_process`` is the same pass in one process (``parallel=False``).
-``replay_cpu_*_us_per_cycle``: CPU time per logged cycle of the parent (estimates,
-sequence, controllers, supervisor, comparison) and of the child (reading, frames,
-device layer), which a busy machine inflates less than the wall times.
+``replay_cpu_*_us_per_cycle``: CPU time per logged cycle of the parent (frames, device
+layer, estimates, sequence, controllers, supervisor, comparison) and of the child
+(reading), which a busy machine inflates less than the wall times.
 
 The breakdown, per logged 1 ms cycle [us], times the same work in parts on the same
 log, one process: the reader (``read``: decompression and CRC, ``inflate``, the chunk
@@ -39,6 +39,7 @@ def _read_parts(log) -> tuple[float, float, float, float, list]:
     from rig.devices import Endpoint
     from rig.log.reader import _inflate
     from rig.replay.feed import TOPICS, _frames
+    from rig.replay.logfile import Frame
 
     pc = time.perf_counter
     t0 = pc()
@@ -63,9 +64,10 @@ def _read_parts(log) -> tuple[float, float, float, float, list]:
             if t_first is None:
                 t_first = t_ns
             t = (t_ns - t_first) / 1e9
-            rx: list = []
+            args: list = []
             a = pc()
-            _frames(rx, raw)
+            _frames(args, raw)
+            rx = [Frame(*f) for f in args]
             b = pc()
             ep.ingest(rx, t)
             c = pc()

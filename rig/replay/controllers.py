@@ -25,12 +25,14 @@ as the logged number: the differences reported are 0 then, else replayed - logge
 """
 from __future__ import annotations
 
+import gc
 import math
 import time
 
 from controllers.rig_controllers import COMMAND_KEYS, RigControllers
+from rig.devices import Endpoint
 from rig.replay.feed import TOPICS, Feed
-from rig.replay.logfile import ReplayLog, fmt_t as _t
+from rig.replay.logfile import Frame, ReplayLog, fmt_t as _t
 from rig.replay.progress import NoProgress
 from rig.replay.stats import Diff
 from rig.safety.supervisor import Decision, State, Supervisor
@@ -82,14 +84,14 @@ def replay_controllers(log: ReplayLog | str, gains=None, gains_label: str | None
     diffs = {k: Diff() for k in COMMAND_KEYS}
     adds = tuple(diffs[k].add for k in COMMAND_KEYS)
     est = ctl.est
-    est_update, meas = est.update, {}
-    meas_update = meas.update
+    ep = Endpoint.rig(rc.can, dt)
+    ingest, meas = ep.ingest, ep.values
+    est_update = est.update
     ctl_step, commands = ctl.step, sup.commands
     fmt = _FMT
     isfinite = math.isfinite
 
     feed = Feed(log, parallel)
-    names = feed.keys
     lsp: dict = {}
     signals: dict = {}
     t = t_run = t_end = None
@@ -97,15 +99,13 @@ def replay_controllers(log: ReplayLog | str, gains=None, gains_label: str | None
     cycles = compared = same = 0      # same: cycles whose four commands all match
     stop_reason = None
     wall0 = time.perf_counter()
+    gc.freeze()     # the objects that exist now are not walked by each full collection
     try:
         for batch in feed:
-            for t, row, new_sp, running, logged in batch:
+            for t, frames, new_sp, running, logged in batch:
                 if new_sp is not None:
                     lsp = new_sp
-                if type(row) is tuple:
-                    meas_update(zip(names, row))
-                else:
-                    meas_update(row)
+                ingest([Frame(*f) for f in frames], t)
                 est_update(meas)
                 cycles += 1
                 if not cycles & 1023:
@@ -161,6 +161,7 @@ def replay_controllers(log: ReplayLog | str, gains=None, gains_label: str | None
     except _Stop:
         pass
     finally:
+        gc.unfreeze()
         feed.close()
     if feed.damaged is not None and not episode_over:
         stop_reason = (f"the log is damaged before t = {_t(t)} s ({feed.damaged}): the "

@@ -1,21 +1,18 @@
-"""The controllers' inputs of a log, cycle by cycle, made ahead on the second core.
+"""The controllers' inputs of a log, cycle by cycle, read ahead on the second core.
 
-Why a feed: reading a log (decompression, CRC, JSON) and rebuilding the measurements
-from its raw frames (rig.devices.Endpoint.rig ingest, in the logged order) cost about
-as much as the controllers themselves, and none of it depends on them. So a child
-process (fork) reads the log and runs the device layer while the parent runs the
-estimates, sequence, controllers and supervisor (rig/replay/controllers.py); batches
-of cycles (one chunk of the log each) go through a pipe, which blocks when full:
-memory stays bounded. The same code runs in-process with ``parallel=False`` (and
-where fork is not available): the two give the same cycles, bit for bit (float64
-through pickle).
+Why a feed: reading a log (decompression, CRC, JSON of three topics) costs about as
+much as the controllers themselves, and none of it depends on them. So a child
+process (fork) reads the log while the parent runs the device layer, estimates,
+sequence, controllers and supervisor (rig/replay/controllers.py); batches of cycles
+(one chunk of the log each) go through a pipe, which blocks when full: memory stays
+bounded. The same code runs in-process with ``parallel=False`` (and where fork is not
+available): the two give the same cycles, bit for bit (float64 through pickle).
 
-A cycle is ``(t, row, setpoints, running, logged)``: the loop time t [s] of the
-/rig/commands message that closes it (rig/loop.py's formula), the device layer's
-``values`` after ingesting the cycle's /can/rx frames (a tuple in ``keys`` order, or
-a dict should the set of names change), the /rig/setpoints message in force if it
-is a new one (else None), whether the logged state is RUNNING, and
-the logged commands (COMMAND_KEYS order; None when not RUNNING).
+A cycle is ``(t, frames, setpoints, running, logged)``: the loop time t [s] of the
+/rig/commands message that closes it (rig/loop.py's formula), the cycle's /can/rx
+frames as ``Frame`` argument tuples in the logged order (``Frame(*f)``), the
+/rig/setpoints message in force if it is a new one (else None), whether the logged
+state is RUNNING, and the logged commands (COMMAND_KEYS order; None when not RUNNING).
 
 Damage: the feed ends at the first /rig/commands message that a log problem precedes
 (the inputs after it are incomplete); ``damaged`` is then the last problem before it
@@ -23,49 +20,51 @@ and ``problems`` those met until there, else every problem of the pass.
 """
 from __future__ import annotations
 
+import gc
 import multiprocessing
 import os
 import pickle
+import sys
 import traceback
 from bisect import bisect_left
 
 from controllers.rig_controllers import COMMAND_KEYS
-from rig.devices import Endpoint
-from rig.replay.logfile import Frame
 
 __all__ = ["Feed", "TOPICS"]
 
 TOPICS = ("/can/rx", "/rig/setpoints", "/rig/commands")
 _MAX_SEND = 2048                   # cycles per pipe message (a foreign log's big chunk)
 _PARALLEL_MIN_BYTES = 2 << 20      # smaller logs: in-process (a fork costs more)
+_SWITCH_S = 5e-4                   # the child's GIL hand-over: its decompression thread
+                                   # gets the GIL back within 0.5 ms, not 5
 
 
 class Feed:
-    """``Feed(log, parallel=None)``: iterate for lists of cycles; ``keys``, then after the
-    end ``problems`` (texts) and ``damaged``; ``close()`` stops it early. ``parallel``:
-    True a child process, False this one, None by the log's size (and fork)."""
+    """``Feed(log, parallel=None)``: iterate for lists of cycles; after the end
+    ``problems`` (texts) and ``damaged``; ``close()`` stops it early. ``parallel``:
+    True a child process, False this one, None by the log's size; this one anyway
+    where fork is not available or this is a daemonic process (it may have none)."""
 
     def __init__(self, log, parallel: bool | None = None):
         self.log = log
         if parallel is None:
             parallel = os.path.getsize(log.path) >= _PARALLEL_MIN_BYTES
-        self.parallel = bool(parallel) and "fork" in multiprocessing.get_all_start_methods()
+        self.parallel = (bool(parallel) and not multiprocessing.current_process().daemon
+                         and "fork" in multiprocessing.get_all_start_methods())
         self.problems: list[str] = []
         self.damaged: str | None = None
         self._proc = self._conn = None
         self._gen = None
-        ep = Endpoint.rig(log.rig.can, log.dt)
-        self.keys = tuple(ep.values)
         if self.parallel:
             ctx = multiprocessing.get_context("fork")
             self._conn, child = ctx.Pipe(duplex=False)
-            self._proc = ctx.Process(target=_child, args=(child, log, ep),
+            self._proc = ctx.Process(target=_child, args=(child, log),
                                      name="rig-replay-feed", daemon=True)
             self._proc.start()
             child.close()
         else:
             self._state = _State()
-            self._gen = _produce(log, ep, self._state)
+            self._gen = _produce(log, self._state)
 
     def __iter__(self):
         if not self.parallel:
@@ -112,12 +111,14 @@ class _State:
         self.damaged: str | None = None
 
 
-def _child(conn, log, ep) -> None:
+def _child(conn, log) -> None:
     """The reader process: cycles down the pipe, then ("end", problems, damaged)."""
     state = _State()
     send, dumps = conn.send_bytes, pickle.dumps
+    sys.setswitchinterval(_SWITCH_S)
+    gc.freeze()          # the parent's objects: never walked (nor copied) by this GC
     try:
-        for cycles in _produce(log, ep, state):
+        for cycles in _produce(log, state):
             for i in range(0, len(cycles), _MAX_SEND):
                 send(dumps(("cycles", cycles[i:i + _MAX_SEND], None), 5))
         send(dumps(("end", state.problems, state.damaged), 5))
@@ -132,12 +133,10 @@ def _child(conn, log, ep) -> None:
         conn.close()
 
 
-def _produce(log, ep, state: _State):
+def _produce(log, state: _State):
     """Lists of cycles, one per chunk of the log (see the module docstring)."""
     reader = log.reader()
     problems = reader.problems
-    ingest, values = ep.ingest, ep.values
-    nkeys = len(values)
     rx: list = []                  # the frames of the open cycle
     tail_bad = None                # a bad frame among them
     lsp = sent = None
@@ -180,17 +179,15 @@ def _produce(log, ep, state: _State):
                 if t0 is None:
                     t0 = t_ns
                 t = (t_ns - t0) / 1e9            # the loop's own formula (rig/loop.py)
-                ingest(rx, t)
-                rx.clear()
-                row = tuple(values.values()) if len(values) == nkeys else dict(values)
+                frames, rx = rx, []
                 if lsp is not sent:              # a new /rig/setpoints message
                     sent = new = lsp
                 else:
                     new = None
                 if m.get("state") == "RUNNING":     # (m: a dict, the reader's promise)
-                    out.append((t, row, new, True, tuple(map(m.get, COMMAND_KEYS))))
+                    out.append((t, frames, new, True, tuple(map(m.get, COMMAND_KEYS))))
                 else:
-                    out.append((t, row, new, False, None))
+                    out.append((t, frames, new, False, None))
             if ri < n_rx:                         # frames after the last commands
                 tail_bad = _frames(rx, rx_msgs[ri:])
             if si < n_sp:
@@ -214,18 +211,18 @@ def _stop(state: _State, problems, extra: str | None = None) -> None:
 
 
 def _frames(rx: list, msgs) -> str | None:
-    """Append the /can/rx messages ``msgs`` to ``rx`` as Frames; the first one that is
-    not a CAN frame (rig.log.CAN_FIELDS) ends it with a line saying so."""
+    """Append the /can/rx messages ``msgs`` to ``rx`` as Frame argument tuples; the
+    first one that is not a CAN frame (rig.log.CAN_FIELDS) ends it with a line."""
     fromhex = bytes.fromhex
     try:
-        rx.extend([Frame(f["timestamp"], f["arbitration_id"], f["is_extended_id"],
-                         f["is_fd"], f["dlc"], fromhex(f["data"])) for f in msgs])
+        rx.extend([(f["timestamp"], f["arbitration_id"], f["is_extended_id"], f["is_fd"],
+                    f["dlc"], fromhex(f["data"])) for f in msgs])
         return None
     except (KeyError, TypeError, ValueError):
         for f in msgs:
             try:
-                rx.append(Frame(f["timestamp"], f["arbitration_id"], f["is_extended_id"],
-                                f["is_fd"], f["dlc"], fromhex(f["data"])))
+                rx.append((f["timestamp"], f["arbitration_id"], f["is_extended_id"],
+                           f["is_fd"], f["dlc"], fromhex(f["data"])))
             except (KeyError, TypeError, ValueError) as exc:
                 return (f"/can/rx: a message is not a CAN frame ({type(exc).__name__}: "
                         f"{exc}): the frames after it are not used")
