@@ -14,6 +14,7 @@ Two ways to run:
 from __future__ import annotations
 
 import datetime as _dt
+import gc
 import signal
 import sys
 import threading
@@ -203,9 +204,14 @@ class Session:
 
         loop = Loop.from_config(self.rc.loop, lockstep=True, fast=self.fast)
         old = self._signals(rig)
+        # everything built so far (plant, compiled kernels, configs: ~10^5 objects) out of
+        # the collector's sight for the run: a full collection walking it costs 0.1-0.2 s
+        # of a lockstep run; what the cycles allocate is still collected as usual
+        gc.freeze()
         try:
             stats = self._loop(loop, tick, rig, max_cycles)
         finally:
+            gc.unfreeze()
             self._restore(old)
         return self._result(rig, sim, stats, max_cycles)
 
