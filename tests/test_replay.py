@@ -73,8 +73,12 @@ def test_other_gains_show_where_and_how_much(log, own):
 def test_cli_json_and_exit_codes(log, tmp_path, capsys):
     assert main(["replay", str(log), "--controllers", "--json", "--quiet"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["identical"] is True
+    assert out["identical"] is True and out["processes"] == 2
     assert set(out["channels"]) == {"T_mp", "T_ms", "T_d", "T_l"}
+    assert main(["replay", str(log), "--controllers", "--json", "--quiet",
+                 "--one-process"]) == 0
+    one = json.loads(capsys.readouterr().out)
+    assert one["processes"] == 1 and one["channels"] == out["channels"]
     assert all({"max_abs", "rms"} <= set(c) for c in out["channels"].values())
     # other gains: a report, exit 0; the log's gains not reproducing would be exit 1
     text = ReplayLog(log).attachments["controllers.yaml"].text

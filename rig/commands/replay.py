@@ -39,6 +39,8 @@ def register(sub) -> None:
                    help="--bus: every logged frame (/can/rx and /can/tx), not only the rig's")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     p.add_argument("--quiet", action="store_true", help="no progress display on stderr")
+    p.add_argument("--one-process", action="store_true",
+                   help="--controllers: read the log in this process, not a second one")
     p.set_defaults(func=run)
 
 
@@ -93,7 +95,8 @@ def _controllers(args, log) -> int:
     params = load_params(args.params) if args.params else None
     rep = replay_controllers(log, gains=gains, gains_label=args.gains, params=params,
                              params_label=args.params,
-                             progress=progress_for(log, "replay", args.quiet))
+                             progress=progress_for(log, "replay", args.quiet),
+                             parallel=False if args.one_process else None)
     emit("replay", rep, args.json, lambda rep: _controllers_text(rep, log))
     return 0 if rep["identical"] or args.gains or args.params else 1
 

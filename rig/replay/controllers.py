@@ -19,6 +19,10 @@ compared (a later one, after an operator reset, follows a stop the replay cannot
 rebuild). A damaged part of the log ends the comparison there: the controllers' state
 after missing cycles is unknown.
 
+The log is read ahead by rig.replay.feed (a child process on a log of a few MB and
+more: the second core decompresses and decodes while this one computes; the report
+is the same, bit for bit, with ``parallel=False``).
+
 A command counts as identical when the replayed float64, written as the log writes
 numbers (14 significant digits by default; with 17 every float round-trips), reads back
 as the logged number: the differences reported are 0 then, else replayed - logged.
