@@ -4,8 +4,9 @@ One log of the simulated rig (configs/sequences/smoke.yaml, lockstep, ~14 s of l
 made in a temporary directory, then ``rig replay --controllers`` runs on it ``repeats``
 times (the whole path: open the log, rebuild the configuration, one pass): the median
 is ``replay_rt_factor`` (logged seconds per wall second). That path uses both cores of
-this machine (``replay_processes``: rig.replay.feed reads the log in a child process,
-its decompression on a thread of its own);
+this machine when one is free (``replay_processes``: 2 when rig.replay.feed read the
+log in a child process, its decompression on a thread of its own; 1 when the load
+average said the machine was busy); ``replay_rt_factor_two_processes`` forces two;
 ``replay_rt_factor_one_process`` is the same pass in one process (``parallel=False``).
 ``replay_cpu_*_us_per_cycle``: CPU time per logged cycle of the parent (frames, device
 layer, estimates, sequence, controllers, supervisor, comparison) and of the child
@@ -133,14 +134,15 @@ def _timed(path, parallel):
     return time.perf_counter() - t0, time.process_time() - c0, child, rep
 
 
-def run(repeats: int = 5) -> dict:
+def run(repeats: int = 3) -> dict:
     from rig.replay import ReplayLog
     from rig.session import Session
 
     with tempfile.TemporaryDirectory(prefix="rig-bench-replay-") as tmp:
         path = str(Path(tmp) / "smoke.mcap")
         made = Session(str(SMOKE), fast=True, log=path).run()
-        two = [_timed(path, None) for _ in range(repeats)]
+        auto = [_timed(path, None) for _ in range(repeats)]
+        two = [_timed(path, True) for _ in range(repeats)]
         one = [_timed(path, False) for _ in range(repeats)]
         log = ReplayLog(path)
         gc.disable()       # the parts hold every cycle: the GC would walk them all
@@ -150,7 +152,7 @@ def run(repeats: int = 5) -> dict:
             steps = [_steps(log, cycles) for _ in range(repeats)]
         finally:
             gc.enable()
-    rep = two[-1][3]
+    rep = auto[-1][3]
     n = rep["cycles"]
 
     def us(seconds: float) -> float:
@@ -160,13 +162,15 @@ def run(repeats: int = 5) -> dict:
         return statistics.median(r[i] for r in rows)
 
     out = {
-        "replay_rt_factor": round(rep["log_seconds"] / med(two, 0), 2),
-        "replay_processes": 2 if rep.get("processes", 1) == 2 else 1,
+        "replay_rt_factor": round(rep["log_seconds"] / med(auto, 0), 2),
+        "replay_processes": rep["processes"],
+        "replay_rt_factor_two_processes": round(rep["log_seconds"] / med(two, 0), 2),
         "replay_rt_factor_one_process": round(rep["log_seconds"] / med(one, 0), 2),
-        "replay_identical": rep["identical"] and one[-1][3]["identical"],
+        "replay_identical": rep["identical"] and one[-1][3]["identical"] \
+            and two[-1][3]["identical"],
         "replay_log_s": round(rep["log_seconds"], 3),
         "replay_made_log_wall_s": round(made.wall_time, 2),
-        "replay_us_per_cycle": us(med(two, 0)),
+        "replay_us_per_cycle": us(med(auto, 0)),
         "replay_one_process_us_per_cycle": us(med(one, 0)),
         "replay_cpu_parent_us_per_cycle": us(med(two, 1)),
         "replay_cpu_child_us_per_cycle": us(med(two, 2)),

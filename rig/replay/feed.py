@@ -42,13 +42,14 @@ _SWITCH_S = 5e-4                   # the child's GIL hand-over: its decompressio
 class Feed:
     """``Feed(log, parallel=None)``: iterate for lists of cycles; after the end
     ``problems`` (texts) and ``damaged``; ``close()`` stops it early. ``parallel``:
-    True a child process, False this one, None by the log's size; this one anyway
+    True a child process, False this one, None by the log's size and the machine's
+    load (``_core_free``); this one anyway
     where fork is not available or this is a daemonic process (it may have none)."""
 
     def __init__(self, log, parallel: bool | None = None):
         self.log = log
         if parallel is None:
-            parallel = os.path.getsize(log.path) >= _PARALLEL_MIN_BYTES
+            parallel = os.path.getsize(log.path) >= _PARALLEL_MIN_BYTES and _core_free()
         self.parallel = (bool(parallel) and not multiprocessing.current_process().daemon
                          and "fork" in multiprocessing.get_all_start_methods())
         self.problems: list[str] = []
@@ -101,6 +102,16 @@ class Feed:
                 p.terminate()
                 p.join()
             p.close()
+
+
+def _core_free() -> bool:
+    """A second process pays only on a core nobody else is using: the last minute's
+    load average (this process included) leaves one free (on a busy machine the pipe's
+    hand-overs make two processes slower than one)."""
+    try:
+        return os.getloadavg()[0] < (os.cpu_count() or 1) - 0.5
+    except OSError:
+        return False
 
 
 class _State:
