@@ -106,10 +106,10 @@ class Feed:
 
 def _core_free() -> bool:
     """A second process pays only on a core nobody else is using: the last minute's
-    load average (this process included) leaves one free (on a busy machine the pipe's
-    hand-overs make two processes slower than one)."""
+    load average (this process included) is below the number of cores (on a machine
+    as busy as that, measured here, the pipe's hand-overs make two slower than one)."""
     try:
-        return os.getloadavg()[0] < (os.cpu_count() or 1) - 0.5
+        return os.getloadavg()[0] < (os.cpu_count() or 1)
     except OSError:
         return False
 
