@@ -67,6 +67,19 @@ def test_log_has_every_topic(smoke):
         assert t in seen, t
 
 
+def test_plant_truth_is_logged_whole(smoke):
+    """Every field of /plant/truth has a value (none replaced by null): the variator
+    regime as its name, the rest numbers."""
+    _, log = smoke
+    regimes, n = set(), 0
+    for topic, _, m in read_log(log, topics=("/plant/truth",)):
+        n += 1
+        nulls = [k for k, v in m.items() if v is None]
+        assert not nulls, (m["t"], nulls)
+        regimes.add(m["regime"])
+    assert n > 10000 and regimes and regimes <= {"UD", "UR", "OD", "OR"}
+
+
 def test_bad_sequence_is_one_line_exit_2(tmp_path, capsys):
     bad = tmp_path / "bad.yaml"
     bad.write_text("name: x\nsteps:\n  - name: a\n    hold: -1\n")

@@ -45,7 +45,9 @@ class SimNode:
                 self._ch_rx = tap.channel("/can/rx", CAN_FIELDS)
                 self._ch_tx = tap.channel("/can/tx", CAN_FIELDS)
             self._ch_ev = tap.channel("/sim/events", ("t", "text:string"))
-            self._truth_keys = self.plant.truth_keys if log_truth else ()
+            # the variator regime (UD, UR, OD, OR) is text; everything else a number
+            self._truth_keys = tuple(k + ":string" if k == "regime" else k
+                                     for k in self.plant.truth_keys) if log_truth else ()
             self._ch_truth = tap.channel("/plant/truth", self._truth_keys) if log_truth else None
 
     # -- the three phases ----------------------------------------------------------------
