@@ -164,7 +164,8 @@ def belt_eval(q, v, T_pred, gross, KC, VC, TR, E):
 @njit
 def block_vals(wd, wk, T, out):
     """The 36 weighted tangent values of the block (theta_p, theta_s, x_p, theta_bp, x_s,
-    theta_bs), row-major, from the tangent scalars T (E_TAN layout) into out[:36]: wd C
+    theta_bs), row-major: the Jacobian of belt_eval's forces (eqs 11-18, 24-31, and the
+    belt damper of eqs 19-22), from the tangent scalars T (E_TAN layout) into out[:36]: wd C
     (columns theta_p, theta_s: belt slip) and wk K + wd C_belt (columns x_p .. theta_bs:
     clamping stiffness, slip geometry, the belt's internal damping tau dF/d dL)."""
     r_g, dTw_p, dTw_s = T[0], T[1], T[2]
@@ -218,8 +219,8 @@ def refactor(E, x, J, BAND, ST, KC, FC, FS, FP, FW, A0, EI, GAM, PHI, BM, PQ):
 
 @njit
 def _predict(J, d0, d1, d2, d3, dwp, dws):
-    """Linear change of (T_s, T_p, dL) for a step (d: x_p, theta_bp, x_s, theta_bs;
-    dw: omega_p, omega_s) with the tangent scalars J (E_TAN layout)."""
+    """Linear change of (T_s, T_p, dL) (eqs 16-17, 12) for a step (d: x_p, theta_bp, x_s,
+    theta_bs; dw: omega_p, omega_s) with the tangent scalars J (E_TAN layout)."""
     dw = J[1] * dwp + J[2] * dws
     dTs = dw + J[3] * d0 + J[4] * d1 + J[5] * d2 + J[6] * d3
     dTp = J[0] * dw + J[7] * d0 + J[8] * d1 + J[9] * d2 + J[10] * d3
