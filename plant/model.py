@@ -46,7 +46,8 @@ tangent has moved (asymmetric tolerances: a matrix value above the true one is s
 The variator's force law has kinks (slack belt, macro-slip saturation of Q_0, D/R):
 after each step the belt is evaluated at the new state (the next step's start values)
 and compared with its linear prediction; a miss continues the step as Newton's method
-on the implicit theta equations. After a very good prediction the next evaluation is
+on the implicit theta equations, relaxed from the third correction on (on the slack/taut
+kink of the belt full Newton steps cycle between the two sides, each further apart). After a very good prediction the next evaluation is
 skipped (its values are the prediction), at most every other step.
 
 The per-step arithmetic (belt and variator evaluation, LuGre, the step with its tangent
@@ -102,7 +103,10 @@ _FRICTION_ROWS = {
     "bearings_s": ("shaft_s", 0),
 }
 _TANGENT_TOL, _TOL_FRICTION = sk.TANGENT_TOL, sk.TOL_FRICTION   # (plant/stepkernel.py)
+_SENSED = ("converter", "driveshaft")  # springs whose torque a sensor measures (T_in, T_ds)
 _N = N_Q
+_Q0 = sk._OUT_Q                                 # q, qd pairs in the outputs row
+_T_IN, _T_DS = sk.N_TRUTH, sk.N_TRUTH + 1       # the sensed torques after the truth row
 
 
 def _unpack(E) -> tuple:
@@ -227,7 +231,16 @@ class Plant:
         self._sensed = {name: (lin.springs[name][0], lin.dampers[name][0],
                                [(int(i), float(lin.springs[name][1][i]))
                                 for i in np.flatnonzero(lin.springs[name][1])])
-                        for name in ("converter", "driveshaft")}
+                        for name in _SENSED}
+        width = 3 + 2 * max(len(row) for _, _, row in self._sensed.values())
+        self._SPR = np.zeros((len(_SENSED), width))     # sensed springs (sk.outputs)
+        for r, name in enumerate(_SENSED):
+            k, c, row = self._sensed[name]
+            self._SPR[r, :3] = k, c, len(row)
+            for j, (i, g) in enumerate(row):
+                self._SPR[r, 3 + 2 * j:5 + 2 * j] = i, g
+        self._out = np.zeros(sk.N_TRUTH + len(_SENSED))
+        self._out_list, self._out_at, self._n_step = None, -1, 0
         self._set_initial(float(r_g), float(omega_p))
         self._init_tolerances(st)
         KC[sk.K_FLOOR:sk.K_FLOOR + 8] = self._floor
@@ -265,6 +278,8 @@ class Plant:
         args = tuple(a if not a.flags.writeable else a.copy() for a in self._kargs)
         self._kernel(0.0, 0.0, 0.0, 0.0, *args)
         self._evaluation()
+        self._outputs()
+        self._out_at = -1
 
     def _init_tolerances(self, st: ThetaStep) -> None:
         """Weights kappa = v^T A0^-1 u of the rank-one tangent terms (Sherman-Morrison):
@@ -320,6 +335,7 @@ class Plant:
         if not (0.0 <= factor <= 10.0):
             raise ValueError(f"gross_slip factor must be in [0, 10], got {factor!r}")
         self._ST[sk.S_GROSS] = factor
+        self._out_at = -1
 
     # -- one step ---------------------------------------------------------------------
     def _belt(self, q, v, T_pred: float) -> tuple:
@@ -359,6 +375,7 @@ class Plant:
         T_ms = self.amp_ms.step(a.T_ms)
         T_d = self.inv_d.step(a.T_d, buf[_N + _TD])
         T_l = self.inv_l.step(a.T_l, buf[_N + _TL])
+        self._n_step += 1
         try:
             self._kernel(T_mp, T_ms, T_d, T_l, *self._kargs)
         except np.linalg.LinAlgError as e:
@@ -367,12 +384,12 @@ class Plant:
     @property
     def t(self) -> float:
         """Simulated time [s]."""
-        return self._ST[sk.S_T]
+        return float(self._ST[sk.S_T])
 
     @property
     def W_slip(self) -> float:
         """Slip work of the belt so far, integral of |T_s (r_g omega_p - omega_s)| [J]."""
-        return self._ST[sk.S_WSLIP]
+        return float(self._ST[sk.S_WSLIP])
 
     @property
     def n_newton(self) -> int:
@@ -399,16 +416,9 @@ class Plant:
 
     @property
     def _T_p(self) -> float:
-        return self._ST[sk.S_TP]
+        return float(self._ST[sk.S_TP])
 
     # -- outputs ----------------------------------------------------------------------
-    def _spring_torque(self, name: str, q=None, v=None) -> float:
-        """Spring + damper torque k g.q + c g.qd of a named spring of eq 14 [N m]."""
-        k, c, row = self._sensed[name]
-        if q is None:
-            q, v = self._q, self._v
-        return sum((k * q[i] + c * v[i]) * gi for i, gi in row)
-
     @property
     def sensors(self) -> dict:
         """What the rig's sensors see, true values [rad, rad/s, N m] (COMMON.md keys).
@@ -416,19 +426,32 @@ class Plant:
         T_in: torque converter spring + damper (input shaft); T_ds: driveshaft spring +
         damper (at the driveshaft); T_lm: the driveshaft torque at the load motor,
         T_ds / fixed_gear_ratio (fixed-gear inertia lumped into J_l)."""
-        y = self._buf[:2 * _N].tolist()
-        q, v = y[:_N], y[_N:]
-        T_ds = self._spring_torque("driveshaft", q, v)
+        o = self._outputs()
+        T_ds = o[_T_DS]
         return {
-            "theta_mp": q[_TMP], "omega_mp": v[_TMP], "T_mp_act": self.amp_mp.T_act,
-            "theta_ms": q[_TMS], "omega_ms": v[_TMS], "T_ms_act": self.amp_ms.T_act,
-            "omega_p": v[_TP], "omega_s": v[_TS],
-            "theta_d": q[_TD], "omega_d": v[_TD], "T_d_act": self.inv_d.T_act,
-            "theta_l": q[_TL], "omega_l": v[_TL], "T_l_act": self.inv_l.T_act,
-            "T_in": self._spring_torque("converter", q, v),
+            "theta_mp": o[_Q0 + 2 * _TMP], "omega_mp": o[_Q0 + 2 * _TMP + 1],
+            "T_mp_act": self.amp_mp.T_act,
+            "theta_ms": o[_Q0 + 2 * _TMS], "omega_ms": o[_Q0 + 2 * _TMS + 1],
+            "T_ms_act": self.amp_ms.T_act,
+            "omega_p": o[_Q0 + 2 * _TP + 1], "omega_s": o[_Q0 + 2 * _TS + 1],
+            "theta_d": o[_Q0 + 2 * _TD], "omega_d": o[_Q0 + 2 * _TD + 1],
+            "T_d_act": self.inv_d.T_act,
+            "theta_l": o[_Q0 + 2 * _TL], "omega_l": o[_Q0 + 2 * _TL + 1],
+            "T_l_act": self.inv_l.T_act,
+            "T_in": o[_T_IN],
             "T_ds": T_ds,
             "T_lm": T_ds / self.params.driveline.fixed_gear_ratio,
         }
+
+    def _outputs(self) -> list:
+        """The truth row and sensed torques (stepkernel.outputs) of the current step,
+        computed once per step however often they are read."""
+        if self._out_at != self._n_step:
+            sk.outputs(self._buf, self._ST, self._KC, self.var.vc, self._tp.table(), self._E,
+                       self._SPR, self._out)
+            self._out_list = self._out.tolist()
+            self._out_at = self._n_step
+        return self._out_list
 
     def _evaluation(self) -> np.ndarray:
         """The belt evaluation at the current state as the step sees it (E layout): the
@@ -451,13 +474,9 @@ class Plant:
     def truth_values(self) -> tuple:
         """The values of :attr:`truth` in the order of :attr:`truth_keys` (for logging:
         no dict per step)."""
-        o = self._evaluation()[30:53].tolist()
-        y = self._buf[:2 * _N].tolist()
-        ST = self._ST
-        return (ST[sk.S_T], o[17], o[12], y[_XP], y[_XS], o[15], o[16], o[2], o[3], o[4],
-                o[5], o[6], o[14], o[13], y[_N + _TP], y[_N + _TS], REGIMES[int(o[7])],
-                ST[sk.S_WSLIP], o[20], o[18], o[19]) + tuple(
-                    x for pair in zip(y[:_N], y[_N:]) for x in pair)
+        row = self._outputs()[:sk.N_TRUTH]
+        row[16] = REGIMES[int(row[16])]
+        return tuple(row)
 
     truth_keys = ("t", "r_g", "nu", "x_p", "x_s", "F_p", "F_s", "S_0", "S_1", "Q_0", "phi_1",
                   "phi_2", "T_p", "T_s", "omega_p", "omega_s", "regime", "W_slip", "dL", "R_p",

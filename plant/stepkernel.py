@@ -72,7 +72,7 @@ _TOLS = (TANGENT_TOL, TANGENT_TOL, TANGENT_TOL, TANGENT_TOL, 0.25, 0.25, 0.25)
 TOL_DOWN = 0.2          # c_br, a_p, k_p, k_s may fall by this much (over-estimating is safe)
 TOL_FRICTION = 0.05     # a LuGre tangent may rise this much above its matrix value
 TOL_RG = 0.03           # ratio change that renews the geometry of the tangent
-NEWTON_MAX = 4          # Newton corrections of a step at most
+NEWTON_MAX = 12          # Newton corrections of a step at most
 NEWTON_TOL_F = 5.0      # N: a clamping force this far off its linear prediction ...
 NEWTON_TOL_T = 0.05     # N m: ... or the belt torque this far (plus NEWTON_REL of it)
 NEWTON_REL = 1e-3
@@ -347,6 +347,8 @@ def step_kernel(T_mp, T_ms, T_d, T_l, ST, KC, VC, TR, E, J, BAND, FC, FS, FP, FW
     qb, vb, Eb = q, v, E
     E1 = np.empty(N_E)
     skip = ST[S_SKIPOK] != 0.0 and ST[S_SKIPPED] < SKIP_RUN
+    r_left = np.zeros(NQ)
+    relaxed = False
     q1 = out[0:NQ].copy()
     v1 = out[NQ:n2].copy()
     for it in range(NEWTON_MAX + 1):
@@ -377,7 +379,8 @@ def step_kernel(T_mp, T_ms, T_d, T_l, ST, KC, VC, TR, E, J, BAND, FC, FS, FP, FW
         tolF = NEWTON_TOL_F + NEWTON_REL * Fm
         tolT = NEWTON_TOL_T + NEWTON_REL * (oT if oT > -oT else -oT)
         ST[S_SKIPPED] = 0.0
-        if -tolT < eT < tolT and -tolF < eP < tolF and -tolF < eS < tolF:
+        good = -tolT < eT < tolT and -tolF < eP < tolF and -tolF < eS < tolF
+        if good and not relaxed:
             sF, sT = SKIP_FRAC * tolF, SKIP_FRAC * tolT
             # ... and only far from the kinks: clamped, in micro-slip, the active
             # compression arcs short of the wrapped angles (no macro-slip saturation)
@@ -401,19 +404,27 @@ def step_kernel(T_mp, T_ms, T_d, T_l, ST, KC, VC, TR, E, J, BAND, FC, FS, FP, FW
         dFpd = J[11] * ddL + J[13] * dTp + tau * J[11] * ddLdot
         dFsd = J[12] * ddL + J[14] * dTp + tau * J[12] * ddLdot
         th = KC[K_THETA]
-        r = np.zeros(NQ)
-        r[_TP] = th * (E1[0] - Eb[0] + dTp)
-        r[_TS] = th * (E1[1] - Eb[1] - dTs)
-        r[_XP] = th * (E1[2] - Eb[2] + J[15] * dFpd)
-        r[_BP] = th * (E1[3] - Eb[3] + J[16] * dFpd)
-        r[_XS] = th * (E1[4] - Eb[4] + J[17] * dFsd)
-        r[_BS] = th * (E1[5] - Eb[5] + J[18] * dFsd)
+        r = r_left.copy()                      # plus what a relaxed correction left
+        r[_TP] += th * (E1[0] - Eb[0] + dTp)
+        r[_TS] += th * (E1[1] - Eb[1] - dTs)
+        r[_XP] += th * (E1[2] - Eb[2] + J[15] * dFpd)
+        r[_BP] += th * (E1[3] - Eb[3] + J[16] * dFpd)
+        r[_XS] += th * (E1[4] - Eb[4] + J[17] * dFsd)
+        r[_BS] += th * (E1[5] - Eb[5] + J[18] * dFsd)
         refactor(E1, None, J, BAND, ST, KC, FC, FS, FP, FW, A0, EI, GAM, PHI, BM, PQ)
+        # Newton on a force law with a kink (the belt going slack and taut) can cycle
+        # between the two sides, every step further apart; from the third correction on
+        # it is relaxed (half a step, the rest carried into the next residual), which
+        # converges there; the prediction test then passes only with nothing left
+        alpha = 1.0 if it < 2 or good else 0.5
+        relaxed = alpha < 1.0
+        for i in range(NQ):
+            r_left[i] = (1.0 - alpha) * r[i]
         for i in range(out.shape[0]):          # dv += (A/h)^-1 r (ThetaStep.correct)
             acc = 0.0
             for j in range(NQ):
                 acc += PQ[i, n2 + j] * r[j]
-            out[i] += acc
+            out[i] += alpha * acc
         buf[:n2] = out[:n2]
         qb, vb, Eb = q1, v1, E1
         E1 = np.empty(N_E)
@@ -432,3 +443,38 @@ def step_kernel(T_mp, T_ms, T_d, T_l, ST, KC, VC, TR, E, J, BAND, FC, FS, FP, FW
     rel = r_g * v[_TP] - v[_TS]
     ST[S_WSLIP] += abs(T_s * rel) * h
     ST[S_T] += h
+
+
+# outputs: the /plant/truth row (Plant.truth_keys order, the regime as its index in
+# plant.variator.REGIMES), then the sensed spring torques (Plant: converter, driveshaft)
+N_TRUTH = 45
+_OUT_Q = 21                     # q_<name>, qd_<name> pairs start here
+
+
+@njit
+def outputs(buf, ST, KC, VC, TR, E, SPR, out):
+    """The truth row and the sensed spring + damper torques (eq 14: k g.q + c g.qd, SPR a
+    row per spring: k, c, n, then n pairs of coordinate and g) into out, from the state.
+    Where the step skipped the belt evaluation (a linear prediction, Plant.step) it is
+    made here into a scratch array and not kept: reading must not change the trajectory."""
+    if ST[S_HASE] == 0.0 or ST[S_SKIPPED] != 0.0:
+        Ev = np.empty(N_E)
+        belt_eval(buf[0:NQ], buf[NQ:2 * NQ], ST[S_TP], ST[S_GROSS], KC, VC, TR, Ev)
+    else:
+        Ev = E
+    out[0], out[1], out[2], out[3], out[4] = ST[S_T], Ev[_O_RG], Ev[_O_NU], buf[_XP], buf[_XS]
+    out[5], out[6], out[7], out[8] = Ev[_O_FP], Ev[_O_FS], Ev[_O_VS + 2], Ev[_O_VS + 3]
+    out[9], out[10], out[11] = Ev[_O_VS + 4], Ev[_O_VS + 5], Ev[_O_VS + 6]
+    out[12], out[13], out[14], out[15] = Ev[_O_TP], Ev[_O_TS], buf[NQ + _TP], buf[NQ + _TS]
+    out[16], out[17], out[18], out[19], out[20] = (Ev[_O_VS + 7], ST[S_WSLIP], Ev[_O_DL],
+                                                   Ev[_O_RP], Ev[_O_RS])
+    for i in range(NQ):
+        out[_OUT_Q + 2 * i] = buf[i]
+        out[_OUT_Q + 2 * i + 1] = buf[NQ + i]
+    for s in range(SPR.shape[0]):
+        k, c = SPR[s, 0], SPR[s, 1]
+        acc = 0.0
+        for j in range(int(SPR[s, 2])):
+            i = int(SPR[s, 3 + 2 * j])
+            acc += (k * buf[i] + c * buf[NQ + i]) * SPR[s, 4 + 2 * j]
+        out[N_TRUTH + s] = acc

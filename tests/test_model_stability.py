@@ -119,3 +119,30 @@ def test_through_macro_slip_and_back_at_1_and_2_ms():
         assert jump < 2.0 * jump_ref + 5e-6   # no jump of the belt elongation (m per 10 ms)
         assert tr["F_s"] == pytest.approx(ref["F_s"], rel=0.02)
         assert tr["nu"] == pytest.approx(ref["nu"], rel=0.05)
+
+
+def _clamp_under_drive(dt: float, friction: bool = True):
+    """Drive torque on a belt that is being clamped up while it slips, the primary servo
+    unpowered (T_mp = 0: nothing but the worm holds the ratio) - the belt goes slack
+    and taut within a step while the secondary sheave is pushed in."""
+    pl = Plant(PARAMS, dt=dt, r_g=0.5, omega_p=150.0, friction=friction)
+    n = int(round(0.3 / dt))
+    nu_max = 0.0
+    for k in range(n):
+        t = (k + 1) * dt
+        pl.step(Actuation(T_mp=0.0, T_ms=min(0.2, t), T_d=20.0, T_l=-10.0))
+        if t > 0.1:
+            nu_max = max(nu_max, abs(pl.truth["nu"]))
+    return pl.truth, nu_max
+
+
+@pytest.mark.parametrize("friction", [True, False])
+def test_slack_taut_belt_under_drive_torque_stays_bounded_at_1ms(friction):
+    """Newton on the slack/taut kink cycled between the sides at 1 ms (F_s 0, 100 kN, 0,
+    ... until the geometry broke); relaxed corrections converge: the 1 ms run ends
+    where a 0.1 ms run does."""
+    tr, nu_max = _clamp_under_drive(1e-3, friction)
+    ref, _ = _clamp_under_drive(1e-4, friction)
+    assert tr["F_s"] == pytest.approx(ref["F_s"], rel=0.03)
+    assert tr["r_g"] == pytest.approx(ref["r_g"], abs=2e-3)
+    assert nu_max < 0.05
