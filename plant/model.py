@@ -70,7 +70,13 @@ from plant.linear import assemble
 from plant.variator import REGIMES, VariatorModel, VariatorState
 from plant.friction import lugre_constants
 
-__all__ = ["Actuation", "Plant"]
+__all__ = ["Actuation", "Plant", "PlantError"]
+
+
+class PlantError(RuntimeError):
+    """The model cannot go on: its state left the range where it is defined (a numerical
+    failure of the step, or a geometry the variator equations do not cover). The plant
+    is then dead: the caller reports it and stops stepping it."""
 
 
 _TP, _TMP, _ARP, _XP, _TS, _TMS, _ARS, _XS, _TD, _TL, _BP, _BS = range(N_Q)
@@ -377,9 +383,13 @@ class Plant:
         T_l = self.inv_l.step(a.T_l, buf[_N + _TL])
         self._n_step += 1
         try:
-            self._kernel(T_mp, T_ms, T_d, T_l, *self._kargs)
-        except np.linalg.LinAlgError as e:
-            raise FloatingPointError(f"implicit step matrix is singular ({e})") from None
+            ok = self._kernel(T_mp, T_ms, T_d, T_l, *self._kargs)
+        except np.linalg.LinAlgError:
+            ok = False
+        if not ok:
+            raise PlantError(f"the plant model failed at t = {self.t:.4f} s: its state is no "
+                             "longer finite (a numerical blow-up of the step, or a geometry "
+                             "outside the variator equations)")
 
     @property
     def t(self) -> float:

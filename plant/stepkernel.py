@@ -233,7 +233,8 @@ def step_kernel(T_mp, T_ms, T_d, T_l, ST, KC, VC, TR, E, J, BAND, FC, FS, FP, FW
                 A0, EI, GAM, PHI, BM, PQ, buf):
     """One step of Plant.step (its docstring; plant/model.py module docstring) with the
     mean drive torques over the step [N m]. buf = [q; v; f] is the integrator's state
-    (plant/integrator.py ThetaStep), PQ its affine step map."""
+    (plant/integrator.py ThetaStep), PQ its affine step map. Returns whether the new
+    state is finite."""
     h = KC[K_H]
     wkv = KC[K_WKV]
     q = buf[0:NQ].copy()
@@ -443,6 +444,10 @@ def step_kernel(T_mp, T_ms, T_d, T_l, ST, KC, VC, TR, E, J, BAND, FC, FS, FP, FW
     rel = r_g * v[_TP] - v[_TS]
     ST[S_WSLIP] += abs(T_s * rel) * h
     ST[S_T] += h
+    acc = 0.0                                  # the new state finite? (x - x: 0 or NaN)
+    for i in range(n2):
+        acc += buf[i] - buf[i]
+    return acc == 0.0
 
 
 # outputs: the /plant/truth row (Plant.truth_keys order, the regime as its index in

@@ -265,9 +265,12 @@ class Session:
             ok = False
             reason = (f"not finished after {self.max_sim_s:g} s of rig time"
                       if cycles >= max_cycles else "interrupted")
+        failed = getattr(sim, "failed", None) if sim else None
+        if failed:
+            reason = f"{reason} (simulator: {failed})"
         return RunResult(ok=ok, reason=reason, log=None, sim_time=cycles * self.dt,
                          wall_time=0.0, cycles=cycles, faults=list(rig.faults),
-                         timing=stats, truth=dict(sim.plant.truth) if sim else {},
+                         timing=stats, truth=dict(sim.plant.truth) if sim and not failed else {},
                          rig=rig, sim=sim)
 
 

@@ -146,3 +146,13 @@ def test_slack_taut_belt_under_drive_torque_stays_bounded_at_1ms(friction):
     assert tr["F_s"] == pytest.approx(ref["F_s"], rel=0.03)
     assert tr["r_g"] == pytest.approx(ref["r_g"], abs=2e-3)
     assert nu_max < 0.05
+
+
+def test_a_state_that_is_no_longer_finite_is_a_plant_error():
+    """A numerical failure is one clear PlantError, not a LAPACK or math error."""
+    from plant.model import PlantError
+    pl = Plant(PARAMS, r_g=1.0, omega_p=100.0)
+    pl.step(Actuation())
+    pl._buf[3] = math.nan                 # x_p
+    with pytest.raises(PlantError, match="no longer finite"):
+        pl.step(Actuation())

@@ -80,6 +80,25 @@ def test_plant_truth_is_logged_whole(smoke):
     assert n > 10000 and regimes and regimes <= {"UD", "UR", "OD", "OR"}
 
 
+def test_a_failing_plant_model_stops_the_rig_without_a_traceback(tmp_path, monkeypatch):
+    """The simulated devices go silent when the model fails: the rig's staleness checks
+    fault and stop it, the run ends with the reason, the simulator says why."""
+    import plant.model as pm
+    step = pm.Plant.step
+
+    def failing(self, a):
+        if self.t > 3.0:
+            raise pm.PlantError("the plant model failed at t = 3 s: test")
+        return step(self, a)
+
+    monkeypatch.setattr(pm.Plant, "step", failing)
+    res, log = _run(tmp_path, "dead")
+    assert not res.ok and "stale" in res.reason and "simulator: the plant model failed" in res.reason
+    assert res.rig.decision.state.name in ("SAFE", "FAULT")
+    texts = [m["text"] for _, _, m in read_log(log, topics=("/sim/events",))]
+    assert any("plant model failed" in t for t in texts), texts
+
+
 def test_bad_sequence_is_one_line_exit_2(tmp_path, capsys):
     bad = tmp_path / "bad.yaml"
     bad.write_text("name: x\nsteps:\n  - name: a\n    hold: -1\n")

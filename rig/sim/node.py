@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 
-from plant.model import Actuation, Plant
+from plant.model import Actuation, Plant, PlantError
 from rig.devices import Endpoint
 from rig.log.schema import CAN_FIELDS
 from rig.sim.devices import DEVICES, HEARTBEAT, SimDevices
@@ -32,6 +32,7 @@ class SimNode:
         self.ep = Endpoint.devices(can_cfg, dt)
         self.devices = SimDevices(sim_cfg)
         self.plant = Plant(params, dt=dt, r_g=r_g0)
+        self.failed: str | None = None     # why the plant model failed (PlantError), if it did
         self.injector = injector
         self.k = 0
         self.t = 0.0
@@ -77,19 +78,30 @@ class SimNode:
             if scale != self._traction_scale:
                 self._traction_scale = scale
                 self.plant.gross_slip(scale)
-        self.plant.step(Actuation(*self.devices.torques()))   # (T_mp, T_ms, T_d, T_l)
+        if self.failed is None:
+            try:
+                self.plant.step(Actuation(*self.devices.torques()))   # (T_mp, T_ms, T_d, T_l)
+            except PlantError as e:
+                # a dead model must not take the loop with it: the simulated devices go
+                # silent (no feedback: the rig's staleness checks stop it) and say why
+                self.failed = str(e)
+                self.devices.events.append(f"simulator: {e}; every simulated device stops "
+                                           "sending")
         self.k += 1
         self.t = self.k * self.dt
 
     def publish(self) -> list:
         """Feedback frames due this cycle, stamped with the node's clock."""
-        values = self.devices.feedback(self.plant.sensors)
-        if self.injector is not None:
-            values["estop"] = bool(self.injector.device_actions(self.t)["estop"])
-        out = self.ep.encode(values, cycle=self.k, now=self.t)
-        if self.injector is not None:
-            out = self.injector.apply_tx(out, self.t)
-        self.bus.send_all(out)
+        if self.failed is None:
+            values = self.devices.feedback(self.plant.sensors)
+            if self.injector is not None:
+                values["estop"] = bool(self.injector.device_actions(self.t)["estop"])
+            out = self.ep.encode(values, cycle=self.k, now=self.t)
+            if self.injector is not None:
+                out = self.injector.apply_tx(out, self.t)
+            self.bus.send_all(out)
+        else:
+            out = []
         dev_events, ep_events, bus_events = self.devices.events, self.ep.events(), self.bus.events()
         events = (dev_events + ep_events + bus_events) if (
             dev_events or ep_events or bus_events) else ()
@@ -103,7 +115,7 @@ class SimNode:
                     put(t_ns, _frame_row(m))
             for text in events:
                 self._ch_ev.put(t_ns, (self.t, text))
-            if self._ch_truth is not None:
+            if self._ch_truth is not None and self.failed is None:
                 self._ch_truth.put(t_ns, self.plant.truth_values())
         if events:
             self.events.extend(events)
