@@ -162,6 +162,19 @@ def belt_eval(q, v, T_pred, gross, KC, VC, TR, E):
 
 
 @njit
+def _in_geometry(q, KC) -> bool:
+    """Whether the sheave positions q give running radii eq 11 can wrap a belt around:
+    positive, and |R_p - R_s| well short of the shaft distance (finite)."""
+    R0, tb = KC[K_R0], KC[K_2TB]
+    Rp_r = R0 + q[_XP] / tb
+    Rs_r = R0 + q[_XS] / tb
+    R_p = Rp_r + q[_BP] * Rp_r / tb
+    R_s = Rs_r + q[_BS] * Rs_r / tb
+    d = (R_p - R_s) / KC[K_A]
+    return R_p > 0.0 and R_s > 0.0 and -0.95 < d < 0.95
+
+
+@njit
 def block_vals(wd, wk, T, out):
     """The 36 weighted tangent values of the block (theta_p, theta_s, x_p, theta_bp, x_s,
     theta_bs), row-major: the Jacobian of belt_eval's forces (eqs 11-18, 24-31, and the
@@ -197,7 +210,16 @@ def refactor(E, x, J, BAND, ST, KC, FC, FS, FP, FW, A0, EI, GAM, PHI, BM, PQ):
     n_e = EI.shape[0]
     vals = np.zeros(n_e)
     wd, wk = KC[K_WD], KC[K_WK]
-    block_vals(wd, wk, E[E_TAN:E_TAN + 24], vals)
+    J[:] = E[E_TAN:E_TAN + 24]
+    if J[2] > 0.0:
+        # a falling traction curve (macro slip, mu' < 0) is a negative slip damping; in
+        # the matrix it puts a pole in the step's growth factor (1 + (1 - theta) z) /
+        # (1 - theta z) at z = 1/theta, which at low speed (dnu/domega ~ 1/omega_p) is
+        # reached: kept out of the matrix it acts through the Newton residual (a matrix
+        # value above the true one only over-damps, plant/integrator.py), as LuGre's
+        J[1] = 0.0
+        J[2] = 0.0
+    block_vals(wd, wk, J, vals)
     for k in range(FC.shape[0]):
         m = FS[k, Z_M]
         for j in range(FP.shape[1]):
@@ -205,7 +227,6 @@ def refactor(E, x, J, BAND, ST, KC, FC, FS, FP, FW, A0, EI, GAM, PHI, BM, PQ):
                 vals[FP[k, j]] += wd * m * FW[k, j]
     factor_into(A0, EI, vals, GAM, PHI, BM, PQ)
     ST[S_NFACTOR] += 1.0
-    J[:] = E[E_TAN:E_TAN + 24]
     if x is not None:
         ST[S_HAST0] = 1.0
         for i in range(8):
@@ -350,6 +371,7 @@ def step_kernel(T_mp, T_ms, T_d, T_l, ST, KC, VC, TR, E, J, BAND, FC, FS, FP, FW
     skip = ST[S_SKIPOK] != 0.0 and ST[S_SKIPPED] < SKIP_RUN
     r_left = np.zeros(NQ)
     relaxed = False
+    out_prev = out.copy()
     q1 = out[0:NQ].copy()
     v1 = out[NQ:n2].copy()
     for it in range(NEWTON_MAX + 1):
@@ -372,6 +394,13 @@ def step_kernel(T_mp, T_ms, T_d, T_l, ST, KC, VC, TR, E, J, BAND, FC, FS, FP, FW
             E1[2], E1[3], E1[4], E1[5] = -Tb[15] * Fpd, -Tb[16] * Fpd, -Tb[17] * Fsd, -Tb[18] * Fsd
             E1[_O_TS], E1[_O_TP], E1[_O_FP], E1[_O_FS] = Ts1, Tp1, Fp1, Fs1
             ST[S_SKIPPED] += 1.0
+            break
+        if it > 0 and not _in_geometry(q1, KC):
+            # a correction threw the sheaves out of the variator's geometry (eq 11 has no
+            # solution there): the iterate before it stands, as after NEWTON_MAX
+            out[:] = out_prev
+            buf[:n2] = out[:n2]
+            E1[:] = Eb
             break
         belt_eval(q1, v1, T_p, gross, KC, VC, TR, E1)
         oT, oP, oS = E1[_O_TS], E1[_O_FP], E1[_O_FS]
@@ -421,6 +450,7 @@ def step_kernel(T_mp, T_ms, T_d, T_l, ST, KC, VC, TR, E, J, BAND, FC, FS, FP, FW
         relaxed = alpha < 1.0
         for i in range(NQ):
             r_left[i] = (1.0 - alpha) * r[i]
+        out_prev[:] = out
         for i in range(out.shape[0]):          # dv += (A/h)^-1 r (ThetaStep.correct)
             acc = 0.0
             for j in range(NQ):
