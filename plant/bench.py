@@ -55,7 +55,8 @@ def run(repeats: int = 5) -> dict:
     """{"plant_rt_factor": median simulated s per wall s, "plant_rt_factor_cpu": the same
     per CPU second of this process, "plant_step_us": median wall us per
     step, "plant_newton_per_1000": Newton corrections per 1000 steps, "plant_lu_per_1000":
-    LU factorisations per 1000 steps}."""
+    LU factorisations per 1000 steps, "plant_substepped_per_1000": steps done again as
+    sub-steps (Plant.step)}."""
     from plant.model import Plant
     from plant.params import load_params
     params = load_params()
@@ -75,4 +76,5 @@ def run(repeats: int = 5) -> dict:
             "plant_rt_factor_cpu": round(n * _DT / statistics.median(cpu), 1),
             "plant_step_us": round(wall / n * 1e6, 2),
             "plant_newton_per_1000": round(1000.0 * pl.n_newton / n, 2),
-            "plant_lu_per_1000": round(1000.0 * pl.n_factor / n, 1)}
+            "plant_lu_per_1000": round(1000.0 * pl.n_factor / n, 1),
+            "plant_substepped_per_1000": round(1000.0 * pl.n_substepped / n, 2)}

@@ -47,7 +47,11 @@ The variator's force law has kinks (slack belt, macro-slip saturation of Q_0, D/
 after each step the belt is evaluated at the new state (the next step's start values)
 and compared with its linear prediction; a miss continues the step as Newton's method
 on the implicit theta equations, relaxed from the third correction on (on the slack/taut
-kink of the belt full Newton steps cycle between the two sides, each further apart). After a very good prediction the next evaluation is
+kink of the belt full Newton steps cycle between the two sides, each further apart).
+Where it still does not converge (gross slip near standstill, where the falling traction
+curve with dnu/domega ~ 1/omega_p is faster than the step) the step is done again from
+its start as 4 steps of dt/4 of a twin plant; a state that is no longer finite is a
+PlantError, which the simulator reports instead of crashing. After a very good prediction the next evaluation is
 skipped (its values are the prediction), at most every other step.
 
 The per-step arithmetic (belt and variator evaluation, LuGre, the step with its tangent
@@ -273,6 +277,10 @@ class Plant:
         self._J = np.zeros(24)              # the belt tangent in the factorised matrix
         self._band = np.zeros(24)
         self._kernel = sk.step_kernel
+        self._saved = (np.empty(2 * N_Q), np.empty(sk.N_ST), np.empty(sk.N_E), np.empty_like(FS))
+        self._fine = None                   # the dt/SUBSTEPS twin (_substeps), made on need
+        self._act = act
+        self.n_substepped = 0               # steps done again as sub-steps (diagnostics)
         self._kargs = (ST, KC, self.var.vc, self._tp.table(), self._E, self._J, self._band,
                        FC, FS, FP, FW, st._A0, st._ei, st._Gam, st._Phi, st._B, st._PQ,
                        self._buf)
@@ -373,7 +381,8 @@ class Plant:
         macro-slip saturation of Q_0, a D/R switch) the prediction misses and the step
         continues as Newton's method on the implicit theta step (the belt forces
         re-linearised at the iterate), at most NEWTON_MAX corrections
-        (plant/stepkernel.py: the compiled arithmetic).
+        (plant/stepkernel.py: the compiled arithmetic). A step whose Newton iteration
+        does not converge is done again from its start as SUBSTEPS shorter steps.
         """
         buf = self._buf
         # drives: mean torque over the step
@@ -382,14 +391,71 @@ class Plant:
         T_d = self.inv_d.step(a.T_d, buf[_N + _TD])
         T_l = self.inv_l.step(a.T_l, buf[_N + _TL])
         self._n_step += 1
+        sv = self._saved
+        sv[0][:] = buf[:2 * _N]
+        sv[1][:] = self._ST
+        sv[2][:] = self._E
+        sv[3][:] = self._FS
         try:
-            ok = self._kernel(T_mp, T_ms, T_d, T_l, *self._kargs)
+            code = self._kernel(T_mp, T_ms, T_d, T_l, *self._kargs)
         except np.linalg.LinAlgError:
-            ok = False
-        if not ok:
-            raise PlantError(f"the plant model failed at t = {self.t:.4f} s: its state is no "
-                             "longer finite (a numerical blow-up of the step, or a geometry "
-                             "outside the variator equations)")
+            code = sk.STEP_FAILED
+        if code != sk.STEP_OK:
+            # Newton did not converge (or the state broke): the slip or contact dynamics
+            # are faster than the step here (gross slip near standstill on a falling
+            # traction curve, dnu/domega ~ 1/omega_p). The step is done again from its
+            # start as SUBSTEPS steps of dt/SUBSTEPS with the same drive torques.
+            buf[:2 * _N] = sv[0]
+            self._ST[:] = sv[1]
+            self._E[:] = sv[2]
+            self._FS[:] = sv[3]
+            if not self._substeps(T_mp, T_ms, T_d, T_l):
+                raise PlantError(f"the plant model failed at t = {self.t:.4f} s: its state "
+                                 "is no longer finite (a numerical blow-up of the step, or a "
+                                 "geometry outside the variator equations)")
+
+    SUBSTEPS = 4        # steps of dt/4 for a step whose Newton iteration did not converge
+
+    def _substeps(self, T_mp, T_ms, T_d, T_l) -> bool:
+        """The step as SUBSTEPS steps of a twin plant at dt/SUBSTEPS (the same model; its
+        own step matrices), the state handed over and back: q, v, the bristles, the
+        belt evaluation. Returns False if the state is no longer finite."""
+        fine = self._fine
+        if fine is None:
+            fine = self._fine = Plant(self.params, dt=self.h / self.SUBSTEPS,
+                                      theta=self._stepper.theta, actuators=self._act,
+                                      friction=bool(self.friction))
+            fine._FS_init = fine._FS.copy()
+        ST, FST, FS, FFS = self._ST, fine._ST, self._FS, fine._FS
+        fine._buf[:2 * _N] = self._buf[:2 * _N]
+        FFS[:] = fine._FS_init                     # its own tangent bookkeeping, fresh
+        FFS[:, sk.Z_Z] = FS[:, sk.Z_Z]
+        FFS[:, sk.Z_WF] = FS[:, sk.Z_WF]
+        FST[:] = 0.0
+        FST[sk.S_TP], FST[sk.S_GROSS] = ST[sk.S_TP], ST[sk.S_GROSS]
+        args = fine._kargs
+        kernel = self._kernel
+        for _ in range(self.SUBSTEPS):
+            try:
+                code = kernel(T_mp, T_ms, T_d, T_l, *args)
+            except np.linalg.LinAlgError:
+                code = sk.STEP_FAILED
+            if code == sk.STEP_FAILED:
+                return False
+        self._buf[:2 * _N] = fine._buf[:2 * _N]
+        FS[:, sk.Z_Z] = FFS[:, sk.Z_Z]
+        FS[:, sk.Z_WF] = FFS[:, sk.Z_WF]
+        FS[:, sk.Z_CV] = 0.0                       # the sliding cache is per step size
+        self._E[:] = fine._E
+        ST[sk.S_HASE], ST[sk.S_SKIPPED], ST[sk.S_SKIPOK] = 1.0, FST[sk.S_SKIPPED], 0.0
+        ST[sk.S_HAST0] = 0.0                       # a new factorisation next step
+        ST[sk.S_TP] = FST[sk.S_TP]
+        ST[sk.S_WSLIP] += FST[sk.S_WSLIP]
+        ST[sk.S_NEWTON] += FST[sk.S_NEWTON]
+        ST[sk.S_NFACTOR] += FST[sk.S_NFACTOR]
+        ST[sk.S_T] += self.h
+        self.n_substepped += 1
+        return True
 
     @property
     def t(self) -> float:

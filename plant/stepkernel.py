@@ -82,6 +82,7 @@ SKIP_MAX_NU = 0.005     # in micro-slip (the traction curves peak at 1.75-3.5 %)
 SKIP_ARC = 0.8          # and the active arcs short of the wrapped angles,
 SKIP_MIN_Q = 50.0       # N: and away from the D/R boundary (Q_0 = 0), in the same regime;
 SKIP_RUN = 1            # evaluations skipped in a row at most
+STEP_OK, STEP_UNCONVERGED, STEP_FAILED = 0, 1, 2   # step_kernel's result
 
 
 @njit
@@ -254,8 +255,9 @@ def step_kernel(T_mp, T_ms, T_d, T_l, ST, KC, VC, TR, E, J, BAND, FC, FS, FP, FW
                 A0, EI, GAM, PHI, BM, PQ, buf):
     """One step of Plant.step (its docstring; plant/model.py module docstring) with the
     mean drive torques over the step [N m]. buf = [q; v; f] is the integrator's state
-    (plant/integrator.py ThetaStep), PQ its affine step map. Returns whether the new
-    state is finite."""
+    (plant/integrator.py ThetaStep), PQ its affine step map. Returns STEP_OK,
+    STEP_UNCONVERGED (Newton ran out of corrections, or one left the geometry) or
+    STEP_FAILED (the new state is not finite)."""
     h = KC[K_H]
     wkv = KC[K_WKV]
     q = buf[0:NQ].copy()
@@ -372,6 +374,7 @@ def step_kernel(T_mp, T_ms, T_d, T_l, ST, KC, VC, TR, E, J, BAND, FC, FS, FP, FW
     r_left = np.zeros(NQ)
     relaxed = False
     out_prev = out.copy()
+    exhausted = False
     q1 = out[0:NQ].copy()
     v1 = out[NQ:n2].copy()
     for it in range(NEWTON_MAX + 1):
@@ -401,6 +404,7 @@ def step_kernel(T_mp, T_ms, T_d, T_l, ST, KC, VC, TR, E, J, BAND, FC, FS, FP, FW
             out[:] = out_prev
             buf[:n2] = out[:n2]
             E1[:] = Eb
+            exhausted = True
             break
         belt_eval(q1, v1, T_p, gross, KC, VC, TR, E1)
         oT, oP, oS = E1[_O_TS], E1[_O_FP], E1[_O_FS]
@@ -424,6 +428,7 @@ def step_kernel(T_mp, T_ms, T_d, T_l, ST, KC, VC, TR, E, J, BAND, FC, FS, FP, FW
             break
         ST[S_SKIPOK] = 0.0
         if it == NEWTON_MAX:
+            exhausted = True
             break
         # residual of the theta step on the block rows, theta (f_B(new) - prediction with
         # the matrix tangent J that the solve used)
@@ -477,7 +482,9 @@ def step_kernel(T_mp, T_ms, T_d, T_l, ST, KC, VC, TR, E, J, BAND, FC, FS, FP, FW
     acc = 0.0                                  # the new state finite? (x - x: 0 or NaN)
     for i in range(n2):
         acc += buf[i] - buf[i]
-    return acc == 0.0
+    if acc != 0.0:
+        return STEP_FAILED
+    return STEP_UNCONVERGED if exhausted else STEP_OK
 
 
 # outputs: the /plant/truth row (Plant.truth_keys order, the regime as its index in

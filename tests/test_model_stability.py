@@ -156,3 +156,33 @@ def test_a_state_that_is_no_longer_finite_is_a_plant_error():
     pl._buf[3] = math.nan                 # x_p
     with pytest.raises(PlantError, match="no longer finite"):
         pl.step(Actuation())
+
+
+def _overloaded_belt(dt: float):
+    """Clamped at T_ms = 0.16 N m (~8 kN), the ratio held by a PD on M_p, then a load
+    beyond the belt's grip at low speed: gross slip near standstill and through its
+    sign change, where the falling traction curve (dnu/domega ~ 1/omega_p) is faster
+    than a 1 ms step."""
+    pl = Plant(PARAMS, dt=dt, r_g=0.766, omega_p=50.0)
+    th0 = pl.sensors["theta_mp"]
+    segs = ((0.0, 0.0), (15.0, -122.7), (52.0, 49.7), (84.9, -113.6))
+    nu = []
+    for k in range(int(round(1.0 / dt))):
+        s = pl.sensors
+        T_mp = max(-3.5, min(3.5, 5.0 * (th0 - s["theta_mp"]) - 0.05 * s["omega_mp"]))
+        T_d, T_l = segs[min(3, int(k * dt / 0.25))]
+        pl.step(Actuation(T_mp=T_mp, T_ms=0.1607, T_d=T_d, T_l=T_l))
+        nu.append(pl.truth["nu"])
+    return pl, nu
+
+
+def test_gross_slip_near_standstill_is_done_again_in_substeps_at_1ms():
+    """Newton cannot converge there at 1 ms (the step used to blow up: speeds of 10^4
+    rad/s, then NaN); such a step is done again as 4 steps of 0.25 ms, and the run ends
+    where a 0.25 ms run does."""
+    pl, nu = _overloaded_belt(1e-3)
+    ref, nu_ref = _overloaded_belt(2.5e-4)
+    assert pl.n_substepped > 0
+    for key in ("omega_p", "omega_s", "F_s", "r_g"):
+        assert pl.truth[key] == pytest.approx(ref.truth[key], rel=0.05, abs=1.0), key
+    assert max(abs(x) for x in nu) < 3.0      # the reference peaks near 1 (the blow-up: 10^2)
