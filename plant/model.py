@@ -161,7 +161,7 @@ class Plant:
 
     def __init__(self, params, dt: float = 1e-3, r_g: float = 0.5, omega_p: float = 0.0,
                  *, theta: float = DEFAULT_THETA, actuators: ActuatorParams | None = None,
-                 friction: bool = True):
+                 friction: bool = True, _twin: bool = True):
         self.params = params
         self.h = h = float(dt)
         if not (1e-5 <= h <= 0.01):
@@ -278,8 +278,12 @@ class Plant:
         self._band = np.zeros(24)
         self._kernel = sk.step_kernel
         self._saved = (np.empty(2 * N_Q), np.empty(sk.N_ST), np.empty(sk.N_E), np.empty_like(FS))
-        self._fine = None                   # the dt/SUBSTEPS twin (_substeps), made on need
-        self._act = act
+        # the dt/SUBSTEPS twin (_substeps), made now: not inside a real-time cycle
+        self._fine = Plant(params, dt=h / self.SUBSTEPS, theta=theta, actuators=act,
+                           friction=friction, _twin=False) if (
+                               _twin and h / self.SUBSTEPS >= 1e-5) else None
+        if self._fine is not None:
+            self._fine._FS_init = self._fine._FS.copy()
         self.n_substepped = 0               # steps done again as sub-steps (diagnostics)
         self._kargs = (ST, KC, self.var.vc, self._tp.table(), self._E, self._J, self._band,
                        FC, FS, FP, FW, st._A0, st._ei, st._Gam, st._Phi, st._B, st._PQ,
@@ -400,6 +404,8 @@ class Plant:
             code = self._kernel(T_mp, T_ms, T_d, T_l, *self._kargs)
         except np.linalg.LinAlgError:
             code = sk.STEP_FAILED
+        if code != sk.STEP_OK and self._fine is None and code != sk.STEP_FAILED:
+            return                      # a twin (no further level): its iterate stands
         if code != sk.STEP_OK:
             # Newton did not converge (or the state broke): the slip or contact dynamics
             # are faster than the step here (gross slip near standstill on a falling
@@ -409,7 +415,7 @@ class Plant:
             self._ST[:] = sv[1]
             self._E[:] = sv[2]
             self._FS[:] = sv[3]
-            if not self._substeps(T_mp, T_ms, T_d, T_l):
+            if self._fine is None or not self._substeps(T_mp, T_ms, T_d, T_l):
                 raise PlantError(f"the plant model failed at t = {self.t:.4f} s: its state "
                                  "is no longer finite (a numerical blow-up of the step, or a "
                                  "geometry outside the variator equations)")
@@ -421,11 +427,6 @@ class Plant:
         own step matrices), the state handed over and back: q, v, the bristles, the
         belt evaluation. Returns False if the state is no longer finite."""
         fine = self._fine
-        if fine is None:
-            fine = self._fine = Plant(self.params, dt=self.h / self.SUBSTEPS,
-                                      theta=self._stepper.theta, actuators=self._act,
-                                      friction=bool(self.friction))
-            fine._FS_init = fine._FS.copy()
         ST, FST, FS, FFS = self._ST, fine._ST, self._FS, fine._FS
         fine._buf[:2 * _N] = self._buf[:2 * _N]
         FFS[:] = fine._FS_init                     # its own tangent bookkeeping, fresh
