@@ -29,6 +29,10 @@ Model (generalised forces on q, plant/kinematics.py for the coordinates):
   from the friction-free statics (ring torque s z (F_p - F_s), F_p, F_s, F_s / gain).
   The bristles are updated exactly for the velocity at the start of the step
   (plant/friction.py) and corrected to first order for the mean velocity of the step.
+* End stops of the sheaves' stroke (params.Stops, the ``stops:`` section): beyond the
+  primary's travel (r_g_min .. r_g_max) and the secondary's (secondary_margin further),
+  a stiff spring and damper push the sheave back, never pull; their stiffness enters
+  the step matrix while in contact.
 * Drives (plant/actuators.py): servo amplifiers on theta_mp and theta_ms, inverters on
   theta_d and theta_l (T_l is the load motor's own torque in the sense of theta_l; a
   load that brakes the secondary is a negative T_l). Their mean torque over the step
@@ -234,6 +238,17 @@ class Plant:
         KC[sk.K_BETA], KC[sk.K_COSB] = self._beta, self._cosb
         KC[sk.K_INVW], KC[sk.K_INVGAIN] = 1.0 / abs(kin.w), 1.0 / kin.clamp_gain
         KC[sk.K_CP], KC[sk.K_CS], KC[sk.K_EPS] = kin.c_p, kin.c_s, self._tp.omega_eps
+        stops = getattr(params, "stops", None)
+        if stops is not None:               # the stroke's ends in x_p, x_s (eq 11 inverse)
+            # the ratio's travel ends on the primary; the secondary's stroke reaches
+            # further by stops.secondary_margin, so that it can still clamp the belt
+            # (move out, lengthening the belt's path) with the ratio at either end
+            xp_lo, xs_hi = kin.sheaves_for_ratio(stops.r_g_min)
+            xp_hi, xs_lo = kin.sheaves_for_ratio(stops.r_g_max)
+            m = stops.secondary_margin
+            KC[sk.K_XP_LO], KC[sk.K_XP_HI] = xp_lo, xp_hi
+            KC[sk.K_XS_LO], KC[sk.K_XS_HI] = xs_lo - m, xs_hi + m
+            KC[sk.K_KSTOP], KC[sk.K_CSTOP] = stops.k, stops.c
         self._KC = KC
         self._ST = ST = np.zeros(sk.N_ST)   # t, W_slip, T_p of the previous step, ...
         ST[sk.S_GROSS] = 1.0

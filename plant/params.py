@@ -245,6 +245,27 @@ class Damping:
 
 
 @dataclass(frozen=True)
+class Stops:
+    """Mechanical end stops of the sheaves' stroke [-, m, N/m, N s/m]: the primary's axial
+    travel ends where the ratio is r_g_min or r_g_max (plant/kinematics.py maps them to
+    x_p), the secondary's secondary_margin further (so it can still clamp there);
+    beyond, a stiff spring k and damper c push back, never pull."""
+    r_g_min: float
+    r_g_max: float
+    secondary_margin: float
+    k: float
+    c: float
+
+    SPECS = {"r_g_min": ("1", {"min": 0.2, "max": 1.0}), "r_g_max": ("1", {"min": 1.0, "max": 5.0}),
+             "secondary_margin": ("m", {"min": 0.0, "max": 0.02}),
+             "k": ("N/m", {"min": 1e6, "max": 1e11}), "c": ("N s/m", {"min": 0.0, "max": 1e7})}
+
+    @classmethod
+    def from_section(cls, sec: Section) -> "Stops":
+        return _read(cls, sec, cls.SPECS)
+
+
+@dataclass(frozen=True)
 class PlantParams:
     """Everything the plant needs; ``source_text`` is the YAML as read (for logs)."""
     geometry: Geometry
@@ -257,6 +278,7 @@ class PlantParams:
     variator: Any = None
     friction: Any = None
     actuators: Any = None
+    stops: Any = None
     source_text: str = field(default="", repr=False, compare=False)
     path: str = ""
 
@@ -305,5 +327,6 @@ def load_params(path: str | Path | None = None, text: str | None = None) -> Plan
     }
     for key in _OWNED:
         parts[key] = _owned_section(root, key)
+    parts["stops"] = Stops.from_section(root.section("stops")) if root.has("stops") else None
     root.done()
     return PlantParams(**parts, source_text=text, path=str(path))

@@ -49,12 +49,14 @@ _O_VS = 30                      # VariatorState: F_p, F_s, S_0, S_1, Q_0, phi_1,
 (K_H, K_WD, K_WK, K_WKV, K_THETA, K_R0, K_2TB, K_A, K_2A, K_L0, K_TAU, K_BETA, K_COSB,
  K_INVW, K_INVGAIN, K_CP, K_CS, K_EPS) = range(18)
 K_FLOOR = 18                    # 8 floors of the tangent tolerances (Plant._init_tolerances)
-N_KC = 26
+# end stops (params.Stops): x_p and x_s bounds [m], stiffness [N/m], damping [N s/m]
+K_XP_LO, K_XP_HI, K_XS_LO, K_XS_HI, K_KSTOP, K_CSTOP = range(26, 32)
+N_KC = 32
 
 # ST: scalar state
 (S_T, S_WSLIP, S_TP, S_GROSS, S_SKIPOK, S_SKIPPED, S_NEWTON, S_NFACTOR, S_HASE,
- S_HAST0) = range(10)
-N_ST = 10
+ S_HAST0, S_STOP_P, S_STOP_S) = range(12)
+N_ST = 12                       # S_STOP_*: 1 while that sheave is on an end stop
 
 # FC: friction constants per element; F_KC..+11 lugre_constants
 (F_I0, F_C0, F_I1, F_C1, F_LOAD) = range(5)
@@ -221,6 +223,13 @@ def refactor(E, x, J, BAND, ST, KC, FC, FS, FP, FW, A0, EI, GAM, PHI, BM, PQ):
         J[1] = 0.0
         J[2] = 0.0
     block_vals(wd, wk, J, vals)
+    # the end stops' stiffness and damping on x_p, x_s while in contact (block entries
+    # (x_p, x_p) = 14 and (x_s, x_s) = 28: _B6 order theta_p, theta_s, x_p, theta_bp, ...)
+    ks = wk * KC[K_KSTOP] + wd * KC[K_CSTOP]
+    if ST[S_STOP_P] != 0.0:
+        vals[14] += ks
+    if ST[S_STOP_S] != 0.0:
+        vals[28] += ks
     for k in range(FC.shape[0]):
         m = FS[k, Z_M]
         for j in range(FP.shape[1]):
@@ -345,6 +354,22 @@ def step_kernel(T_mp, T_ms, T_d, T_l, ST, KC, VC, TR, E, J, BAND, FC, FS, FP, FW
                     refresh = True
             elif FS[k, Z_LOW] != 0.0:
                 FS[k, Z_LOW] = 0.0
+    # mechanical end stops of the sheave stroke (params.Stops): a stiff spring and damper
+    # beyond the stroke that push back and never pull, stiffness and damping in the step
+    # matrix while in contact (a contact change renews it)
+    k_stop, c_stop = KC[K_KSTOP], KC[K_CSTOP]
+    if k_stop > 0.0:
+        for i, lo, hi, flag in ((_XP, KC[K_XP_LO], KC[K_XP_HI], S_STOP_P),
+                                (_XS, KC[K_XS_LO], KC[K_XS_HI], S_STOP_S)):
+            xi = q[i]
+            pen = xi - hi if xi > hi else (xi - lo if xi < lo else 0.0)
+            F = -k_stop * pen - c_stop * v[i]
+            touch = pen != 0.0 and F * pen < 0.0
+            if touch != (ST[flag] != 0.0):
+                ST[flag] = 1.0 if touch else 0.0
+                refresh = True
+            if touch:
+                f[i] += F - wkv * k_stop * v[i]     # - h theta K v of the W-method
     if refresh:
         refactor(E, x, J, BAND, ST, KC, FC, FS, FP, FW, A0, EI, GAM, PHI, BM, PQ)
 

@@ -186,3 +186,17 @@ def test_gross_slip_near_standstill_is_done_again_in_substeps_at_1ms():
     for key in ("omega_p", "omega_s", "F_s", "r_g"):
         assert pl.truth[key] == pytest.approx(ref.truth[key], rel=0.05, abs=1.0), key
     assert max(abs(x) for x in nu) < 3.0      # the reference peaks near 1 (the blow-up: 10^2)
+
+
+@pytest.mark.parametrize("T_mp, stop", [(1.5, 2.5), (-1.5, 0.4)])
+def test_open_loop_servo_torque_runs_the_ratio_into_its_end_stop(T_mp, stop):
+    """The sheaves' stroke ends on stops (configs/plant/empact.yaml stops:): an open-loop
+    primary torque shifts until the stop, the belt stays clamped, nothing breaks."""
+    pl = Plant(PARAMS, r_g=1.0, omega_p=100.0)
+    seen = []
+    for k in range(3000):
+        pl.step(Actuation(T_mp=T_mp if k > 300 else 0.0, T_ms=0.2, T_d=5.0, T_l=-3.0))
+        seen.append(pl.truth["r_g"])
+    assert pl.truth["r_g"] == pytest.approx(stop, rel=0.01)
+    assert 0.39 * 0.97 < min(seen) and max(seen) < 2.5 * 1.05
+    assert pl.truth["F_s"] > 5e3 and abs(pl.truth["nu"]) < 0.01

@@ -111,6 +111,13 @@ traction:                      # traction curves mu(nu, r_g), eqs 16-18, Figure 
       mu_inf:  {value: 0.08, unit: "1", source: estimate, note: "falls in macro-slip (section 3.4)"}
       nu_w:    {value: 0.05, unit: "1", source: estimate, note: "macro-slip width"}
 
+stops:                         # mechanical end stops of the sheave stroke (plant/model.py)
+  r_g_min: {value: 0.4, unit: "1", source: estimate, note: "stroke of a VDT-type variator, r_g 0.4 to 2.5, about 17.9 mm per pulley (model-reference.md)"}
+  r_g_max: {value: 2.5, unit: "1", source: estimate, note: "as r_g_min"}
+  secondary_margin: {value: 0.003, unit: m, source: estimate, note: "the secondary sheave's travel beyond the ratio range: clamping to 30 kN needs ~1-2 mm of it"}
+  k:       {value: 2.0e+9, unit: N/m, source: estimate, note: "steel stop: 0.05 mm under 100 kN; far above the clamping stiffness (~5e7 N/m)"}
+  c:       {value: 6.0e+4, unit: N s/m, source: estimate, note: "about half the critical damping of a ~2 kg sheave on k"}
+
 variator:                      # clamping force model, section 4, eqs 24-31 (plant/variator.py)
   EA:               {value: 6.0e+6, unit: N, source: estimate, note: "ring package 2 x 9 rings 0.185 x 9.75 mm, E = 185 GPa (model-reference.md)"}
   mu_1:             {value: 0.06, unit: "1", source: estimate, note: "band-element friction, 0.04-0.08, no source (model-reference.md)"}
