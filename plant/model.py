@@ -265,7 +265,7 @@ class Plant:
             for j, (i, g) in enumerate(row):
                 self._SPR[r, 3 + 2 * j:5 + 2 * j] = i, g
         self._out = np.zeros(sk.N_TRUTH + len(_SENSED))
-        self._out_list, self._out_at, self._n_step = None, -1, 0
+        self._out_list, self._out_at, self._list_at, self._n_step = None, -1, -1, 0
         self._set_initial(float(r_g), float(omega_p))
         self._init_tolerances(st)
         KC[sk.K_FLOOR:sk.K_FLOOR + 8] = self._floor
@@ -302,7 +302,7 @@ class Plant:
         self.n_substepped = 0               # steps done again as sub-steps (diagnostics)
         self._kargs = (ST, KC, self.var.vc, self._tp.table(), self._E, self._J, self._band,
                        FC, FS, FP, FW, st._A0, st._ei, st._Gam, st._Phi, st._B, st._PQ,
-                       self._buf)
+                       self._buf) + self._saved + (self._SPR, self._out)
         self._warm()
 
     def _warm(self) -> None:
@@ -312,7 +312,7 @@ class Plant:
         self._kernel(0.0, 0.0, 0.0, 0.0, *args)
         self._evaluation()
         self._outputs()
-        self._out_at = -1
+        self._out_at = self._list_at = -1
 
     def _init_tolerances(self, st: ThetaStep) -> None:
         """Weights kappa = v^T A0^-1 u of the rank-one tangent terms (Sherman-Morrison):
@@ -368,7 +368,7 @@ class Plant:
         if not (0.0 <= factor <= 10.0):
             raise ValueError(f"gross_slip factor must be in [0, 10], got {factor!r}")
         self._ST[sk.S_GROSS] = factor
-        self._out_at = -1
+        self._out_at = self._list_at = -1
 
     # -- one step ---------------------------------------------------------------------
     def _belt(self, q, v, T_pred: float) -> tuple:
@@ -409,18 +409,17 @@ class Plant:
         T_ms = self.amp_ms.step(a.T_ms)
         T_d = self.inv_d.step(a.T_d, buf[_N + _TD])
         T_l = self.inv_l.step(a.T_l, buf[_N + _TL])
-        self._n_step += 1
-        sv = self._saved
-        sv[0][:] = buf[:2 * _N]
-        sv[1][:] = self._ST
-        sv[2][:] = self._E
-        sv[3][:] = self._FS
+        n = self._n_step = self._n_step + 1
         try:
             code = self._kernel(T_mp, T_ms, T_d, T_l, *self._kargs)
         except np.linalg.LinAlgError:
             code = sk.STEP_FAILED
-        if code != sk.STEP_OK and self._fine is None and code != sk.STEP_FAILED:
+        if code == sk.STEP_OK:
+            self._out_at = n            # the kernel left the outputs of the new state
+            return
+        if self._fine is None and code != sk.STEP_FAILED:
             return                      # a twin (no further level): its iterate stands
+        sv = self._saved                # the state at the start of the step (the kernel's)
         if code != sk.STEP_OK:
             # Newton did not converge (or the state broke): the slip or contact dynamics
             # are faster than the step here (gross slip near standstill on a falling
@@ -538,11 +537,14 @@ class Plant:
     def _outputs(self) -> list:
         """The truth row and sensed torques (stepkernel.outputs) of the current step,
         computed once per step however often they are read."""
-        if self._out_at != self._n_step:
-            sk.outputs(self._buf, self._ST, self._KC, self.var.vc, self._tp.table(), self._E,
-                       self._SPR, self._out)
+        n = self._n_step
+        if self._list_at != n:
+            if self._out_at != n:
+                sk.outputs(self._buf, self._ST, self._KC, self.var.vc, self._tp.table(),
+                           self._E, self._SPR, self._out)
+                self._out_at = n
             self._out_list = self._out.tolist()
-            self._out_at = self._n_step
+            self._list_at = n
         return self._out_list
 
     def _evaluation(self) -> np.ndarray:

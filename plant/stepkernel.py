@@ -261,12 +261,18 @@ def _predict(J, d0, d1, d2, d3, dwp, dws):
 
 @njit
 def step_kernel(T_mp, T_ms, T_d, T_l, ST, KC, VC, TR, E, J, BAND, FC, FS, FP, FW,
-                A0, EI, GAM, PHI, BM, PQ, buf):
+                A0, EI, GAM, PHI, BM, PQ, buf, SVY, SVST, SVE, SVFS, SPR, OUT):
     """One step of Plant.step (its docstring; plant/model.py module docstring) with the
     mean drive torques over the step [N m]. buf = [q; v; f] is the integrator's state
     (plant/integrator.py ThetaStep), PQ its affine step map. Returns STEP_OK,
     STEP_UNCONVERGED (Newton ran out of corrections, or one left the geometry) or
-    STEP_FAILED (the new state is not finite)."""
+    STEP_FAILED (the new state is not finite). The state at the start is kept in SVY,
+    SVST, SVE, SVFS (for the caller to do the step again), and on STEP_OK OUT holds
+    :func:`outputs` of the new state."""
+    SVY[:] = buf[:2 * NQ]
+    SVST[:] = ST
+    SVE[:] = E
+    SVFS[:, :] = FS
     h = KC[K_H]
     wkv = KC[K_WKV]
     q = buf[0:NQ].copy()
@@ -509,7 +515,10 @@ def step_kernel(T_mp, T_ms, T_d, T_l, ST, KC, VC, TR, E, J, BAND, FC, FS, FP, FW
         acc += buf[i] - buf[i]
     if acc != 0.0:
         return STEP_FAILED
-    return STEP_UNCONVERGED if exhausted else STEP_OK
+    if exhausted:
+        return STEP_UNCONVERGED
+    outputs(buf, ST, KC, VC, TR, E, SPR, OUT)
+    return STEP_OK
 
 
 # outputs: the /plant/truth row (Plant.truth_keys order, the regime as its index in
