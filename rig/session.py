@@ -233,6 +233,7 @@ class Session:
         for line in rt.messages:
             print(line, file=sys.stderr)
         try:
+            bus.discard_pending()       # the start-up backlog: staler than any limit
             stats = self._loop(loop, rig.cycle, rig, max_cycles)
         finally:
             rt.restore()

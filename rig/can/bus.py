@@ -13,10 +13,11 @@ udp_multicast: the socket's receive buffer is sized for a stall of STALL_BUDGET_
 bus's worst-case frame rate (the kernel's default, 212 992 bytes, holds 256 datagrams:
 about 50 ms of this rig's traffic, own echoes included; a receiver that is held up longer,
 by a stall or by its own start-up between opening the bus and its first cycle, loses
-the newest frames) and every queued frame is drained each cycle. The first drain
-discards, unread, what queued up before it (the start-up backlog: frames older than any
-staleness limit, counted in ``counts["backlog"]``; decoding thousands of them made the
-first cycle a 100 ms stall). ``kernel_drops()`` reads the kernel's count of datagrams it
+the newest frames) and every queued frame is drained each cycle. A loop calls
+``discard_pending()`` just before its first cycle: what queued up since the bus was opened
+(the start-up backlog: frames older than any staleness limit, counted in
+``counts["backlog"]``; decoding thousands of them made a first cycle a 100 ms stall) is
+dropped, on udp_multicast without unpacking it. ``kernel_drops()`` reads the kernel's count of datagrams it
 could not queue (Linux /proc/net/udp).
 
 Frames whose ID this node transmits are never taken for device frames: udp_multicast
@@ -118,8 +119,6 @@ def open_bus(spec: BusSpec | str, config: BusConfig | None = None, own_ids=(),
     cb = CanBus(bus, spec, own_ids, max_drain)
     for note in notes:
         cb._events.append(("rcvbuf", note))
-    if spec.interface == "udp_multicast" and _udp_socket(bus) is not None:
-        cb._backlog = True
     return cb
 
 
@@ -174,7 +173,6 @@ class CanBus:
         self.max_drain = max_drain
         self.counts = {"rx": 0, "tx": 0, "echo": 0, "tx_errors": 0, "rx_errors": 0,
                        "error_frames": 0, "bus_off": 0, "backlog": 0}
-        self._backlog = False   # udp_multicast: the first drain discards the start-up queue
         self._events: deque = deque(maxlen=64)   # (kind, detail), formatted on read
         self._drain = getattr(bus, "drain", None)  # FastVirtualBus: the queue in one call
         self.echoes = None   # record_echoes(): (ids, kernel stamps, data) of own frames
@@ -247,9 +245,6 @@ class CanBus:
         frames removed; never blocks, never raises."""
         out: list[can.Message] = []
         limit = limit or self.max_drain
-        if self._backlog:
-            self._backlog = False
-            self._discard_backlog()
         drain = self._drain
         if drain is not None:               # FastVirtualBus: take the queue in one call
             frames = drain(limit)
@@ -275,20 +270,27 @@ class CanBus:
             self._sort(frames, out)
         return out
 
-    def _discard_backlog(self) -> None:
-        """Read, without unpacking, every datagram queued before the first drain."""
+    def discard_pending(self) -> int:
+        """Drop every frame queued so far (a loop calls it just before its first cycle:
+        what arrived during its start-up is older than any staleness limit). On
+        udp_multicast the datagrams are read without unpacking them. Returns how many."""
         sock = _udp_socket(self.bus)
         n = 0
         try:
-            while n < self.max_drain:
-                sock.recv(65536, socket.MSG_DONTWAIT)
-                n += 1
-        except OSError:   # BlockingIOError: the queue is empty
-            pass
+            if sock is not None:
+                while n < self.max_drain:
+                    sock.recv(65536, socket.MSG_DONTWAIT)
+                    n += 1
+            else:
+                while n < self.max_drain and self.bus.recv(timeout=0) is not None:
+                    n += 1
+        except Exception:   # BlockingIOError: the queue is empty; an interface error
+            pass            # is the next recv_all's to count
         self.counts["backlog"] += n
         if n:
             self._events.append(("backlog", f"{n} frame(s) queued before the first cycle "
                                  "discarded (start-up backlog)"))
+        return n
 
     def _sort(self, frames, out: list) -> None:
         """Device frames to ``out``; error frames and own echoes counted."""

@@ -87,6 +87,7 @@ def run(args) -> int:
     print(f"rig sim: devices on {spec.text}, {1 / dt:.0f} Hz", file=sys.stderr, flush=True)
     stats = None
     try:
+        bus.discard_pending()           # the start-up backlog: staler than any watchdog
         stats = loop.run(node.cycle, max_cycles=max_cycles)
     finally:
         if rt is not None:
