@@ -177,8 +177,6 @@ class Plant:
         self._tp = params.traction
         self._beta = params.geometry.beta
         self._2tb = kin.two_tan_b
-        self._L0 = kin.L0
-        self._R0, self._a, self._2a = kin.R0, kin.a, 2 * kin.a
         lin = assemble(params, 1.0, kin)
         self.lin = lin
         k_belt, g_belt = lin.springs["belt"]
@@ -228,7 +226,6 @@ class Plant:
         self._stepper = st = ThetaStep(self.M, D, K, h, theta, entries=entries,
                                        out_rows=W if len(self.friction) else None)
         self._W = W
-        self._n_entries = len(entries)
 
         # the compiled step's arrays (plant/stepkernel.py layouts)
         KC = np.zeros(sk.N_KC)
@@ -288,6 +285,7 @@ class Plant:
             for j, (pos, w) in enumerate(self._fr_pos[k]):
                 FP[k, j], FW[k, j] = pos, w
         self._FC, self._FS = FC, FS
+        self._FS_init = None if _twin else FS.copy()   # a twin's fresh start (_substeps)
         self._E = np.zeros(sk.N_E)          # belt evaluation at the current state
         self._J = np.zeros(24)              # the belt tangent in the factorised matrix
         self._band = np.zeros(24)
@@ -297,8 +295,6 @@ class Plant:
         self._fine = Plant(params, dt=h / self.SUBSTEPS, theta=theta, actuators=act,
                            friction=friction, _twin=False) if (
                                _twin and h / self.SUBSTEPS >= 1e-5) else None
-        if self._fine is not None:
-            self._fine._FS_init = self._fine._FS.copy()
         self.n_substepped = 0               # steps done again as sub-steps (diagnostics)
         self._kargs = (ST, KC, self.var.vc, self._tp.table(), self._E, self._J, self._band,
                        FC, FS, FP, FW, st._A0, st._ei, st._Gam, st._Phi, st._B, st._PQ,

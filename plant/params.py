@@ -249,7 +249,9 @@ class Stops:
     """Mechanical end stops of the sheaves' stroke [-, m, N/m, N s/m]: the primary's axial
     travel ends where the ratio is r_g_min or r_g_max (plant/kinematics.py maps them to
     x_p), the secondary's secondary_margin further (so it can still clamp there);
-    beyond, a stiff spring k and damper c push back, never pull."""
+    beyond, a stiff spring k and damper c push back, never pull. Not part of the paper's
+    model (section 5.1 covers the operating range); the test rig's mechanical limits, with
+    estimates from model-reference.md (stroke r_g 0.4-2.5) in configs/plant/empact.yaml."""
     r_g_min: float
     r_g_max: float
     secondary_margin: float

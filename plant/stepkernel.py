@@ -94,12 +94,9 @@ def belt_eval(q, v, T_pred, gross, KC, VC, TR, E):
     fixed point T_p = r_g T_s(F_s(T_p)) with the variator's dF/dT_p), 16-18 (belt torque
     and slip) and the exact tangents of the six block rows. ``gross`` scales mu."""
     # variator geometry (eqs 11-12), the expressions of plant/kinematics.py
-    x_p, x_s, b_p, b_s = q[_XP], q[_XS], q[_BP], q[_BS]
-    R0, tb = KC[K_R0], KC[K_2TB]
-    Rp_r = R0 + x_p / tb
-    Rs_r = R0 + x_s / tb
-    R_p = Rp_r + b_p * Rp_r / tb
-    R_s = Rs_r + b_s * Rs_r / tb
+    b_p, b_s = q[_BP], q[_BS]
+    tb = KC[K_2TB]
+    R_p, R_s, Rp_r, Rs_r = _radii(q, KC)
     phi = math.asin((R_p - R_s) / KC[K_A])
     L_p, L_s = math.pi + 2 * phi, math.pi - 2 * phi
     dL = KC[K_2A] * math.cos(phi) + L_p * R_p + L_s * R_s - KC[K_L0]
@@ -165,14 +162,20 @@ def belt_eval(q, v, T_pred, gross, KC, VC, TR, E):
 
 
 @njit
-def _in_geometry(q, KC) -> bool:
-    """Whether the sheave positions q give running radii eq 11 can wrap a belt around:
-    positive, and |R_p - R_s| well short of the shaft distance (finite)."""
+def _radii(q, KC):
+    """Running radii (R_p, R_s) of eq 11 with pulley bending, and their rigid parts (the
+    expressions of plant/kinematics.py radii) [m]."""
     R0, tb = KC[K_R0], KC[K_2TB]
     Rp_r = R0 + q[_XP] / tb
     Rs_r = R0 + q[_XS] / tb
-    R_p = Rp_r + q[_BP] * Rp_r / tb
-    R_s = Rs_r + q[_BS] * Rs_r / tb
+    return Rp_r + q[_BP] * Rp_r / tb, Rs_r + q[_BS] * Rs_r / tb, Rp_r, Rs_r
+
+
+@njit
+def _in_geometry(q, KC) -> bool:
+    """Whether the sheave positions q give running radii eq 11 can wrap a belt around:
+    positive, and |R_p - R_s| well short of the shaft distance (finite)."""
+    R_p, R_s, _, _ = _radii(q, KC)
     d = (R_p - R_s) / KC[K_A]
     return R_p > 0.0 and R_s > 0.0 and -0.95 < d < 0.95
 
