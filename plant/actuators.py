@@ -32,11 +32,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from plant.config import Section
+from plant.jit import njit
 from plant.params import param
 
 __all__ = ["ServoParams", "InverterParams", "ActuatorParams", "ServoAmp", "Inverter",
-           "actuator_params"]
+           "actuator_params", "drives_step", "as_reference"]
 
 
 @dataclass(frozen=True)
@@ -106,122 +109,170 @@ class ActuatorParams:
         return cls(**v)
 
 
-class _Lag:
-    """First-order lag, exact ZOH discretisation for step h [s]."""
-    __slots__ = ("h", "tau", "E", "avg", "T_act")
-
-    def __init__(self, tau: float, h: float):
-        self.h, self.tau = h, tau
-        self.E = math.exp(-h / tau)
-        self.avg = tau / h * (1.0 - self.E)   # weight of (T - T_ref) in the step mean
-        self.T_act = 0.0
-
-    def advance(self, T_ref: float) -> float:
-        """Move the output over one step towards T_ref; return the mean over the step."""
-        T = self.T_act
-        mean = T_ref + (T - T_ref) * self.avg
-        self.T_act = T_ref + (T - T_ref) * self.E
-        return mean
+# The drives' state and constants live in rows of small arrays, so that Plant.step steps
+# all four in one compiled call (drives_step) and a drive object is a view of its rows.
+S_TACT, S_I2T, S_FOLD, S_LIMITED, S_BAD = range(5)      # state row [N m, N^2 m^2 s, flags, count]
+N_S = 5
+# constants: servo  T_cont, T_peak, i2t_max, E, avg, h
+#            inverter T_max, omega_base, P_max, omega_max, overspeed_band, E, avg
+C_TCONT, C_TPEAK, C_I2TMAX, C_E, C_AVG, C_H = range(6)
+C_TMAX, C_WB, C_PMAX, C_WMAX, C_BAND, C_IE, C_IAVG = range(7)
+N_C = 7
 
 
-class ServoAmp:
-    """Servo amplifier: peak clamp, I^2 t fold-back to T_cont, current-loop lag."""
-    __slots__ = ("p", "lag", "h", "i2t", "i2t_max", "foldback", "limited", "bad_refs")
+def _lag(tau: float, h: float) -> tuple[float, float]:
+    """(E, avg) of the exact ZOH first-order lag: T+ = T_ref + (T - T_ref) E and the step
+    mean T_ref + (T - T_ref) avg."""
+    E = math.exp(-h / tau)
+    return E, tau / h * (1.0 - E)
 
-    def __init__(self, p: ServoParams, h: float):
+
+@njit
+def servo_step(T_ref, s, c):
+    """One step of a servo amplifier (state row s, constants c) with reference T_ref
+    [N m]; returns the mean delivered torque [N m]. Peak clamp, I^2 t fold-back with 10 %
+    hysteresis, current-loop lag (module docstring)."""
+    if not -1e300 < T_ref < 1e300:                     # NaN, inf: no torque, counted
+        s[S_BAD] += 1.0
+        T_ref = 0.0
+    lim = c[C_TCONT] if s[S_FOLD] != 0.0 else c[C_TPEAK]
+    if T_ref > lim:
+        T_ref, s[S_LIMITED] = lim, 1.0
+    elif T_ref < -lim:
+        T_ref, s[S_LIMITED] = -lim, 1.0
+    else:
+        s[S_LIMITED] = 0.0
+    T = s[S_TACT]
+    mean = T_ref + (T - T_ref) * c[C_AVG]
+    s[S_TACT] = T_ref + (T - T_ref) * c[C_E]
+    e = s[S_I2T] + (mean * mean - c[C_TCONT] * c[C_TCONT]) * c[C_H]
+    if e > 0.0:
+        s[S_I2T] = e
+        if e >= c[C_I2TMAX]:
+            s[S_FOLD] = 1.0
+        elif s[S_FOLD] != 0.0 and e <= 0.9 * c[C_I2TMAX]:
+            s[S_FOLD] = 0.0
+    else:
+        s[S_I2T] = 0.0
+        s[S_FOLD] = 0.0
+    return mean
+
+
+@njit
+def inverter_limit(T_ref, omega, c):
+    """The torque an inverter (constants c) aims for at speed omega [rad/s]: T_max, above
+    the base speed P_max/|omega|, above omega_max the accelerating torque tapered."""
+    w = abs(omega)
+    lim = c[C_TMAX] if w <= c[C_WB] else c[C_PMAX] / w
+    T = lim if T_ref > lim else (-lim if T_ref < -lim else T_ref)
+    if w > c[C_WMAX] and T * omega > 0.0:              # would accelerate past omega_max
+        k = 1.0 - (w - c[C_WMAX]) / c[C_BAND]
+        T = T * k if k > 0.0 else 0.0
+    return T
+
+
+@njit
+def inverter_step(T_ref, omega, s, c):
+    """One step of an inverter (state row s, constants c) at motor speed omega; returns
+    the mean torque over the step [N m]."""
+    if not -1e300 < T_ref < 1e300:
+        s[S_BAD] += 1.0
+        T_ref = 0.0
+    T = inverter_limit(T_ref, omega, c)
+    s[S_LIMITED] = 1.0 if T != T_ref else 0.0
+    T0 = s[S_TACT]
+    s[S_TACT] = T + (T0 - T) * c[C_IE]
+    return T + (T0 - T) * c[C_IAVG]
+
+
+@njit("UniTuple(float64, 4)(float64, float64, float64, float64, float64, float64, "
+      "float64[:, ::1], float64[:, ::1])")
+def drives_step(T_mp, T_ms, T_d, T_l, omega_d, omega_l, S, C):
+    """The four drives of the rig one step (rows 0-3: M_p, M_s amplifiers, driving and
+    load inverters); returns their mean torques [N m] (Plant.step)."""
+    return (servo_step(T_mp, S[0], C[0]), servo_step(T_ms, S[1], C[1]),
+            inverter_step(T_d, omega_d, S[2], C[2]), inverter_step(T_l, omega_l, S[3], C[3]))
+
+
+def as_reference(x) -> float:
+    """A torque reference as a float; anything that is not a number becomes NaN (which
+    the drive counts as a bad reference and answers with no torque)."""
+    try:
+        return float(x)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+class _Drive:
+    __slots__ = ("p", "h", "s", "c")
+
+    def __init__(self, p, h: float, s=None, c=None):
         self.p, self.h = p, h
-        self.lag = _Lag(p.tau, h)
-        self.i2t = 0.0                                   # used allowance [N^2 m^2 s]
-        self.i2t_max = (p.T_peak ** 2 - p.T_cont ** 2) * p.t_peak
-        self.foldback = False
-        self.limited = False                             # reference clamped this step
-        self.bad_refs = 0
+        self.s = np.zeros(N_S) if s is None else s     # a row of Plant's drive arrays
+        self.c = np.zeros(N_C) if c is None else c
 
     @property
     def T_act(self) -> float:
         """Delivered torque at the end of the last step [N m]."""
-        return self.lag.T_act
+        return float(self.s[S_TACT])
+
+    @property
+    def limited(self) -> bool:
+        """The reference was clamped in the last step."""
+        return bool(self.s[S_LIMITED])
+
+    @property
+    def bad_refs(self) -> int:
+        """References that were not finite numbers so far."""
+        return int(self.s[S_BAD])
+
+
+class ServoAmp(_Drive):
+    """Servo amplifier: peak clamp, I^2 t fold-back to T_cont, current-loop lag
+    (servo_step). ``s``, ``c``: the rows it lives in (Plant's arrays), else its own."""
+    __slots__ = ()
+
+    def __init__(self, p: ServoParams, h: float, s=None, c=None):
+        super().__init__(p, h, s, c)
+        E, avg = _lag(p.tau, h)
+        self.c[:6] = (p.T_cont, p.T_peak, (p.T_peak ** 2 - p.T_cont ** 2) * p.t_peak, E, avg, h)
+
+    @property
+    def i2t(self) -> float:
+        """Used peak allowance [N^2 m^2 s]."""
+        return float(self.s[S_I2T])
+
+    @property
+    def foldback(self) -> bool:
+        return bool(self.s[S_FOLD])
 
     @property
     def T_limit(self) -> float:
         """Torque limit in force now [N m]."""
         return self.p.T_cont if self.foldback else self.p.T_peak
 
-    def step(self, T_ref: float) -> float:
+    def step(self, T_ref) -> float:
         """One step with reference T_ref [N m]; returns the mean delivered torque [N m]."""
-        try:
-            ok = -1e300 < T_ref < 1e300                  # False for NaN and inf
-        except TypeError:
-            ok = False
-        if not ok:
-            self.bad_refs += 1
-            T_ref = 0.0
-        p = self.p
-        lim = p.T_cont if self.foldback else p.T_peak
-        if T_ref > lim:
-            T_ref, self.limited = lim, True
-        elif T_ref < -lim:
-            T_ref, self.limited = -lim, True
-        else:
-            self.limited = False
-        lag = self.lag
-        T = lag.T_act
-        mean = T_ref + (T - T_ref) * lag.avg
-        lag.T_act = T_ref + (T - T_ref) * lag.E
-        e = self.i2t + (mean * mean - p.T_cont * p.T_cont) * self.h
-        if e > 0.0:
-            self.i2t = e
-            if e >= self.i2t_max:
-                self.foldback = True
-            elif self.foldback and e <= 0.9 * self.i2t_max:    # 10 % hysteresis
-                self.foldback = False
-        else:
-            self.i2t = 0.0
-            self.foldback = False
-        return mean
+        return servo_step(as_reference(T_ref), self.s, self.c)
 
 
-class Inverter:
-    """Motor inverter in torque mode: torque, power and speed limits, torque lag."""
-    __slots__ = ("p", "lag", "limited", "bad_refs", "_wb")
+class Inverter(_Drive):
+    """Motor inverter in torque mode: torque, power and speed limits, torque lag
+    (inverter_step)."""
+    __slots__ = ()
 
-    def __init__(self, p: InverterParams, h: float):
-        self.p = p
-        self.lag = _Lag(p.tau, h)
-        self.limited = False
-        self.bad_refs = 0
-        self._wb = p.omega_base
-
-    @property
-    def T_act(self) -> float:
-        return self.lag.T_act
+    def __init__(self, p: InverterParams, h: float, s=None, c=None):
+        super().__init__(p, h, s, c)
+        E, avg = _lag(p.tau, h)
+        self.c[:7] = (p.T_max, p.omega_base, p.P_max, p.omega_max, p.overspeed_band, E, avg)
 
     def limit(self, T_ref: float, omega: float) -> float:
         """The torque the inverter will aim for at speed omega [rad/s] (clamped T_ref)."""
-        p = self.p
-        w = abs(omega)
-        lim = p.T_max if w <= self._wb else p.P_max / w
-        T = lim if T_ref > lim else (-lim if T_ref < -lim else T_ref)
-        if w > p.omega_max and T * omega > 0.0:          # would accelerate past omega_max
-            k = 1.0 - (w - p.omega_max) / p.overspeed_band
-            T = T * k if k > 0.0 else 0.0
-        return T
+        return inverter_limit(float(T_ref), float(omega), self.c)
 
-    def step(self, T_ref: float, omega: float) -> float:
+    def step(self, T_ref, omega: float) -> float:
         """One step with reference T_ref [N m] at motor speed omega [rad/s]; mean torque."""
-        try:
-            ok = -1e300 < T_ref < 1e300
-        except TypeError:
-            ok = False
-        if not ok:
-            self.bad_refs += 1
-            T_ref = 0.0
-        T = self.limit(T_ref, omega)
-        self.limited = T != T_ref
-        lag = self.lag
-        T0 = lag.T_act
-        lag.T_act = T + (T0 - T) * lag.E
-        return T + (T0 - T) * lag.avg
+        return inverter_step(as_reference(T_ref), float(omega), self.s, self.c)
 
 
 def actuator_params(params) -> ActuatorParams:

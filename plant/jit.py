@@ -19,11 +19,15 @@ __all__ = ["njit", "cached"]
 
 
 def njit(fn=None, **kw):
-    """numba.njit with the plant's options: cached, no fastmath, errors as exceptions."""
+    """numba.njit with the plant's options: cached, no fastmath, errors as exceptions.
+    ``@njit("signature")`` compiles that signature only (arguments of other numeric
+    types are converted to it, never a new compile inside a loop)."""
     opts = dict(cache=True, nogil=True, fastmath=False, error_model="numpy")
     opts.update(kw)
     if fn is None:
         return lambda f: _njit(**opts)(f)
+    if isinstance(fn, str):
+        return lambda f: _njit(fn, **opts)(f)
     return _njit(**opts)(fn)
 
 

@@ -71,7 +71,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from plant import stepkernel as sk
-from plant.actuators import ActuatorParams, Inverter, ServoAmp, actuator_params
+from plant.actuators import N_C as N_DC, N_S as N_DS, S_TACT
+from plant.actuators import (ActuatorParams, Inverter, ServoAmp, actuator_params, as_reference,
+                             drives_step)
 from plant.integrator import DEFAULT_THETA, ThetaStep
 from plant.kinematics import N_Q, Q_NAMES, Kinematics
 from plant.linear import assemble
@@ -92,6 +94,9 @@ _CLAMP = (_XP, _BP, _XS, _BS)          # the coordinates the clamping forces act
 _B6 = (_TP, _TS) + _CLAMP              # the belt and variator couple these six
 _VS_FIELDS = ("F_p", "F_s", "S_0", "S_1", "Q_0", "phi_1", "phi_2", "regime", "dF_p_ddL",
               "dF_s_ddL", "dF_p_dT_p", "dF_s_dT_p")
+
+
+_REAL = frozenset((float, int))    # torque references taken as they are (bool is not)
 
 
 @dataclass(frozen=True, slots=True)
@@ -188,8 +193,10 @@ class Plant:
         self.M, self.K, self.D = lin.M, K, D
 
         act = actuators if actuators is not None else actuator_params(params)
-        self.amp_mp, self.amp_ms = ServoAmp(act.mp, h), ServoAmp(act.ms, h)
-        self.inv_d, self.inv_l = Inverter(act.d, h), Inverter(act.l, h)
+        # the four drives, each a view of its row of DS (state) and DC (constants)
+        self._DS, self._DC = DS, DC = np.zeros((4, N_DS)), np.zeros((4, N_DC))
+        self.amp_mp, self.amp_ms = ServoAmp(act.mp, h, DS[0], DC[0]), ServoAmp(act.ms, h, DS[1], DC[1])
+        self.inv_d, self.inv_l = Inverter(act.d, h, DS[2], DC[2]), Inverter(act.l, h, DS[3], DC[3])
 
         # friction elements on their kinematic rows
         self.friction = []
@@ -400,11 +407,14 @@ class Plant:
         does not converge is done again from its start as SUBSTEPS shorter steps.
         """
         buf = self._buf
-        # drives: mean torque over the step
-        T_mp = self.amp_mp.step(a.T_mp)
-        T_ms = self.amp_ms.step(a.T_ms)
-        T_d = self.inv_d.step(a.T_d, buf[_N + _TD])
-        T_l = self.inv_l.step(a.T_l, buf[_N + _TL])
+        # drives: mean torque over the step (plant/actuators.py)
+        T_mp, T_ms, T_d, T_l = a.T_mp, a.T_ms, a.T_d, a.T_l
+        if not (type(T_mp) in _REAL and type(T_ms) in _REAL and type(T_d) in _REAL
+                and type(T_l) in _REAL):       # not a number: no torque, counted
+            T_mp, T_ms, T_d, T_l = (as_reference(T_mp), as_reference(T_ms),
+                                    as_reference(T_d), as_reference(T_l))
+        T_mp, T_ms, T_d, T_l = drives_step(T_mp, T_ms, T_d, T_l, buf[_N + _TD], buf[_N + _TL],
+                                           self._DS, self._DC)
         n = self._n_step = self._n_step + 1
         try:
             code = self._kernel(T_mp, T_ms, T_d, T_l, *self._kargs)
@@ -515,16 +525,17 @@ class Plant:
         T_ds / fixed_gear_ratio (fixed-gear inertia lumped into J_l)."""
         o = self._outputs()
         T_ds = o[_T_DS]
+        T_mp_act, T_ms_act, T_d_act, T_l_act = self._DS[:, S_TACT].tolist()
         return {
             "theta_mp": o[_Q0 + 2 * _TMP], "omega_mp": o[_Q0 + 2 * _TMP + 1],
-            "T_mp_act": self.amp_mp.T_act,
+            "T_mp_act": T_mp_act,
             "theta_ms": o[_Q0 + 2 * _TMS], "omega_ms": o[_Q0 + 2 * _TMS + 1],
-            "T_ms_act": self.amp_ms.T_act,
+            "T_ms_act": T_ms_act,
             "omega_p": o[_Q0 + 2 * _TP + 1], "omega_s": o[_Q0 + 2 * _TS + 1],
             "theta_d": o[_Q0 + 2 * _TD], "omega_d": o[_Q0 + 2 * _TD + 1],
-            "T_d_act": self.inv_d.T_act,
+            "T_d_act": T_d_act,
             "theta_l": o[_Q0 + 2 * _TL], "omega_l": o[_Q0 + 2 * _TL + 1],
-            "T_l_act": self.inv_l.T_act,
+            "T_l_act": T_l_act,
             "T_in": o[_T_IN],
             "T_ds": T_ds,
             "T_lm": T_ds / self.params.driveline.fixed_gear_ratio,
