@@ -161,6 +161,26 @@ def test_interface_errors_are_counted_never_raised():
     bus.close()
 
 
+def test_a_cycle_sent_at_once_on_the_lockstep_bus_still_counts_each_refusal():
+    """send_all hands the lockstep bus a cycle's frames in one call; a frame it refuses
+    (a plain VirtualBus receiver with a full bounded queue) is counted and the rest go."""
+    import queue
+    spec = parse_bus_spec("sim")
+    with open_bus(spec) as a, open_bus(spec) as b:
+        assert a.send_all([msg(0x300 + i) for i in range(3)]) == 3 and a.counts["tx"] == 3
+        time.sleep(0.01)
+        assert [m.arbitration_id for m in b.recv_all()] == [0x300, 0x301, 0x302]
+        small = can.Bus(interface="virtual", channel=a.bus.channel_id)
+        bounded = queue.Queue(maxsize=2)                      # holds 2 frames
+        small.channel[small.channel.index(small.queue)] = small.queue = bounded
+        try:
+            assert a.send_all([msg(0x310 + i) for i in range(4)]) == 2
+            assert a.counts["tx"] == 5 and a.counts["tx_errors"] == 2
+            assert sum("0x312" in e or "0x313" in e for e in a.events()) == 2
+        finally:
+            small.shutdown()
+
+
 def test_drain_is_bounded_per_call():
     spec = parse_bus_spec("sim")
     with open_bus(spec) as a, open_bus(spec, max_drain=100) as b:

@@ -175,6 +175,7 @@ class CanBus:
                        "error_frames": 0, "bus_off": 0, "backlog": 0}
         self._events: deque = deque(maxlen=64)   # (kind, detail), formatted on read
         self._drain = getattr(bus, "drain", None)  # FastVirtualBus: the queue in one call
+        self._send_many = getattr(bus, "send_many", None)
         self.echoes = None   # record_echoes(): (ids, kernel stamps, data) of own frames
 
     def record_echoes(self) -> None:
@@ -235,6 +236,13 @@ class CanBus:
         if not msgs:
             return 0
         sent = 0
+        many = self._send_many
+        if many is not None:                # FastVirtualBus: the cycle's frames in one call
+            sent = many(msgs)
+            self.counts["tx"] += sent
+            if sent == len(msgs):
+                return sent
+            msgs = msgs[sent:]              # the refused one and the rest, one by one
         send = self.send
         for msg in msgs:
             sent += send(msg)

@@ -59,6 +59,20 @@ class FastVirtualBus(VirtualBus):
             except queue.Full:     # a plain VirtualBus receiver with a bounded queue
                 raise can.CanOperationError("Could not send message to one or more recipients")
 
+    def send_many(self, msgs) -> int:
+        """``send`` for each frame of ``msgs`` in one call (the lockstep rig and simulator
+        send a cycle's frames together); returns how many went before the first refusal
+        (the caller takes that one and the rest one by one)."""
+        send = self.send
+        n = 0
+        try:
+            for msg in msgs:
+                send(msg)
+                n += 1
+        except Exception:          # noqa: BLE001 - closed, or a bounded receiver full
+            pass
+        return n
+
     def drain(self, limit: int) -> list:
         """Every frame waiting (at most ``limit``), without blocking or filtering."""
         q = self.queue
