@@ -54,7 +54,9 @@ on the implicit theta equations, relaxed from the third correction on (on the sl
 kink of the belt full Newton steps cycle between the two sides, each further apart).
 Where it still does not converge (gross slip near standstill, where the falling traction
 curve with dnu/domega ~ 1/omega_p is faster than the step) the step is done again from
-its start as 4 steps of dt/4 of a twin plant; a state that is no longer finite is a
+its start as 4 steps of dt/4 of a twin plant, and such a step of dt/4 that does not
+converge either as 4 of dt/16 (a belt chattering between slack and taut under hundreds
+of N m near standstill needs them); a state that is no longer finite is a
 PlantError, which the simulator reports instead of crashing. After a very good prediction the next evaluation is
 skipped (its values are the prediction), at most every other step.
 
@@ -170,7 +172,7 @@ class Plant:
 
     def __init__(self, params, dt: float = 1e-3, r_g: float = 0.5, omega_p: float = 0.0,
                  *, theta: float = DEFAULT_THETA, actuators: ActuatorParams | None = None,
-                 friction: bool = True, _twin: bool = True):
+                 friction: bool = True, _depth: int = 0):
         self.params = params
         self.h = h = float(dt)
         if not (1e-5 <= h <= 0.01):
@@ -292,16 +294,17 @@ class Plant:
             for j, (pos, w) in enumerate(self._fr_pos[k]):
                 FP[k, j], FW[k, j] = pos, w
         self._FC, self._FS = FC, FS
-        self._FS_init = None if _twin else FS.copy()   # a twin's fresh start (_substeps)
+        self._FS_init = FS.copy() if _depth else None  # a twin's fresh start (_substeps)
         self._E = np.zeros(sk.N_E)          # belt evaluation at the current state
         self._J = np.zeros(24)              # the belt tangent in the factorised matrix
         self._band = np.zeros(24)
         self._kernel = sk.step_kernel
         self._saved = (np.empty(2 * N_Q), np.empty(sk.N_ST), np.empty(sk.N_E), np.empty_like(FS))
-        # the dt/SUBSTEPS twin (_substeps), made now: not inside a real-time cycle
+        # the dt/SUBSTEPS twin (_substeps) and its own, SUBSTEP_LEVELS deep, made now: not
+        # inside a real-time cycle
         self._fine = Plant(params, dt=h / self.SUBSTEPS, theta=theta, actuators=act,
-                           friction=friction, _twin=False) if (
-                               _twin and h / self.SUBSTEPS >= 1e-5) else None
+                           friction=friction, _depth=_depth + 1) if (
+                               _depth < self.SUBSTEP_LEVELS and h / self.SUBSTEPS >= 1e-5) else None
         self.n_substepped = 0               # steps done again as sub-steps (diagnostics)
         self._kargs = (ST, KC, self.var.vc, self._tp.table(), self._E, self._J, self._band,
                        FC, FS, FP, FW, st._A0, st._ei, st._Gam, st._Phi, st._B, st._PQ,
@@ -416,31 +419,40 @@ class Plant:
         T_mp, T_ms, T_d, T_l = drives_step(T_mp, T_ms, T_d, T_l, buf[_N + _TD], buf[_N + _TL],
                                            self._DS, self._DC)
         n = self._n_step = self._n_step + 1
+        code = self._advance(T_mp, T_ms, T_d, T_l)
+        if code == sk.STEP_OK:
+            self._out_at = n            # the kernel left the outputs of the new state
+        elif code == sk.STEP_FAILED:
+            raise PlantError(f"the plant model failed at t = {self.t:.4f} s: its state "
+                             "is no longer finite (a numerical blow-up of the step, or a "
+                             "geometry outside the variator equations)")
+
+    def _advance(self, T_mp: float, T_ms: float, T_d: float, T_l: float) -> int:
+        """One step with these mean drive torques: STEP_OK (the kernel's own, its outputs
+        left), STEP_UNCONVERGED (done, as sub-steps, or a last level's iterate that
+        stands) or STEP_FAILED (the state is no longer finite)."""
         try:
             code = self._kernel(T_mp, T_ms, T_d, T_l, *self._kargs)
         except np.linalg.LinAlgError:
             code = sk.STEP_FAILED
         if code == sk.STEP_OK:
-            self._out_at = n            # the kernel left the outputs of the new state
-            return
-        if self._fine is None and code != sk.STEP_FAILED:
-            return                      # a twin (no further level): its iterate stands
+            return code
+        if self._fine is None:
+            return code                 # the last level: an iterate that is finite stands
+        # Newton did not converge (or the state broke): the slip or contact dynamics are
+        # faster than the step here (gross slip near standstill on a falling traction
+        # curve, dnu/domega ~ 1/omega_p; a belt chattering between slack and taut). The
+        # step is done again from its start as SUBSTEPS steps of dt/SUBSTEPS with the same
+        # drive torques, each of them again so if it does not converge either.
         sv = self._saved                # the state at the start of the step (the kernel's)
-        if code != sk.STEP_OK:
-            # Newton did not converge (or the state broke): the slip or contact dynamics
-            # are faster than the step here (gross slip near standstill on a falling
-            # traction curve, dnu/domega ~ 1/omega_p). The step is done again from its
-            # start as SUBSTEPS steps of dt/SUBSTEPS with the same drive torques.
-            buf[:2 * _N] = sv[0]
-            self._ST[:] = sv[1]
-            self._E[:] = sv[2]
-            self._FS[:] = sv[3]
-            if self._fine is None or not self._substeps(T_mp, T_ms, T_d, T_l):
-                raise PlantError(f"the plant model failed at t = {self.t:.4f} s: its state "
-                                 "is no longer finite (a numerical blow-up of the step, or a "
-                                 "geometry outside the variator equations)")
+        self._buf[:2 * _N] = sv[0]
+        self._ST[:] = sv[1]
+        self._E[:] = sv[2]
+        self._FS[:] = sv[3]
+        return sk.STEP_UNCONVERGED if self._substeps(T_mp, T_ms, T_d, T_l) else sk.STEP_FAILED
 
     SUBSTEPS = 4        # steps of dt/4 for a step whose Newton iteration did not converge
+    SUBSTEP_LEVELS = 2  # and of dt/16 for such a step of dt/4
 
     def _substeps(self, T_mp, T_ms, T_d, T_l) -> bool:
         """The step as SUBSTEPS steps of a twin plant at dt/SUBSTEPS (the same model; its
@@ -454,14 +466,8 @@ class Plant:
         FFS[:, sk.Z_WF] = FS[:, sk.Z_WF]
         FST[:] = 0.0
         FST[sk.S_TP], FST[sk.S_GROSS] = ST[sk.S_TP], ST[sk.S_GROSS]
-        args = fine._kargs
-        kernel = self._kernel
         for _ in range(self.SUBSTEPS):
-            try:
-                code = kernel(T_mp, T_ms, T_d, T_l, *args)
-            except np.linalg.LinAlgError:
-                code = sk.STEP_FAILED
-            if code == sk.STEP_FAILED:
+            if fine._advance(T_mp, T_ms, T_d, T_l) == sk.STEP_FAILED:
                 return False
         self._buf[:2 * _N] = fine._buf[:2 * _N]
         FS[:, sk.Z_Z] = FFS[:, sk.Z_Z]

@@ -5,6 +5,7 @@ import math
 
 import pytest
 
+from plant import stepkernel as sk
 from plant.model import Actuation, Plant
 from test_model import PARAMS, clamp_up
 
@@ -200,3 +201,32 @@ def test_open_loop_servo_torque_runs_the_ratio_into_its_end_stop(T_mp, stop):
     assert pl.truth["r_g"] == pytest.approx(stop, rel=0.01)
     assert 0.39 * 0.97 < min(seen) and max(seen) < 2.5 * 1.05
     assert pl.truth["F_s"] > 5e3 and abs(pl.truth["nu"]) < 0.01
+
+
+def test_violent_open_loop_scenarios_all_complete_at_1ms():
+    """100 seeded scenarios of 1 s (start r_g 0.5-2.2 at 0-300 rad/s; four 0.25 s segments
+    of open-loop servo torques up to the M_p peak, clamping 0-0.6 N m, drive and load
+    torques up to +-267 N m): belts that slip grossly and chatter between slack and taut
+    near standstill. 3 of them ended in a PlantError when a dt/4 sub-step whose Newton
+    iteration did not converge was taken as it stood; such a sub-step is now done again
+    as 4 steps of dt/16, and every scenario completes with a finite state, the sheaves on
+    their stroke. (A slack belt's geometric r_g may read beyond 2.5 there: the secondary
+    has travel beyond the ratio range, params.Stops.)"""
+    import random
+    rng = random.Random(2)
+    deepest = 0
+    for _ in range(100):
+        pl = Plant(PARAMS, r_g=rng.uniform(0.5, 2.2), omega_p=rng.uniform(0.0, 300.0))
+        segs = [Actuation(rng.uniform(-3.5, 3.5), rng.uniform(0.0, 0.6),
+                          rng.uniform(-267.0, 267.0), rng.uniform(-267.0, 267.0))
+                for _ in range(4)]
+        for k in range(1000):
+            pl.step(segs[k // 250])
+        tr, KC = pl.truth, pl._KC
+        # the sheaves stay on their stroke (the stops hold them to within 0.5 mm)
+        assert KC[sk.K_XP_LO] - 5e-4 < tr["x_p"] < KC[sk.K_XP_HI] + 5e-4
+        assert KC[sk.K_XS_LO] - 5e-4 < tr["x_s"] < KC[sk.K_XS_HI] + 5e-4
+        assert all(math.isfinite(v) for v in pl.sensors.values())
+        assert abs(tr["omega_p"]) < 2000.0 and abs(tr["omega_s"]) < 2000.0
+        deepest += pl._fine.n_substepped
+    assert deepest > 0          # the dt/16 level was needed somewhere
