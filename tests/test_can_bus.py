@@ -177,6 +177,8 @@ def test_a_cycle_sent_at_once_on_the_lockstep_bus_still_counts_each_refusal():
             assert a.send_all([msg(0x310 + i) for i in range(4)]) == 2
             assert a.counts["tx"] == 5 and a.counts["tx_errors"] == 2
             assert sum("0x312" in e or "0x313" in e for e in a.events()) == 2
+            time.sleep(0.01)                 # the other receiver has each frame once
+            assert [m.arbitration_id for m in b.recv_all()] == [0x310, 0x311, 0x312, 0x313]
         finally:
             small.shutdown()
 

@@ -225,11 +225,14 @@ class CanBus:
         try:
             self.bus.send(msg, timeout=0)
         except Exception as exc:
-            self.counts["tx_errors"] += 1
-            self._events.append(("tx", f"0x{msg.arbitration_id:03X}: {exc}"))
+            self._refused(msg, exc)
             return False
         self.counts["tx"] += 1
         return True
+
+    def _refused(self, msg: can.Message, exc: Exception) -> None:
+        self.counts["tx_errors"] += 1
+        self._events.append(("tx", f"0x{msg.arbitration_id:03X}: {exc}"))
 
     def send_all(self, msgs) -> int:
         """Send each frame of ``msgs``; returns how many went out."""
@@ -238,11 +241,15 @@ class CanBus:
         sent = 0
         many = self._send_many
         if many is not None:                # FastVirtualBus: the cycle's frames in one call
-            sent = many(msgs)
-            self.counts["tx"] += sent
-            if sent == len(msgs):
-                return sent
-            msgs = msgs[sent:]              # the refused one and the rest, one by one
+            while msgs:
+                n, exc = many(msgs)
+                sent += n
+                self.counts["tx"] += n
+                if exc is None:
+                    break
+                self._refused(msgs[n], exc)  # counted, not sent again; the rest go on
+                msgs = msgs[n + 1:]
+            return sent
         send = self.send
         for msg in msgs:
             sent += send(msg)

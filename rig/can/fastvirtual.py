@@ -59,19 +59,19 @@ class FastVirtualBus(VirtualBus):
             except queue.Full:     # a plain VirtualBus receiver with a bounded queue
                 raise can.CanOperationError("Could not send message to one or more recipients")
 
-    def send_many(self, msgs) -> int:
+    def send_many(self, msgs) -> tuple[int, Exception | None]:
         """``send`` for each frame of ``msgs`` in one call (the lockstep rig and simulator
-        send a cycle's frames together); returns how many went before the first refusal
-        (the caller takes that one and the rest one by one)."""
+        send a cycle's frames together); returns how many went, and the refusal that
+        stopped it (None when all went): the caller counts it and goes on after it."""
         send = self.send
         n = 0
         try:
             for msg in msgs:
                 send(msg)
                 n += 1
-        except Exception:          # noqa: BLE001 - closed, or a bounded receiver full
-            pass
-        return n
+        except Exception as exc:   # noqa: BLE001 - closed, or a bounded receiver full
+            return n, exc
+        return n, None
 
     def drain(self, limit: int) -> list:
         """Every frame waiting (at most ``limit``), without blocking or filtering."""
