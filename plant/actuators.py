@@ -128,13 +128,20 @@ def _lag(tau: float, h: float) -> tuple[float, float]:
 
 
 @njit
+def _usable(T_ref, s):
+    """T_ref, or 0 N m for a reference that is not finite (counted in the state row s)."""
+    if -1e300 < T_ref < 1e300:                         # False for NaN and inf
+        return T_ref
+    s[S_BAD] += 1.0
+    return 0.0
+
+
+@njit
 def servo_step(T_ref, s, c):
     """One step of a servo amplifier (state row s, constants c) with reference T_ref
     [N m]; returns the mean delivered torque [N m]. Peak clamp, I^2 t fold-back with 10 %
-    hysteresis, current-loop lag (module docstring)."""
-    if not -1e300 < T_ref < 1e300:                     # NaN, inf: no torque, counted
-        s[S_BAD] += 1.0
-        T_ref = 0.0
+    hysteresis, current-loop lag (paper section 2; the module docstring)."""
+    T_ref = _usable(T_ref, s)
     lim = c[C_TCONT] if s[S_FOLD] != 0.0 else c[C_TPEAK]
     if T_ref > lim:
         T_ref, s[S_LIMITED] = lim, 1.0
@@ -174,10 +181,8 @@ def inverter_limit(T_ref, omega, c):
 @njit
 def inverter_step(T_ref, omega, s, c):
     """One step of an inverter (state row s, constants c) at motor speed omega; returns
-    the mean torque over the step [N m]."""
-    if not -1e300 < T_ref < 1e300:
-        s[S_BAD] += 1.0
-        T_ref = 0.0
+    the mean torque over the step [N m] (paper section 2; the module docstring)."""
+    T_ref = _usable(T_ref, s)
     T = inverter_limit(T_ref, omega, c)
     s[S_LIMITED] = 1.0 if T != T_ref else 0.0
     T0 = s[S_TACT]
@@ -206,10 +211,13 @@ def as_reference(x) -> float:
 class _Drive:
     __slots__ = ("p", "h", "s", "c")
 
-    def __init__(self, p, h: float, s=None, c=None):
+    def __init__(self, p, h: float, s, c, consts: tuple):
+        """``consts``: the drive's constants before the lag's (E, avg) (layout above)."""
         self.p, self.h = p, h
         self.s = np.zeros(N_S) if s is None else s     # a row of Plant's drive arrays
         self.c = np.zeros(N_C) if c is None else c
+        row = consts + _lag(p.tau, h)
+        self.c[:len(row)] = row
 
     @property
     def T_act(self) -> float:
@@ -233,9 +241,8 @@ class ServoAmp(_Drive):
     __slots__ = ()
 
     def __init__(self, p: ServoParams, h: float, s=None, c=None):
-        super().__init__(p, h, s, c)
-        E, avg = _lag(p.tau, h)
-        self.c[:6] = (p.T_cont, p.T_peak, (p.T_peak ** 2 - p.T_cont ** 2) * p.t_peak, E, avg, h)
+        super().__init__(p, h, s, c, (p.T_cont, p.T_peak, (p.T_peak ** 2 - p.T_cont ** 2) * p.t_peak))
+        self.c[C_H] = h
 
     @property
     def i2t(self) -> float:
@@ -262,9 +269,8 @@ class Inverter(_Drive):
     __slots__ = ()
 
     def __init__(self, p: InverterParams, h: float, s=None, c=None):
-        super().__init__(p, h, s, c)
-        E, avg = _lag(p.tau, h)
-        self.c[:7] = (p.T_max, p.omega_base, p.P_max, p.omega_max, p.overspeed_band, E, avg)
+        super().__init__(p, h, s, c, (p.T_max, p.omega_base, p.P_max, p.omega_max,
+                                      p.overspeed_band))
 
     def limit(self, T_ref: float, omega: float) -> float:
         """The torque the inverter will aim for at speed omega [rad/s] (clamped T_ref)."""

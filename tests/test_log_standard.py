@@ -34,7 +34,8 @@ def _node_reason():
     return None
 
 
-pytestmark = pytest.mark.skipif(_node_reason() is not None, reason=_node_reason() or "")
+_WHY = _node_reason()
+pytestmark = pytest.mark.skipif(_WHY is not None, reason=_WHY or "")
 
 
 def ts_read(path) -> dict:
