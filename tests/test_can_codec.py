@@ -170,3 +170,37 @@ def test_alive_counter_is_taken_modulo_16():
     fc = DB.frame("TORQUE")
     values = {"T_in": 1.0, "T_ds": 2.0, "T_lm": 3.0}
     assert fc.check(fc.encode(values, 17)) == 1
+
+
+@pytest.mark.parametrize("theta", [1e17, -1e17, 3.0e21, -7.25e19, 2.0 ** 60 + 0.5, 123456.78949])
+def test_wrapping_angles_far_out_keep_the_exact_low_bits(theta):
+    """The compiled packer takes a wrapping value modulo its span exactly as Python's
+    arbitrary-precision round(p / scale) & mask does, beyond int64 too."""
+    fc = DB.frame("INV_D_FB")
+    s = next(s for s in fc.signals if s.name == "theta_d")
+    payload = fc.encode({"theta_d": theta, "omega_d": 0.0, "T_d_act": 0.0, "d_status": 0}, 0)
+    raw = int.from_bytes(payload, "little") >> s.start & s.mask
+    assert raw == round(theta / s.scale) & s.mask
+
+
+def test_an_infinite_wrapping_angle_is_refused_and_named():
+    with pytest.raises(EncodeError, match="frame 0x.* INV_D_FB: theta_d is infinite"):
+        DB.frame("INV_D_FB").encode({"theta_d": math.inf, "omega_d": 0.0, "T_d_act": 0.0,
+                                     "d_status": 0}, 0)
+
+
+@pytest.mark.parametrize("value, bit", [(True, 1), (False, 0), (1, 1), (0, 0), (None, 0),
+                                        (math.nan, 1), (0.0, 0), ("", 0), ("x", 1)])
+def test_a_bool_signal_takes_the_truth_of_its_value(value, bit):
+    fc = DB.frame("SERVO_CMD")
+    out = {}
+    fc.decode_into(fc.encode({"T_mp": 0.0, "T_ms": 0.0, "en_mp": value, "en_ms": False}, 0), out)
+    assert out["en_mp"] is bool(bit)
+
+
+def test_numpy_numbers_and_python_ints_encode_like_floats():
+    import numpy as np
+    fc = DB.frame("SERVO_CMD")
+    ref = fc.encode({"T_mp": 2.0, "T_ms": 0.0, "en_mp": True, "en_ms": False}, 5)
+    for v in (2, np.float64(2.0), np.float32(2.0), np.int64(2)):
+        assert fc.encode({"T_mp": v, "T_ms": 0, "en_mp": True, "en_ms": False}, 5) == ref
