@@ -59,6 +59,8 @@ safe_stop:                  # rig/safety: ramp torques out, keep clamping, then 
   shaft_torque_zero_Nm: 5   # N m, below this the shafts are taken to carry no torque
   hold_T_ms: 0.3            # N m, least secondary servo torque kept while torque flows
   timeout_s: 5              # s, release anyway (and report a fault) after this
+  unclamped_ramp_Nm_per_s: 4000  # N m/s, the ramp once the secondary servo reports itself
+                            # down (no clamping left: every cycle of torque slips the belt)
 
 sim:                        # rig/sim: the simulated devices
   device_watchdog_ms: 20    # no valid command or heartbeat for this long: torque off

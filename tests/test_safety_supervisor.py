@@ -548,3 +548,33 @@ def test_a_nan_controller_command_is_held_and_faults():
     d, cmd = s.step()
     assert d.state == State.FAULT and cmd["T_ms"] == pytest.approx(0.4)
     assert transitions(s)[-1] == "RUNNING -> FAULT: fault: controller command T_ms not finite: last value held"
+
+
+@pytest.mark.parametrize("when", ["at the fault", "during the stop"])
+def test_secondary_servo_down_cuts_drive_torque_at_the_unclamped_rate(when):
+    """No clamping left: the belt slips for every cycle of torque, so T_d and T_l go out at
+    safe_stop.unclamped_ramp_Nm_per_s (4000 N m/s: 120 N m in 30 ms), not 400 N m/s."""
+    s = Synth(make())
+    s.to_running()
+    if when == "at the fault":
+        s.over["ms_status"] = 0x07                    # enabled + fault + tripped
+    else:
+        s.step(stop=True)
+        s.run(50)                                     # 50 ms into the 400 N m/s ramp
+        assert s.cmd["T_d"] == pytest.approx(120.0 - 400.0 * 0.051, abs=0.5)
+        s.over["ms_status"] = 0x07
+    t0 = s.t
+    s.until(lambda d, c: c["T_d"] == 0.0 and c["T_l"] == 0.0)
+    assert s.t - t0 < (120.0 / 4000.0) + 3 * DT
+    warn = [t for t in s.texts() if "no clamping, T_d and T_l cut at 4000 N m/s" in t]
+    assert len(warn) == 1 and "secondary servo amplifier down (status 7)" in warn[0]
+
+
+def test_a_normal_stop_keeps_the_gentle_ramp_and_says_why_t_mp_froze():
+    s = Synth(make())
+    s.to_running()
+    s.step(stop=True)
+    s.over["mp_status"] = 0x03                        # primary servo lost during the stop
+    s.until(lambda d, c: c["T_d"] == 0.0)
+    assert not any("no clamping" in t for t in s.texts())
+    assert any("primary feedback lost, T_mp frozen" in t for t in s.texts())

@@ -7,9 +7,13 @@ secondary servo torque T_ms at max(hold_T_ms, last T_ms), open loop (the amplifi
 no feedback), and holds the ratio (the ratio controller keeps running with the r_g of the
 stop's start, or T_mp is frozen when the primary servo feedback is gone); (3) once the
 ramp is done and the shafts carry no torque (|T_in| and |T_ds| below shaft_torque_zero_Nm
-for debounce_s; with the torque sensors stale: settle_s after the ramp), ramps T_ms down at
+for debounce_s of fresh readings; with the torque sensors stale: settle_s after the ramp or
+after the last torque they showed, whichever is later), ramps T_ms down at
 release_Nm_per_s, going back to the hold if torque returns; (4) then it is done and the
 amplifiers are disabled. After timeout_s the release happens anyway (a fault).
+When the secondary servo amplifier reports itself down (fault, trip, watchdog) there is no
+clamping left to protect the belt with, and every cycle of drive or load torque slips it:
+the ramp then runs at unclamped_ramp_Nm_per_s (``unclamped``).
 
 Never, except after that timeout, is there a cycle where T_ms decreases while a fresh
 |T_in| or |T_ds| exceeds shaft_torque_zero_Nm.
@@ -44,7 +48,10 @@ class SafeStop:
     forced: bool = False
     t_ramp_done: float | None = None
     t_below: float | None = None
-    events: list = field(default_factory=list)   # (level, text) produced by the last step
+    t_flow: float | None = None  # the last cycle a fresh shaft torque was over the threshold
+    ramp_rate: float = 0.0      # N m/s, the torque ramp's rate (torque_ramp_Nm_per_s, or
+                                # unclamped_ramp_Nm_per_s once the clamping is lost)
+    events: list = field(default_factory=list)   # (level, text) not yet taken by the supervisor
 
     @classmethod
     def start(cls, cfg: SafeStopConfig, t: float, reason: str, last: dict,
@@ -55,7 +62,7 @@ class SafeStop:
         hold = max(cfg.hold_T_ms, T_ms) if torque_flows else T_ms
         T_mp = None if ratio_feedback and r_g is not None else float(last.get("T_mp") or 0.0)
         s = cls(cfg, t, reason, float(last.get("T_d") or 0.0), float(last.get("T_l") or 0.0),
-                hold, T_mp, r_g, T_ms_hold=hold)
+                hold, T_mp, r_g, T_ms_hold=hold, ramp_rate=cfg.torque_ramp_Nm_per_s)
         ratio = (f"ratio held at r_g = {r_g:.4g}" if T_mp is None
                  else f"ratio servo frozen at T_mp = {s.T_mp:.4g} N m (no primary feedback)")
         s.events.append(("info", f"safe stop ({reason}): ramping T_d {s.T_d:.4g} and T_l "
@@ -69,6 +76,15 @@ class SafeStop:
             self.T_mp = float(T_mp)
             self.events.append(("info", f"safe stop: primary feedback lost, T_mp frozen at {T_mp:.4g} N m"))
 
+    def unclamped(self, why: str) -> None:
+        """The secondary servo can no longer clamp: drive and load torque out at
+        unclamped_ramp_Nm_per_s from now on (once; the hold and release stay as they are)."""
+        rate = self.cfg.unclamped_ramp_Nm_per_s
+        if self.ramp_rate < rate and self.phase == "ramp":
+            self.ramp_rate = rate
+            self.events.append(("warning", f"safe stop: {why}: no clamping, T_d and T_l cut "
+                                           f"at {rate:g} N m/s"))
+
     @property
     def done(self) -> bool:
         return self.phase == "done"
@@ -77,12 +93,13 @@ class SafeStop:
         """Advance by one cycle of ``span`` seconds. T_in, T_ds: fresh shaft torques [N m],
         or None when their sensors are stale."""
         cfg = self.cfg
-        self.events = []
         if self.done:
             return
         fresh = T_in is not None and T_ds is not None
         thr = cfg.shaft_torque_zero_Nm
         flowing = fresh and (abs(T_in) > thr or abs(T_ds) > thr)
+        if flowing:
+            self.t_flow = t
         if not self.forced and t - self.t0 >= cfg.timeout_s and self.phase in ("ramp", "hold"):
             self.forced = True
             self.T_d = self.T_l = 0.0
@@ -90,7 +107,7 @@ class SafeStop:
             tq = f"T_in = {T_in:.4g}, T_ds = {T_ds:.4g} N m" if fresh else "shaft torques unknown"
             self.events.append(("fault", f"fault: safe stop timeout after {cfg.timeout_s:g} s "
                                          f"({tq}): releasing clamping anyway"))
-        step = cfg.torque_ramp_Nm_per_s * span
+        step = self.ramp_rate * span
         self.T_d = toward(self.T_d, 0.0, step)
         self.T_l = toward(self.T_l, 0.0, step)
         if self.phase == "ramp" and self.T_d == 0.0 and self.T_l == 0.0:
@@ -104,7 +121,12 @@ class SafeStop:
                     self.t_below = t
                 ok = t - self.t_below >= cfg.debounce_s - 1e-12
             else:
-                ok = t - self.t_ramp_done >= cfg.settle_s - 1e-12
+                # settle_s from the ramp's end, or from the last torque seen if later;
+                # a stale gap is no evidence of low torque (debounce starts again)
+                self.t_below = None
+                t_ref = self.t_ramp_done if self.t_flow is None else max(self.t_ramp_done,
+                                                                          self.t_flow)
+                ok = t - t_ref >= cfg.settle_s - 1e-12
             if ok:
                 self.phase = "release"
                 why = (f"T_in = {T_in:.3g}, T_ds = {T_ds:.3g} N m" if fresh

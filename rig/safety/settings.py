@@ -72,6 +72,7 @@ class SafeStopConfig:
     debounce_s: float = 0.05
     settle_s: float = 0.5
     release_Nm_per_s: float = 2.0
+    unclamped_ramp_Nm_per_s: float = 4000.0
 
     @classmethod
     def from_section(cls, sec: Section) -> "SafeStopConfig":
@@ -85,6 +86,9 @@ class SafeStopConfig:
             settle_s=sec.number("settle_s", unit="s", min=0, default=d["settle_s"].default),
             release_Nm_per_s=sec.number("release_Nm_per_s", unit="N m/s", positive=True,
                                         default=d["release_Nm_per_s"].default),
+            unclamped_ramp_Nm_per_s=sec.number(
+                "unclamped_ramp_Nm_per_s", unit="N m/s", positive=True,
+                default=d["unclamped_ramp_Nm_per_s"].default),
         )
         sec.done()
         return cfg

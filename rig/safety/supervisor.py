@@ -31,7 +31,7 @@ from rig.can.dbc import RIG_STATES
 from rig.safety.limits import Limits
 from rig.safety.safestop import SafeStop
 from rig.safety.settings import SafeStopConfig, WatchdogConfig
-from rig.safety.watchdogs import AMPS, Watchdogs, frame_signals
+from rig.safety.watchdogs import AMPS, Watchdogs, frame_signals, status_value
 
 WARN_REARM_S = 1.0  # s: a warning condition absent this long ends its episode
 _ZERO = {"T_mp": 0.0, "T_ms": 0.0, "T_d": 0.0, "T_l": 0.0}
@@ -163,20 +163,32 @@ class Supervisor:
             self._begin_stop(text, meas, est)
 
     def _begin_stop(self, reason: str, meas: dict, est: dict) -> None:
-        wd = self.watchdogs
         thr = self.scfg.shaft_torque_zero_Nm
-        tq_ok = wd.signal_ok(meas, "T_in", "T_ds")
-        torque_flows = (not tq_ok or abs(meas["T_in"]) > thr or abs(meas["T_ds"]) > thr
+        T_in, T_ds = self._shaft_torques(meas)
+        torque_flows = (T_in is None or abs(T_in) > thr or abs(T_ds) > thr
                         or abs(self.last["T_d"]) > 0 or abs(self.last["T_l"]) > 0)
+        r_g = est.get("r_g")
+        if r_g is not None and not _isfinite(r_g):
+            r_g = None                      # no ratio to hold: T_mp is frozen instead
         self.stop = SafeStop.start(self.scfg, self._t, reason, self.last, torque_flows,
-                                   est.get("r_g"), self._ratio_feedback(meas))
+                                   r_g, self._ratio_feedback(meas))
         self._take_stop_events()
+
+    def _shaft_torques(self, meas: dict) -> tuple:
+        """(T_in, T_ds) when both are fresh numbers, else (None, None): the torque is
+        unknown (a NaN compares as 'not over the threshold', i.e. as no torque)."""
+        if self.watchdogs.signal_ok(meas, "T_in", "T_ds"):
+            T_in, T_ds = meas["T_in"], meas["T_ds"]
+            if -_INF < T_in < _INF and -_INF < T_ds < _INF:
+                return T_in, T_ds
+        return None, None
 
     def _ratio_feedback(self, meas: dict) -> bool:
         return self.watchdogs.signal_ok(meas, "theta_mp") and not self.watchdogs.amp_down(meas, "mp")
 
     def _take_stop_events(self) -> None:
-        for level, text in self.stop.events:
+        events, self.stop.events = self.stop.events, []
+        for level, text in events:
             self._emit(level, text)
             if level == "fault":
                 self.faults.append(text.removeprefix("fault: "))
@@ -195,6 +207,9 @@ class Supervisor:
         span = self.dt if self._t is None else max(self.dt, t - self._t)
         self._t = t
         self._events = []
+        meas = meas if meas is not None else {}     # (None: nothing measured, not a crash)
+        ages = ages if ages is not None else {}
+        health = health if health is not None else {}
         est = est or {}
         req = requests or {}
         self._live = self.state in _LIVE or (
@@ -270,8 +285,10 @@ class Supervisor:
         if self.stop is not None and not self.stop.done:
             if self.stop.T_mp is None and not self._ratio_feedback(meas):
                 self.stop.freeze_ratio(self.last["T_mp"])
-            ok = self.watchdogs.signal_ok(meas, "T_in", "T_ds")
-            self.stop.step(t, span, meas["T_in"] if ok else None, meas["T_ds"] if ok else None)
+            if self.watchdogs.amp_down(meas, "ms") and self.watchdogs.signal_ok(meas, "ms_status"):
+                self.stop.unclamped("secondary servo amplifier down "
+                                    f"(status {meas.get('ms_status')!r})")
+            self.stop.step(t, span, *self._shaft_torques(meas))
             self._take_stop_events()
             if self.stop.done and self.state == State.STOPPING:
                 self._goto(State.SAFE, f"safe stop complete ({self.stop.reason})")
@@ -301,7 +318,7 @@ class Supervisor:
 
     def _run_if_enabled(self, t: float, meas: dict) -> None:
         bit = self.watchdogs.bits["enabled"]
-        off = [a for a in AMPS if meas.get(f"{a}_status") is None or not int(meas[f"{a}_status"]) & bit]
+        off = [a for a in AMPS if not (status_value(meas.get(f"{a}_status")) or 0) & bit]
         if not off:   # (an amplifier that never enables is the watchdogs' fault)
             self._goto(State.RUNNING, "amplifiers enabled")
 

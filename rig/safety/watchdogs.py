@@ -76,6 +76,18 @@ class _Window:
         return self.total
 
 
+def status_value(st) -> int | None:
+    """The status nibble as an int; None when it is no whole number >= 0 (NaN, inf, text:
+    a broken frame, never a reason for int() to raise out of the cycle)."""
+    if type(st) is int:
+        return st if st >= 0 else None
+    try:
+        v = int(st)
+    except (TypeError, ValueError, OverflowError):
+        return None
+    return v if v >= 0 and v == st else None
+
+
 def _count(x) -> int:
     if isinstance(x, dict):
         return int(sum(x.values()))
@@ -104,6 +116,7 @@ class Watchdogs:
         self._since: dict[str, float] = {}
         self.stale_frames: set[str] = set()
         self._stale_sig: frozenset = frozenset()
+        self._aged: set[str] = set()        # every frame ``ages`` has named so far
         # per amplifier: (name, status key, torque key, measured torque key, tracking floor,
         # persistence keys of "not enabled" and "torque does not follow")
         self._amps = tuple((a, f"{a}_status", _TORQUE[a], f"{_TORQUE[a]}_act",
@@ -143,7 +156,10 @@ class Watchdogs:
     def amp_down(self, meas: dict, amp: str) -> bool:
         """The amplifier reports fault, trip or watchdog (it delivers no torque)."""
         st = meas.get(f"{amp}_status")
-        return st is not None and bool(int(st) & self._down_mask)
+        if st is None:
+            return False
+        v = status_value(st)
+        return v is None or bool(v & self._down_mask)     # (no valid status: no torque)
 
     def signal_ok(self, meas: dict, *keys: str) -> bool:
         """Every key is measured and its frame is not stale (as of the last check)."""
@@ -213,6 +229,14 @@ class Watchdogs:
                     age_txt = "never received" if age is None or age == float("inf") else f"age {age * 1000:.1f} ms"
                     out.append(Finding(f"stale:{name}", "fault",
                                        f"frame {name} stale ({age_txt} > limit {limit * 1000:.1f} ms)"))
+        aged = self._aged
+        if ages.keys() != aged:         # (the usual case: the same frames every cycle)
+            for name in sorted(aged.difference(ages)):
+                stale.add(name)         # judged before, not now: as good as never received
+                if active:
+                    out.append(Finding(f"stale:{name}", "fault",
+                                       f"frame {name} stale (no longer aged by the caller)"))
+            aged.update(ages)
         self._set_stale(stale)
         if not active:
             self._since.clear()
@@ -233,10 +257,15 @@ class Watchdogs:
         down, en_bit = self._down_mask, b["enabled"]
         tracking, frac = cfg.tracking_ms > 0, cfg.tracking_frac
         for amp, skey, tk, akey, floor, en_key, track_key in self._amps:
-            st = meas.get(skey)
-            if st is None or skey in stale:
+            if skey in stale:
                 continue
-            st = int(st)
+            st = meas.get(skey)
+            v = status_value(st)        # (None too: a live amplifier of unknown state)
+            if v is None:
+                out.append(Finding(f"amp:{amp}", "fault", f"amplifier {amp} status {st!r} is "
+                                                          "not a status nibble"))
+                continue
+            st = v
             on = enabled.get(amp)
             if st & down:
                 what = ("tripped: hardware protection" if st & b["tripped"] else
