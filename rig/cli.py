@@ -1,7 +1,7 @@
 """The `rig` command. Each subcommand lives in its own module with a ``register(sub)``.
 
 A user error (bad config, sequence, log, bus spec) is one line on stderr and exit 2,
-never a traceback.
+never a traceback. Exit statuses (EXIT_STATUS) are what a CI pipeline tells apart.
 """
 from __future__ import annotations
 
@@ -9,6 +9,8 @@ import argparse
 import importlib
 import os
 import sys
+import traceback
+from pathlib import Path
 
 # One thread per BLAS library: the model's matrices are 12 x 12 to 36 x 36, where worker
 # threads gain nothing and, spinning beside a real-time loop, take its CPU. Set before
@@ -18,6 +20,14 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 from rig import __version__
 from rig.errors import ConfigError, UserError
+
+EXIT_STATUS = ("exit status: 0 success; 1 the run or check failed (rig run: aborted, fault, "
+               "e-stop, incomplete log; rig replay --controllers: not identical; rig faults "
+               "--suite: a fault not handled); 2 refused (bad argument, file, sequence, log, "
+               "bus); 3 internal error (a bug: one line, RIG_TRACEBACK=1 prints the "
+               "traceback); 130 Ctrl-C outside a rig's run (rig run before its loop "
+               "starts, replay, export, ...)")
+EXIT_INTERNAL = 3
 
 # Modules that add subcommands, in the order `rig --help` lists them.
 COMMAND_MODULES = [
@@ -36,19 +46,33 @@ COMMAND_MODULES = [
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="rig", description="Empact CVT test-rig controller and plant simulator.")
+        prog="rig", description="Empact CVT test-rig controller and plant simulator.",
+        epilog=EXIT_STATUS)
     parser.add_argument("--version", action="version", version=f"rig {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)
+    _describe(parser)
     return parser
+
+
+def _describe(parser: argparse.ArgumentParser) -> None:
+    """`rig CMD --help` says what CMD does: its one-line help where it has no description
+    (subcommands of subcommands too)."""
+    for act in parser._actions:
+        if isinstance(act, argparse._SubParsersAction):
+            for choice in act._choices_actions:
+                cmd = act.choices[choice.dest]
+                if not cmd.description and choice.help:
+                    cmd.description = choice.help[:1].upper() + choice.help[1:] + "."
+                _describe(cmd)
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
-        parser.print_help()
+        parser.print_help(sys.stderr)
         return 2
     try:
         return int(args.func(args) or 0)
@@ -60,6 +84,14 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     except BrokenPipeError:
         return 0
+    except Exception as exc:  # noqa: BLE001 - a bug: one line and its own exit status
+        if os.environ.get("RIG_TRACEBACK"):
+            traceback.print_exc()
+        where = traceback.extract_tb(exc.__traceback__)[-1]
+        print(f"rig {args.command}: internal error: {type(exc).__name__}: {' '.join(str(exc).split())} "
+              f"({Path(where.filename).name}:{where.lineno}; RIG_TRACEBACK=1 shows the "
+              f"traceback)", file=sys.stderr)
+        return EXIT_INTERNAL
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -1,8 +1,8 @@
 """The operator's view of a run: a progress bar and a status line, off the loop thread.
 
 A thread samples the rig a few times a second (the cycle never formats or writes text).
-On a terminal it redraws one line; otherwise (CI, a pipe) it prints a plain line at each
-step start and every few seconds.
+On a terminal it redraws one line; otherwise (CI, a pipe) it prints a plain line when the
+step or the rig's state has changed (a fault, the safe stop) and every few seconds.
 """
 from __future__ import annotations
 
@@ -59,7 +59,7 @@ class Progress:
         head = f"[{bar}] {elapsed:6.1f}/{total:.0f} s  {state:<8} step {step}"
         status = (f"r_g {est.r_g:5.3f}  nu {est.nu * 100:5.2f} %  omega_p {m.get('omega_p', 0):6.1f}"
                   f"  omega_s {m.get('omega_s', 0):6.1f} rad/s  F_s~{est.F_s / 1e3:5.1f} kN")
-        return head, status, step
+        return head, status, f"{state} {step}"
 
     def _draw(self, final: bool = False) -> None:
         try:

@@ -57,11 +57,42 @@ class RunResult:
     truth: dict = field(default_factory=dict)     # last /plant/truth (lockstep)
     rig: RigCycle | None = None
     sim: SimNode | None = None
+    log_problem: str | None = None                # one line when the log is incomplete
 
 
 def default_log_path(name: str) -> Path:
+    """logs/NAME-UTC.mcap; a second run of the same sequence within the same second gets
+    NAME-UTC-2.mcap and so on (an earlier log is never overwritten)."""
     stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
-    return REPO / "logs" / f"{name}-{stamp}.mcap"
+    path = REPO / "logs" / f"{name}-{stamp}.mcap"
+    k = 2
+    while path.exists():
+        path = REPO / "logs" / f"{name}-{stamp}-{k}.mcap"
+        k += 1
+    return path
+
+
+def refuse_existing_log(path) -> None:
+    """An explicit --log naming an existing file is refused: an earlier run's record is
+    never overwritten (a device or a pipe such as /dev/null is not a record)."""
+    if path and Path(path).is_file():
+        raise UserError(f"--log {path}: the file exists (an earlier run's record is not "
+                        f"overwritten): remove it or give another path")
+
+
+def log_problem(tap) -> str | None:
+    """Why the closed log does not hold everything the run put, or None: a run whose
+    record is incomplete must not pass for a complete one."""
+    if tap.problem:
+        return tap.problem
+    summary = tap.summary
+    if summary is None:
+        return f"log {tap.path}: the writer did not confirm the end of the file"
+    lost = tap.dropped + int(summary.get("dropped", 0) or 0)
+    if lost or summary.get("bad_frames"):
+        return (f"log {tap.path}: {lost} messages and {summary.get('bad_frames', 0)} "
+                f"batches lost on the way to the file")
+    return None
 
 
 class Session:
@@ -126,16 +157,23 @@ class Session:
         lockstep = self.spec.is_sim
         tap = self._open_tap(lockstep)
         t_wall = time.perf_counter()
+        self._old_signals: dict = {}
         try:
             if lockstep:
                 res = self._run_lockstep(tap)
             else:
                 res = self._run_realtime(tap)
         finally:
-            if tap is not None:
-                tap.close()
+            # the e-stop handlers stay until the log is closed: a second Ctrl-C after the
+            # safe stop must not cut the file's end off (nor skip the summary)
+            try:
+                if tap is not None:
+                    tap.close()
+            finally:
+                self._restore(self._old_signals)
         res.wall_time = time.perf_counter() - t_wall
         res.log = str(self.log_path) if self.log_path else None
+        res.log_problem = log_problem(tap) if tap is not None else None
         return res
 
     def _signals(self, rig: RigCycle):
@@ -149,6 +187,7 @@ class Session:
         if threading.current_thread() is threading.main_thread():
             for s in (signal.SIGINT, signal.SIGTERM):
                 old[s] = signal.signal(s, handler)
+        self._old_signals = old
         return old
 
     @staticmethod
@@ -203,7 +242,7 @@ class Session:
             return go
 
         loop = Loop.from_config(self.rc.loop, lockstep=True, fast=self.fast)
-        old = self._signals(rig)
+        self._signals(rig)
         # everything built so far (plant, compiled kernels, configs: ~10^5 objects) out of
         # the collector's sight for the run: a full collection walking it costs 0.1-0.2 s
         # of a lockstep run; what the cycles allocate is still collected as usual
@@ -212,7 +251,6 @@ class Session:
             stats = self._loop(loop, tick, rig, max_cycles)
         finally:
             gc.unfreeze()
-            self._restore(old)
         return self._result(rig, sim, stats, max_cycles)
 
     def _run_realtime(self, tap) -> RunResult:
@@ -228,7 +266,7 @@ class Session:
         loop = Loop.from_config(self.rc.loop, lockstep=False)
         max_cycles = int(round(self.max_sim_s / self.dt))
 
-        old = self._signals(rig)
+        self._signals(rig)
         rt = apply_realtime(self.rc.loop)
         for line in rt.messages:
             print(line, file=sys.stderr)
@@ -237,7 +275,6 @@ class Session:
             stats = self._loop(loop, rig.cycle, rig, max_cycles)
         finally:
             rt.restore()
-            self._restore(old)
         return self._result(rig, None, stats, max_cycles)
 
     def _loop(self, loop, cycle, rig, max_cycles) -> dict:

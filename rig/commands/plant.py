@@ -15,6 +15,7 @@ import math
 
 import numpy as np
 
+from rig.commands.plot import save_png
 from rig.errors import UserError
 
 _RATIO_RANGE = (0.3, 3.0)
@@ -81,12 +82,7 @@ def _finish(plt, fig, ax, path: str) -> None:
     """Legend, layout, write the PNG (a bad path is a one-line refusal), close."""
     ax.legend()
     fig.tight_layout()
-    try:
-        fig.savefig(path, dpi=120)
-    except OSError as exc:
-        raise UserError(f"cannot write {path}: {exc}") from None
-    finally:
-        plt.close(fig)
+    save_png(plt, fig, path, dpi=120)
 
 
 # -- modes ---------------------------------------------------------------------------

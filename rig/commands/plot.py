@@ -48,6 +48,17 @@ def load_series(path: str, topics=TOPICS, fields: dict | None = None) -> dict:
             for tp, d in cols.items()}
 
 
+def save_png(plt, fig, out, dpi: int = 110) -> None:
+    """Write the PNG and close the figure; a path that cannot be written is a one-line
+    refusal."""
+    try:
+        fig.savefig(out, dpi=dpi)
+    except OSError as exc:
+        raise UserError(f"cannot write {out}: {exc.strerror or exc}") from None
+    finally:
+        plt.close(fig)
+
+
 def figure8(series: dict, out: Path, title: str = "", sim: dict | None = None) -> None:
     """Figure 8 of the paper. ``sim``: simulated /rig/sensors-like columns (a plant
     replay), drawn dashed on every panel beside the measured ones."""
@@ -107,8 +118,7 @@ def figure8(series: dict, out: Path, title: str = "", sim: dict | None = None) -
     ax[5].set_xlabel("t [s]")
     fig.suptitle(title or "Figure 8: ratio, slip, servo torques, shaft torques and speeds")
     fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
+    save_png(plt, fig, out)
 
 
 def figure9(truth: dict, out: Path, title: str = "") -> None:
@@ -133,8 +143,7 @@ def figure9(truth: dict, out: Path, title: str = "") -> None:
     ax[3].set_xlabel("t [s]")
     fig.suptitle(title or "Figure 9: tension, compression, clamping forces, active arcs")
     fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
+    save_png(plt, fig, out)
 
 
 def run(args) -> int:

@@ -1,7 +1,8 @@
 """`rig run SEQUENCE`: run a test sequence on the simulated rig (default) or the real one.
 
-Exit 0 when the sequence completes and the rig is SAFE; 1 with a one-line reason on an
-abort or a fault (the safe stop has run); 2 when something was refused before the start.
+Exit 0 when the sequence completes, the rig is SAFE and the log holds everything; 1 with
+a one-line reason on an abort, a fault, an e-stop (Ctrl-C, SIGTERM: the safe stop has
+run) or an incomplete log; 2 when something was refused before the start.
 """
 from __future__ import annotations
 
@@ -9,16 +10,25 @@ import sys
 
 from rig.progress import Progress
 
+EPILOG = ("exit status: 0 the sequence completed, the rig is SAFE and the log is complete; "
+          "1 aborted, fault, e-stop (Ctrl-C and SIGTERM run the safe stop) or the log is "
+          "incomplete (the reason is printed); 2 refused before the first frame (bad "
+          "argument, file, sequence, bus, or --log names an existing file)")
+
 
 def register(sub) -> None:
-    p = sub.add_parser("run", help="run a test sequence (simulated rig by default)")
+    p = sub.add_parser("run", help="run a test sequence (simulated rig by default)",
+                       description="Run a test sequence: check every file, arm, run the "
+                                   "sequence, safe stop; every channel goes to an MCAP log.",
+                       epilog=EPILOG)
     p.add_argument("sequence", help="sequence YAML, e.g. configs/sequences/smoke.yaml")
     p.add_argument("--bus", default="sim", metavar="SPEC",
                    help="sim (default: the plant simulator in this process, lockstep), "
                         "socketcan:can0, or any python-can INTERFACE:CHANNEL")
     p.add_argument("--fast", action="store_true",
                    help="lockstep as fast as the CPU allows (simulated rig only)")
-    p.add_argument("--log", metavar="PATH", help="MCAP log (default logs/<sequence>-<UTC>.mcap)")
+    p.add_argument("--log", metavar="PATH", help="MCAP log, a new file (default "
+                   "logs/<sequence>-<UTC>.mcap in the project directory)")
     p.add_argument("--config", metavar="PATH", help="rig configuration (configs/rig.yaml)")
     p.add_argument("--gains", metavar="PATH", help="controller gains (configs/controllers.yaml)")
     p.add_argument("--params", metavar="PATH", help="plant parameters (configs/plant/empact.yaml)")
@@ -32,10 +42,11 @@ def register(sub) -> None:
 
 def run(args) -> int:
     from rig.errors import UserError
-    from rig.session import Session
+    from rig.session import Session, refuse_existing_log
 
     if args.fast and args.bus != "sim":
         raise UserError("--fast is for the simulated rig (--bus sim) only: a real rig runs in real time")
+    refuse_existing_log(args.log)
     if args.bus == "sim":
         from plant import jit, stepkernel
         if not jit.cached(stepkernel.step_kernel):
@@ -51,9 +62,10 @@ def run(args) -> int:
         print(json.dumps({"sequence": session.seq.name, "ok": res.ok, "reason": res.reason,
                           "rig_time_s": res.sim_time, "wall_time_s": res.wall_time,
                           "cycles": res.cycles, "faults": res.faults, "log": res.log,
+                          "log_problem": res.log_problem,
                           "timing": t,
                           "frames": dict(res.rig.ep.stats) if res.rig is not None else {}}))
-        return 0 if res.ok else 1
+        return 0 if res.ok and not res.log_problem else 1
     print(f"rig run {session.seq.name}: {'completed' if res.ok else 'FAILED'}: {res.reason}")
     print(f"  {res.sim_time:.2f} s of rig time in {res.wall_time:.2f} s wall "
           f"({res.sim_time / res.wall_time if res.wall_time > 0 else 0:.1f}x), "
@@ -62,4 +74,7 @@ def run(args) -> int:
         print(f"  log: {res.log}")
     for text in res.faults[1:4]:
         print(f"  also: {text}")
+    if res.log_problem:
+        print(f"rig run {session.seq.name}: log INCOMPLETE: {res.log_problem}")
+        return 1
     return 0 if res.ok else 1

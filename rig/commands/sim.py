@@ -6,6 +6,7 @@ the rig's DBC from the device side and logs /can/rx, /can/tx, /plant/truth and
 """
 from __future__ import annotations
 
+import math
 import signal
 import sys
 
@@ -15,12 +16,13 @@ def register(sub) -> None:
     p.add_argument("--bus", required=True, metavar="SPEC",
                    help="python-can INTERFACE:CHANNEL, e.g. udp_multicast:239.74.163.2 or "
                         "socketcan:vcan0 (sim is for rig run)")
-    p.add_argument("--log", metavar="PATH", help="MCAP log of the simulator")
+    p.add_argument("--log", metavar="PATH", help="MCAP log of the simulator (a new file)")
     p.add_argument("--config", metavar="PATH", help="rig configuration (configs/rig.yaml)")
     p.add_argument("--params", metavar="PATH", help="plant parameters")
-    p.add_argument("--ratio", type=float, default=0.5, help="initial ratio r_g (default 0.5)")
+    p.add_argument("--ratio", type=float, default=0.5,
+                   help="initial ratio r_g [-] (default 0.5; within the plant's end stops)")
     p.add_argument("--duration", type=float, default=None, metavar="S",
-                   help="stop after S seconds (default: until SIGINT/SIGTERM)")
+                   help="stop after S seconds, S > 0 (default: until SIGINT/SIGTERM)")
     p.add_argument("--report", metavar="PATH",
                    help="write a JSON report at exit: loop timing, missed cycles, frames "
                         "sent per ID, bus and kernel drop counts; with udp_multicast also "
@@ -42,6 +44,7 @@ def run(args) -> int:
     from rig.loop import Loop
     from rig.rigconfig import load_rig_config
     from rig.rt import apply_realtime
+    from rig.session import log_problem, refuse_existing_log
     from rig.sim.node import SimNode
 
     rc = load_rig_config(args.config)
@@ -50,6 +53,19 @@ def run(args) -> int:
     if spec.is_sim:
         raise UserError("--bus sim is the in-process simulator of `rig run`; give `rig sim` "
                         "a bus another process can reach, e.g. udp_multicast:239.74.163.2")
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise UserError(f"--duration {args.duration:g}: a time in seconds > 0")
+    stops = params.stops
+    lo, hi = (stops.r_g_min, stops.r_g_max) if stops is not None else (0.0, math.inf)
+    if not (math.isfinite(args.ratio) and lo <= args.ratio <= hi):
+        raise UserError(f"--ratio {args.ratio:g} is outside the plant's end stops "
+                        f"r_g {lo:g}..{hi:g}")
+    refuse_existing_log(args.log)
+    if args.report:
+        try:                            # refused now, not after the run
+            open(args.report, "a", encoding="utf-8").close()
+        except OSError as exc:
+            raise UserError(f"--report {args.report}: cannot write: {exc.strerror or exc}") from None
     import dataclasses
     import os
     dt = rc.loop.dt
@@ -62,15 +78,21 @@ def run(args) -> int:
     loop_cfg = dataclasses.replace(rc.loop, cpu=cpu, spin_us=0.0,
                                    sched_fifo_priority=max(0, rc.loop.sched_fifo_priority - 10))
     bus = open_bus(spec, rc.can.bus, own_ids=Endpoint.devices(rc.can, dt).tx_ids)
-    if args.report:
-        bus.record_echoes()
     tap = None
-    if args.log:
-        tap = LogTap(args.log, blocking=False, avoid_cpu=cpu)
-        tap.metadata("sim", {"software": "empact-rig", "bus": spec.text, "dt": repr(dt)})
-        tap.attach("rig.yaml", rc.text, "application/yaml")
-        tap.attach("plant.yaml", params.source_text, "application/yaml")
-    node = SimNode(rc.can, rc.sim, params, bus, dt=dt, r_g0=args.ratio, tap=tap)
+    try:
+        if args.report:
+            bus.record_echoes()
+        if args.log:
+            tap = LogTap(args.log, blocking=False, avoid_cpu=cpu)
+            tap.metadata("sim", {"software": "empact-rig", "bus": spec.text, "dt": repr(dt)})
+            tap.attach("rig.yaml", rc.text, "application/yaml")
+            tap.attach("plant.yaml", params.source_text, "application/yaml")
+        node = SimNode(rc.can, rc.sim, params, bus, dt=dt, r_g0=args.ratio, tap=tap)
+    except BaseException:               # a refusal before the start: the bus closed too
+        bus.close()
+        if tap is not None:
+            tap.close()
+        raise
     loop = Loop.from_config(loop_cfg, lockstep=False)
 
     def stop(signum, frame):
@@ -86,24 +108,35 @@ def run(args) -> int:
     max_cycles = None if args.duration is None else int(round(args.duration / dt))
     print(f"rig sim: devices on {spec.text}, {1 / dt:.0f} Hz", file=sys.stderr, flush=True)
     stats = None
+    status = 0
     try:
         bus.discard_pending()           # the start-up backlog: staler than any watchdog
         stats = loop.run(node.cycle, max_cycles=max_cycles)
     finally:
         if rt is not None:
             rt.restore()
-        if args.report:
-            _report(args.report, stats or loop.stats(), node, bus, rc.can.db)
-        bus.close()
-        if tap is not None:
-            tap.close()
+        try:
+            if args.report:
+                _report(args.report, stats or loop.stats(), node, bus, rc.can.db)
+        except OSError as exc:          # the run's record is still closed below
+            print(f"rig sim: --report {args.report}: cannot write: {exc.strerror or exc}",
+                  file=sys.stderr)
+            status = 1
+        finally:
+            bus.close()
+            if tap is not None:
+                tap.close()
+                problem = log_problem(tap)
+                if problem:
+                    print(f"rig sim: log INCOMPLETE: {problem}", file=sys.stderr)
+                    status = 1
     print(f"rig sim: {stats['cycles']} cycles, lateness p50/p99/max "
           f"{stats['lateness_us_p50']:.0f}/{stats['lateness_us_p99']:.0f}/"
           f"{stats['lateness_us_max']:.0f} us, overruns {stats['overruns']}, "
           f"missed {stats['missed']}", file=sys.stderr)
     for text in node.events[-5:]:
         print(f"  {text}", file=sys.stderr)
-    return 0
+    return status
 
 
 def _report(path: str, stats: dict, node, bus, db) -> None:
