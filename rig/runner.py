@@ -10,10 +10,13 @@ from __future__ import annotations
 
 import math
 import time
+import traceback
 from operator import itemgetter
 
 from controllers.rig_controllers import INTERNAL_KEYS
+from rig.can.dbc import RIG_STATES
 from rig.log.schema import CAN_FIELDS
+from rig.safety.safestop import SafeStop
 from rig.safety.supervisor import State
 from rig.sequence import SETPOINTS
 
@@ -36,7 +39,8 @@ class RigCycle:
     the run has finished (SAFE or FAULT with its stop done)."""
 
     def __init__(self, *, bus, endpoint, controllers, supervisor, sequence, tap=None,
-                 injector=None, stall=time.sleep, start_after_s: float = 0.0):
+                 injector=None, stall=time.sleep, start_after_s: float = 0.0,
+                 time_limit_s: float | None = None):
         self.bus, self.ep, self.ctl, self.sup, self.seq = (bus, endpoint, controllers,
                                                            supervisor, sequence)
         self.est = controllers.est
@@ -47,6 +51,9 @@ class RigCycle:
         # any device is enabled and any frame's age is judged
         self.start_after_s = start_after_s
         self._start_sent = False
+        # rig time after which an unfinished run is stopped like an e-stop (the loop is
+        # given the safe stop's time beyond it: a run never just ends with torque on)
+        self.time_limit_s = time_limit_s
         self.requests: dict = {"start": False}
         self.meas = endpoint.values
         self.setpoints = dict(sequence.setpoints) if hasattr(sequence, "setpoints") else {}
@@ -61,6 +68,9 @@ class RigCycle:
         self.finished = False
         self.ok = False
         self.abort_reason: str | None = None
+        self.internal_error: str | None = None   # the rig's own code raised (see cycle)
+        self._ctl_error: str | None = None       # the controllers raised: a fault request
+        self._emergency_stop: SafeStop | None = None
         # frames whose age the watchdogs judge (an e-stop frame is sent only when pressed)
         self._rx_limits = tuple((n, endpoint.limit(n)) for n in endpoint.rx_frames
                                 if endpoint.limit(n) > 0)
@@ -112,6 +122,26 @@ class RigCycle:
 
     # -- the cycle -------------------------------------------------------------------------
     def cycle(self, info) -> bool:
+        """One cycle. Nothing the rig's own code raises may end the loop with the devices
+        left to their watchdogs (which drop clamping with the torque): a controller that
+        raises is a fault the supervisor stops from (last commands held meanwhile); any
+        other exception hands the rest of the run to ``_emergency``."""
+        if self._emergency_stop is not None:
+            return self._emergency(info)
+        try:
+            return self._cycle(info)
+        except Exception as exc:  # noqa: BLE001 - a bug must not leave the belt unclamped
+            self.internal_error = f"internal error in the rig's cycle: {_where(exc)}"
+            self.faults.append(self.internal_error)
+            try:
+                self.event(info.t, "fault", f"fault: {self.internal_error}; emergency safe stop")
+            except Exception:  # noqa: BLE001 - the log may be what broke
+                pass
+            self._emergency_stop = SafeStop.start(
+                self.sup.scfg, info.t, "internal error", self.sup.last, True, None, False)
+            return self._emergency(info)
+
+    def _cycle(self, info) -> bool:
         t = info.t
         t_ns = self._t_ns = info.t_ns
         inj = self.injector
@@ -153,6 +183,9 @@ class RigCycle:
             req["start"] = self._start_sent = True
         req["done"] = self._seq_done
         req["abort"] = self._seq_abort
+        req["fault"] = self._ctl_error
+        if self.time_limit_s is not None and t >= self.time_limit_s and not req.get("estop"):
+            req["estop"] = f"rig time limit of {self.time_limit_s:g} s reached"
         d = self.sup.update(t, meas, est_d, ages, health, req)
         req["start"] = False
         self.decision = d
@@ -179,14 +212,12 @@ class RigCycle:
         # (the estimates of this meas are the ones above: estimated=True)
         sp = self.setpoints
         if d.passthrough:
-            ctrl = self.ctl.step(meas, sp, estimated=True)
-            self._ctl_ran = True
+            ctrl = self._controllers(t, meas, sp)
         elif d.override is not None and d.override.get("T_mp") is None and sp:
             hold = dict(sp)
             if d.r_g_hold is not None:
                 hold["r_g"] = d.r_g_hold
-            ctrl = self.ctl.step(meas, hold, estimated=True)
-            self._ctl_ran = True
+            ctrl = self._controllers(t, meas, hold)
         else:
             ctrl = None
 
@@ -217,6 +248,61 @@ class RigCycle:
             self._last_word(t, t_ns, cmd)
             return False
         return True
+
+    def _controllers(self, t: float, meas: dict, sp: dict) -> dict | None:
+        """The controllers' commands; when they raise (code control engineers edit), the
+        last commands sent, held (a stop's ratio hold then keeps its last T_mp), and a
+        fault request for the supervisor's next update."""
+        if self._ctl_error is None:
+            try:
+                ctrl = self.ctl.step(meas, sp, estimated=True)
+                self._ctl_ran = True
+                return ctrl
+            except Exception as exc:  # noqa: BLE001 - a fault and a stop, not a crash
+                self._ctl_error = f"controllers raised {_where(exc)}: last commands held"
+        return dict(self.sup.last) if self.decision is not None and self.decision.passthrough \
+            else None
+
+    def _emergency(self, info) -> bool:
+        """The rest of a run whose cycle raised: the safe stop alone (rig/safety/safestop.py,
+        T_mp frozen, clamping held until the shafts carry no torque) on the frames as
+        they come, without the supervisor, sequence or controllers; then the last word."""
+        stop, t, ep = self._emergency_stop, info.t, self.ep
+        try:
+            ep.ingest(self.bus.recv_all(), t)
+            torque_frame = ep.config.db.signal_frame["T_in"]
+            fresh = ep.age(torque_frame, t) <= max(ep.limit(torque_frame), ep.dt)
+            meas = self.meas
+            stop.step(t, ep.dt, meas["T_in"] if fresh else None, meas["T_ds"] if fresh else None)
+            for level, text in stop.events:
+                self.event(t, level, text)
+            stop.events = []
+            cmd = stop.command()
+            if cmd["T_mp"] is None:
+                cmd["T_mp"] = 0.0
+            on = not stop.done
+            cmd.update(en_mp=on, en_ms=on, en_d=on, en_l=on, rig_state=RIG_STATES["FAULT"])
+            self.commands = cmd
+            out = ep.encode(cmd, cycle=info.cycle, now=t)
+            self.bus.send_all(out)
+            if self.tap is not None:
+                put = self._ch_tx.put
+                for m in out:
+                    put(info.t_ns, (m.timestamp, m.arbitration_id, m.is_extended_id, m.is_fd,
+                                    m.dlc, m.data))
+                self._ch_cmd.put(info.t_ns, self._get_cmd(cmd) + ("FAULT",))
+                self.tap.tick()
+            if not stop.done:
+                return True
+        except Exception as exc:  # noqa: BLE001 - nothing left to trust: disable and end
+            self.faults.append(f"emergency stop failed: {_where(exc)}")
+            cmd = dict(self.commands)
+        self.finished, self.ok = True, False
+        try:
+            self._last_word(t, info.t_ns, cmd)
+        except Exception:  # noqa: BLE001 - the devices' watchdogs are the last resort
+            pass
+        return False
 
     def _last_word(self, t: float, t_ns: int, cmd: dict) -> None:
         """The run is over: every command frame once more, now, torque zero and disabled
@@ -256,6 +342,13 @@ class RigCycle:
                  else (0.0,) * len(INTERNAL_KEYS)))
         app((self._ch_tim.id, t_ns, (info.cycle, info.lateness_us, info.compute_us,
                                      info.overruns, info.missed, info.stall_us)))
+
+
+def _where(exc: BaseException) -> str:
+    """An exception in one line: its type, text and where it was raised."""
+    tb = traceback.extract_tb(exc.__traceback__)
+    at = f" at {tb[-1].filename.rsplit('/', 1)[-1]}:{tb[-1].lineno}" if tb else ""
+    return f"{type(exc).__name__}: {' '.join(str(exc).split())}{at}"
 
 
 def ctrl_ran(d) -> bool:

@@ -150,7 +150,8 @@ class Session:
                          load_ratio=self.params.driveline.load_ratio)
         return RigCycle(bus=bus, endpoint=ep, controllers=ctl, supervisor=sup,
                         sequence=SequenceRunner(self.seq, self.dt), tap=tap,
-                        injector=self.injector, stall=stall, start_after_s=start_after_s)
+                        injector=self.injector, stall=stall, start_after_s=start_after_s,
+                        time_limit_s=self.max_sim_s)
 
     # -- running ----------------------------------------------------------------------
     def run(self) -> RunResult:
@@ -218,7 +219,7 @@ class Session:
         r_g0 = float(self.seq.initial.get("r_g", 0.5))
         sim = SimNode(self.rc.can, self.rc.sim, self.params, sim_bus, dt=dt, r_g0=r_g0,
                       tap=tap, injector=self.injector, log_frames=False)
-        max_cycles = int(round(self.max_sim_s / dt))
+        max_cycles = self._max_cycles()
         rig_info = CycleInfo(round(dt * 1e9))
         counters = {"rig_cycles": 0, "missed": 0}
 
@@ -264,7 +265,7 @@ class Session:
     def _realtime(self, tap, bus) -> RunResult:
         rig = self._rig(bus, tap, time.sleep, start_after_s=REALTIME_WARMUP_S)
         loop = Loop.from_config(self.rc.loop, lockstep=False)
-        max_cycles = int(round(self.max_sim_s / self.dt))
+        max_cycles = self._max_cycles()
 
         self._signals(rig)
         rt = apply_realtime(self.rc.loop)
@@ -276,6 +277,11 @@ class Session:
         finally:
             rt.restore()
         return self._result(rig, None, stats, max_cycles)
+
+    def _max_cycles(self) -> int:
+        """The loop's bound: the rig's time limit (max_sim_s, where the rig stops itself
+        like an e-stop) plus the safe stop's own time limit and a second to spare."""
+        return int(round((self.max_sim_s + self.rc.safe_stop.timeout_s + 1.0) / self.dt))
 
     def _loop(self, loop, cycle, rig, max_cycles) -> dict:
         """Run the loop with the progress display on its own thread (none in the cycle)."""
@@ -301,8 +307,8 @@ class Session:
                 reason = f"run ended in {rig.decision.state.name}"
         else:
             ok = False
-            reason = (f"not finished after {self.max_sim_s:g} s of rig time"
-                      if cycles >= max_cycles else "interrupted")
+            reason = (f"not finished after {cycles * self.dt:g} s of rig time, not even "
+                      f"its stop" if cycles >= max_cycles else "interrupted")
         failed = getattr(sim, "failed", None) if sim else None
         if failed:
             reason = f"{reason} (simulator: {failed})"

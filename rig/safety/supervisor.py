@@ -10,7 +10,8 @@ Pure and deterministic (no clock, no I/O): the integrator calls, once per cycle,
     publish d.events on /rig/events; send d.heartbeat (alive, state) when not None
 
 ``requests``: start, stop, reset [bool]; estop [reason text or bool: Ctrl-C, SIGTERM];
-abort [the sequence's abort reason or None]; done [bool: the sequence finished].
+abort [the sequence's abort reason or None]; done [bool: the sequence finished]; fault
+[text: the rig's own code failed, e.g. a controller raised].
 An e-stop frame arrives as meas["estop"]. ``cmd`` carries T_mp, T_ms, T_d, T_l [N m] and
 en_mp, en_ms, en_d, en_l; it is always clamped to the soft limits.
 
@@ -264,6 +265,8 @@ class Supervisor:
             self._fault("estop", f"e-stop requested ({why})", meas, est)
         if req.get("abort"):
             self._fault("abort", f"sequence aborted: {req['abort']}", meas, est)
+        if req.get("fault"):                # the rig's own code failed (rig/runner.py)
+            self._fault("internal", str(req["fault"]), meas, est)
         if self.state == State.RUNNING:
             if req.get("done"):
                 self._goto(State.STOPPING, "sequence done")
