@@ -183,7 +183,7 @@ class RigCycle:
             req["start"] = self._start_sent = True
         req["done"] = self._seq_done
         req["abort"] = self._seq_abort
-        req["fault"] = self._ctl_error
+        req["fault"] = self._ctl_error or (self._log_lost() if self.tap is not None else None)
         if self.time_limit_s is not None and t >= self.time_limit_s and not req.get("estop"):
             req["estop"] = f"rig time limit of {self.time_limit_s:g} s reached"
         d = self.sup.update(t, meas, est_d, ages, health, req)
@@ -248,6 +248,16 @@ class RigCycle:
             self._last_word(t, t_ns, cmd)
             return False
         return True
+
+    def _log_lost(self) -> str | None:
+        """The run's record is losing data (the writer died, the disk is full, or it fell
+        so far behind that batches were dropped): a test without its evidence is stopped."""
+        tap = self.tap
+        if tap.problem:
+            return f"log lost: {tap.problem}"
+        if tap.dropped:
+            return f"log lost: {tap.dropped} messages dropped (the writer fell behind)"
+        return None
 
     def _controllers(self, t: float, meas: dict, sp: dict) -> dict | None:
         """The controllers' commands; when they raise (code control engineers edit), the

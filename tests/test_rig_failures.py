@@ -89,3 +89,35 @@ def test_a_run_past_its_time_limit_is_stopped_not_cut_off(monkeypatch):
     _check_stopped_by_the_rig(res, steps)
     assert "rig time limit of 5 s reached" in res.reason
     assert res.rig.decision.phase == "done"
+
+
+def test_a_log_writer_that_dies_stops_the_run(monkeypatch, tmp_path):
+    """No evidence, no test: the writer killed mid-run is a fault and a safe stop (the
+    run used to go on unrecorded); the summary says the log is incomplete."""
+    import os
+    import signal
+
+    from rig.log.tap import LogTap
+    taps = []
+    init = LogTap.__init__
+
+    def capture(self, *a, **kw):
+        init(self, *a, **kw)
+        taps.append(self)
+
+    adv = SimNode.advance
+
+    def advance(self):
+        adv(self)
+        if abs(self.t - AFTER / 1000.0) < 1e-9:
+            os.kill(taps[0].writer_pid, signal.SIGKILL)
+
+    monkeypatch.setattr(LogTap, "__init__", capture)
+    monkeypatch.setattr(SimNode, "advance", advance)
+    res = Session(SEQ, bus="sim", fast=True, log=tmp_path / "run.mcap").run()
+    assert res.rig.finished and not res.ok
+    assert "log lost: log " in res.reason and "the writer process exited" in res.reason
+    assert res.rig.decision.state.name == "FAULT" and res.rig.decision.phase == "done"
+    assert res.log_problem
+    devs = res.sim.devices.devices.values()
+    assert not any(d.enabled for d in devs)
