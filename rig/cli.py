@@ -10,7 +10,6 @@ import importlib
 import os
 import sys
 import traceback
-from pathlib import Path
 
 # One thread per BLAS library: the model's matrices are 12 x 12 to 36 x 36, where worker
 # threads gain nothing and, spinning beside a real-time loop, take its CPU. Set before
@@ -19,7 +18,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 from rig import __version__
-from rig.errors import ConfigError, UserError
+from rig.errors import ConfigError, UserError, describe
 
 EXIT_STATUS = ("exit status: 0 success; 1 the run or check failed (rig run: aborted, fault, "
                "e-stop, incomplete log; rig replay --controllers: not identical; rig faults "
@@ -87,10 +86,8 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:  # noqa: BLE001 - a bug: one line and its own exit status
         if os.environ.get("RIG_TRACEBACK"):
             traceback.print_exc()
-        where = traceback.extract_tb(exc.__traceback__)[-1]
-        print(f"rig {args.command}: internal error: {type(exc).__name__}: {' '.join(str(exc).split())} "
-              f"({Path(where.filename).name}:{where.lineno}; RIG_TRACEBACK=1 shows the "
-              f"traceback)", file=sys.stderr)
+        print(f"rig {args.command}: internal error: {describe(exc)} (RIG_TRACEBACK=1 "
+              f"shows the traceback)", file=sys.stderr)
         return EXIT_INTERNAL
 
 

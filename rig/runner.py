@@ -10,11 +10,11 @@ from __future__ import annotations
 
 import math
 import time
-import traceback
 from operator import itemgetter
 
 from controllers.rig_controllers import INTERNAL_KEYS
 from rig.can.dbc import RIG_STATES
+from rig.errors import describe
 from rig.log.schema import CAN_FIELDS
 from rig.safety.safestop import SafeStop
 from rig.safety.supervisor import State
@@ -131,7 +131,7 @@ class RigCycle:
         try:
             return self._cycle(info)
         except Exception as exc:  # noqa: BLE001 - a bug must not leave the belt unclamped
-            self.internal_error = f"internal error in the rig's cycle: {_where(exc)}"
+            self.internal_error = f"internal error in the rig's cycle: {describe(exc)}"
             self.faults.append(self.internal_error)
             try:
                 self.event(info.t, "fault", f"fault: {self.internal_error}; emergency safe stop")
@@ -269,7 +269,7 @@ class RigCycle:
                 self._ctl_ran = True
                 return ctrl
             except Exception as exc:  # noqa: BLE001 - a fault and a stop, not a crash
-                self._ctl_error = f"controllers raised {_where(exc)}: last commands held"
+                self._ctl_error = f"controllers raised {describe(exc)}: last commands held"
         return dict(self.sup.last) if self.decision is not None and self.decision.passthrough \
             else None
 
@@ -305,7 +305,7 @@ class RigCycle:
             if not stop.done:
                 return True
         except Exception as exc:  # noqa: BLE001 - nothing left to trust: disable and end
-            self.faults.append(f"emergency stop failed: {_where(exc)}")
+            self.faults.append(f"emergency stop failed: {describe(exc)}")
             cmd = dict(self.commands)
         self.finished, self.ok = True, False
         try:
@@ -352,13 +352,6 @@ class RigCycle:
                  else (0.0,) * len(INTERNAL_KEYS)))
         app((self._ch_tim.id, t_ns, (info.cycle, info.lateness_us, info.compute_us,
                                      info.overruns, info.missed, info.stall_us)))
-
-
-def _where(exc: BaseException) -> str:
-    """An exception in one line: its type, text and where it was raised."""
-    tb = traceback.extract_tb(exc.__traceback__)
-    at = f" at {tb[-1].filename.rsplit('/', 1)[-1]}:{tb[-1].lineno}" if tb else ""
-    return f"{type(exc).__name__}: {' '.join(str(exc).split())}{at}"
 
 
 def ctrl_ran(d) -> bool:

@@ -121,3 +121,24 @@ def test_a_log_writer_that_dies_stops_the_run(monkeypatch, tmp_path):
     assert res.log_problem
     devs = res.sim.devices.devices.values()
     assert not any(d.enabled for d in devs)
+
+
+def test_replay_of_a_run_whose_controllers_raised_says_so(monkeypatch, tmp_path):
+    from rig.replay import replay_controllers
+    step, calls = RigControllers.step, [0]
+
+    def broken(self, meas, sp, estimated=False):
+        calls[0] += 1
+        if calls[0] % 100000 > 2000:
+            raise ZeroDivisionError("float division by zero")
+        return step(self, meas, sp, estimated=estimated)
+
+    monkeypatch.setattr(RigControllers, "step", broken)
+    log = tmp_path / "run.mcap"
+    res = Session(SEQ, bus="sim", fast=True, log=log).run()
+    assert "controllers raised ZeroDivisionError" in res.reason
+    calls[0] = 100000                       # the replay's controllers raise where the rig's did
+    rep = replay_controllers(str(log))
+    assert rep["identical"] and rep["cycles_compared"] == 2000
+    assert any("the controllers raise ZeroDivisionError: float division by zero at "
+               in n and "the comparison ends there" in n for n in rep["notes"])

@@ -35,6 +35,7 @@ import time
 
 from controllers.rig_controllers import COMMAND_KEYS, RigControllers
 from rig.devices import Endpoint
+from rig.errors import describe
 from rig.replay.feed import TOPICS, Feed
 from rig.replay.logfile import Frame, ReplayLog, fmt_t as _t
 from rig.replay.progress import NoProgress
@@ -144,7 +145,14 @@ def replay_controllers(log: ReplayLog | str, gains=None, gains_label: str | None
                                 break
                 else:
                     sp = lsp
-                out = commands(dec, ctl_step(meas, sp, True), meas)   # estimated above
+                try:
+                    ctrl = ctl_step(meas, sp, True)                  # estimated above
+                except Exception as exc:  # noqa: BLE001 - a finding of the replay
+                    notes.append(f"the controllers raise {describe(exc)} at t = {_t(t)} s "
+                                 "(the rig holds its last commands there and faults): the "
+                                 "comparison ends there")
+                    raise _Stop from None
+                out = commands(dec, ctrl, meas)
                 dec.events.clear()
                 compared += 1
                 t_end = t
