@@ -12,7 +12,8 @@ bus:                        # rig/can/config.py (BusConfig), used by rig/can/bus
 
 frames:                     # rig/can/config.py: per-frame rate [Hz] (default: the DBC's
                             # GenMsgCycleTime) and staleness limit [ms] (default 4 periods;
-                            # 0 = not checked); optional phase [cycles]. `rig bus-load` shows
+                            # 0 = not checked: the e-stop frame only, a cyclic frame is
+                            # always aged); optional phase [cycles]. `rig bus-load` shows
                             # the worst-case load (58.95 % of 1 Mbit/s with these rates).
   SERVO_CMD:     {rate_hz: 1000, stale_ms: 5}   # RIG -> both servo amplifiers
   AMP_P_FB:      {rate_hz: 1000, stale_ms: 5}   # primary servo feedback

@@ -42,7 +42,8 @@ class ConfigError(Exception):
         if self.line is not None:
             where += f":{self.line}"
         what = f"{self.key}: " if self.key else ""
-        return f"{where}: {what}{self.message}"
+        # one line whatever the file holds (a key or a condition with a line break)
+        return f"{where}: {what}{self.message}".replace("\r", "\\r").replace("\n", "\\n")
 
 
 class LineDict(dict):
@@ -87,14 +88,31 @@ def _construct_sequence(loader: _Loader, node: yaml.SequenceNode) -> LineList:
     return out
 
 
+def _construct_int(loader: _Loader, node: yaml.ScalarNode) -> int:
+    """An integer of more digits than Python converts (4300) is refused with its line."""
+    try:
+        return yaml.SafeLoader.construct_yaml_int(loader, node)
+    except ValueError:
+        raise yaml.constructor.ConstructorError(
+            None, None, f"number of {len(node.value)} digits is too long",
+            node.start_mark) from None
+
+
 _Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
 _Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_SEQUENCE_TAG, _construct_sequence)
+_Loader.add_constructor("tag:yaml.org,2002:int", _construct_int)
 
 
 def loads_yaml(text: str, file: str = "<input>") -> Any:
     """Parse YAML text safely; any syntax error or unsafe tag becomes a ConfigError."""
+    loader = None
     try:
-        return yaml.load(text, Loader=_Loader)  # noqa: S506 - _Loader is a SafeLoader
+        loader = _Loader(text)
+        return loader.get_single_data()
+    except RecursionError:
+        # PyYAML parses and builds nested nodes recursively: thousands of '[' or '{'
+        line = min(loader.get_mark().line + 1, len(text.splitlines()) or 1)
+        raise ConfigError("lists or mappings nested too deeply", file, line) from None
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         line = mark.line + 1 if mark is not None else None
@@ -102,8 +120,15 @@ def loads_yaml(text: str, file: str = "<input>") -> Any:
         if "could not determine a constructor" in problem:
             problem = "unsafe or unknown YAML tag refused (" + problem.split("tag")[-1].strip(" '!") + ")"
         raise ConfigError(problem, file, line) from None
+    except yaml.reader.ReaderError as exc:    # a control character (NUL, BEL, ...)
+        line = text.count("\n", 0, exc.position) + 1 if isinstance(text, str) else None
+        raise ConfigError(f"not valid YAML: character #x{exc.character:04x} is not allowed",
+                          file, line) from None
     except yaml.YAMLError as exc:
         raise ConfigError(f"not valid YAML: {exc}", file) from None
+    finally:
+        if loader is not None:
+            loader.dispose()
 
 
 def load_yaml(path: str | Path) -> Any:
@@ -123,7 +148,7 @@ class Section:
     def __init__(self, data: Any, file: str, path: str = "", line: int | None = None):
         if data is None:
             data = LineDict()
-            data.line, data.key_lines = line or 0, {}
+            data.line, data.key_lines = line, {}     # an empty file: no line to name
         if not isinstance(data, dict):
             raise ConfigError(f"expected a mapping, got {_kind(data)}", file, line, path or None)
         self.data = data
@@ -179,7 +204,10 @@ class Section:
             return default
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self.error(key, f"expected a number{_u(unit)}, got {_kind(value)}")
-        value = float(value)
+        try:
+            value = float(value)
+        except OverflowError:           # an integer beyond 1.8e308
+            raise self.error(key, f"must be finite, got {_kind(value)}") from None
         if not math.isfinite(value):
             raise self.error(key, f"must be finite, got {value}")
         if positive and value <= 0:
@@ -198,9 +226,9 @@ class Section:
         if isinstance(value, bool) or not isinstance(value, int):
             raise self.error(key, f"expected a whole number, got {_kind(value)}")
         if min is not None and value < min:
-            raise self.error(key, f"must be >= {min}, got {value}")
+            raise self.error(key, f"must be >= {min}, got {_int(value)}")
         if max is not None and value > max:
-            raise self.error(key, f"must be <= {max}, got {value}")
+            raise self.error(key, f"must be <= {max}, got {_int(value)}")
         return value
 
     def string(self, key: str, choices: tuple | list | None = None, default: Any = ...) -> str:
@@ -249,7 +277,7 @@ class Section:
 
 
 def _u(unit: str) -> str:
-    return f" {unit}" if unit else ""
+    return f" {unit}" if unit and unit != "-" else ""
 
 
 def _kind(value: Any) -> str:
@@ -263,4 +291,13 @@ def _kind(value: Any) -> str:
         return "a list"
     if isinstance(value, str):
         return f"text '{value}'"
+    if isinstance(value, int):
+        return f"int {value}" if abs(value) < 10 ** 30 else _int(value)
     return f"{type(value).__name__} {value!r}"
+
+
+def _int(value: int) -> str:
+    """An integer for a message: a huge one (a hex number of thousands of digits) by size."""
+    if abs(value) < 10 ** 30:
+        return str(value)
+    return f"a number of about {value.bit_length() * 30103 // 100000 + 1} digits"

@@ -36,6 +36,9 @@ def load_rig_config(path: str | Path | None = None) -> RigConfig:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise ConfigError(f"cannot read: {exc.strerror or exc}", str(path)) from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"cannot read: not UTF-8 text ({exc.reason} at byte {exc.start})",
+                          str(path)) from None
     root = Section.from_text(text, str(path))
     cfg = RigConfig(
         path=str(path), text=text,

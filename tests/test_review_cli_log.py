@@ -71,6 +71,7 @@ def test_a_log_cut_short_by_a_full_disk_fails_the_run(tmp_path):
     assert "Traceback" not in p.stderr
     assert p.returncode == 1, p.stdout + p.stderr
     rep = json.loads(p.stdout)
-    assert rep["ok"] is True                  # the rig itself completed and is SAFE
+    # no evidence, no test: the log losing data is a fault, the rig's safe stop ends it
+    assert rep["ok"] is False and "log lost" in rep["reason"], rep["reason"]
     assert rep["log_problem"] and str(log) in rep["log_problem"]
     assert log.stat().st_size <= 1 << 20

@@ -6,10 +6,11 @@ arguments, e.g. ``options: {udp_multicast: {port: 43114}}``).
 
 ``frames:`` maps a DBC frame name to ``{rate_hz, stale_ms, phase}``; every key optional:
 rate_hz defaults to the DBC's GenMsgCycleTime, stale_ms (how old the last accepted frame
-may be before it is stale; 0 = not checked) to 4 periods for cyclic frames and 0 for
-IfActive frames (the e-stop), phase (the loop cycle, modulo the frame's period in cycles,
-on which the frame goes out) to a spread chosen by ``schedule`` so that slow frames do
-not pile up on one cycle. A frame is due on cycles where ``cycle % period == phase``.
+may be before it is stale; 0 = not checked, for IfActive frames only: a cyclic frame is
+always aged) to 4 periods for cyclic frames and 0 for IfActive frames (the e-stop), phase
+(the loop cycle, modulo the frame's period in cycles, on which the frame goes out) to a
+spread chosen by ``schedule`` so that slow frames do not pile up on one cycle. A frame is
+due on cycles where ``cycle % period == phase``.
 """
 from __future__ import annotations
 
@@ -194,6 +195,10 @@ def timings_from_section(sec: Section, db: Database) -> dict[str, FrameTiming]:
                             default=1000.0 / fc.cycle_time_ms)
         default_stale = 0.0 if fc.send_type == "IfActive" else DEFAULT_STALE_PERIODS * 1000 / rate
         stale_ms = entry.number("stale_ms", unit="ms", min=0, max=60_000, default=default_stale)
+        if stale_ms == 0 and fc.send_type != "IfActive":
+            raise entry.error("stale_ms", "0 (not checked) is for frames sent only while "
+                              "active (the e-stop); a cyclic frame must be aged: a stale "
+                              f"sensor or command stops the rig (default {default_stale:g} ms)")
         if 0 < stale_ms < 1000 / rate - 1e-9:
             raise entry.error("stale_ms", f"{stale_ms:g} ms is shorter than one period "
                               f"({1000 / rate:g} ms at {rate:g} Hz)")

@@ -66,6 +66,7 @@ _loads = json.loads
 OWN_LIBRARY = "empact-rig"                          # rig/log/mcapfile.py: top-level channels only
 _json_scan = json.JSONDecoder().scan_once           # the C scanner, without loads' wrappers
 _NAMES = {op.value: op.name.lower().replace("_", " ") for op in Opcode}
+MAX_SAME = 10                                       # lines of one kind of message problem
 
 
 class LogProblem(UserWarning):
@@ -96,8 +97,14 @@ class LogReader:
     ``attachments``, ``metadata``, ``channels`` (topic -> field names) and
     ``problems`` are filled as the pass goes (complete once it has ended)."""
 
-    def __init__(self, path):
+    def __init__(self, path, checks: dict | None = None):
         self.path = str(path)
+        # topic -> check(msg) giving why a decoded object is not a message of the topic
+        # (None when it is): such a message is left out with a problem, as one whose
+        # payload is not a JSON object
+        self.checks = checks or {}
+        self._encoding: dict[str, str] = {}        # topic -> its channel's message encoding
+        self._same: dict[str, list] = {}   # problem kind -> [count, offset, text, limit]
         self.attachments: dict[str, Attachment] = {}
         self.metadata: dict[str, dict] = {}
         self.channels: dict[str, list[str]] = {}
@@ -128,6 +135,26 @@ class LogReader:
             self.problems.append(p)
         else:
             sink.append((at, p))
+
+    def _message_problem(self, offset: int, kind: str, message: str, sink: list | None,
+                         at: int = -1, limit: int = MAX_SAME) -> None:
+        """A problem of one message: the first ``limit`` of a ``kind`` (a topic, an
+        unknown channel) are lines of their own, the rest are counted in one line at the
+        end of the pass (a log of another tool must not print a line per message)."""
+        same = self._same.setdefault(kind, [0, offset, "", limit])
+        same[0] += 1
+        if same[0] <= limit:
+            self._problem(offset, message, sink, at)
+        elif same[0] == limit + 1:
+            same[1], same[2] = offset, message
+
+    def _summary(self) -> None:
+        """The first message problem of each kind past its limit, with the count after it."""
+        for n, offset, text, limit in self._same.values():
+            if text:
+                more = n - limit - 1
+                self._problem(offset, text + (f"; and {more} more like it" if more else ""))
+        self._same.clear()
 
     def close(self) -> None:
         """Close the file (a pass abandoned before its end)."""
@@ -191,6 +218,7 @@ class LogReader:
                 b = self._item(pending.popleft(), want)
                 if b is not None:
                     yield b
+            self._summary()
         finally:
             if pool is not None:
                 pool.shutdown(wait=True, cancel_futures=True)
@@ -340,13 +368,15 @@ class LogReader:
 
     def _add_channel(self, ch: Channel) -> None:
         self._chan[ch.id] = ch
+        self._encoding[ch.topic] = ch.message_encoding
         names: list[str] = []
         schema = self.schemas.get(ch.schema_id)
         if schema is not None:
             try:
-                names = list(json.loads(schema.data).get("properties", {}))
-            except (ValueError, AttributeError):
-                names = []
+                props = json.loads(schema.data).get("properties", {})
+                names = list(props) if isinstance(props, dict) else []
+            except (ValueError, AttributeError, RecursionError):
+                names = []      # another writer's schema (or none): no field names
         self.channels[ch.topic] = names
 
     def _chunk(self, pos: int, data: bytes, want, index: dict | None = None) -> "Batch":
@@ -380,7 +410,8 @@ class LogReader:
                 cid, _seq, log_time, _pub = msg_head(data, i + 9)
                 ch = chan.get(cid)
                 if ch is None:
-                    self._problem(pos, f"message on unknown channel {cid} skipped", sink, i)
+                    self._message_problem(pos, f"channel {cid}", f"message on unknown "
+                                          f"channel {cid} skipped", sink, i)
                 elif want is None or ch.topic in want:
                     cols = out.get(ch.topic)
                     if cols is None:
@@ -420,12 +451,19 @@ class LogReader:
         """The JSON objects of one topic's payloads, in one decode when all are objects
         (else one by one: a payload that is not an object is left out, with a problem at
         its offset, and ``offs``/``times`` are thinned to match)."""
+        if self._encoding.get(topic, "json") != "json":
+            for o, t in zip(offs, times):
+                self._foreign(pos, topic, t, sink, o)
+            offs[:], times[:] = [], []
+            return []
+        check = self.checks.get(topic)
         try:
             msgs = _loads(b"[" + b",".join(payloads) + b"]")
-            if len(msgs) == len(payloads) and all(type(m) is dict for m in msgs):
+            if len(msgs) == len(payloads) and all(type(m) is dict for m in msgs) and (
+                    check is None or not any(map(check, msgs))):
                 self.messages_read += len(msgs)
                 return msgs
-        except (ValueError, UnicodeDecodeError):
+        except (ValueError, UnicodeDecodeError, RecursionError):
             pass
         keep_o, keep_t, msgs = [], [], []
         for o, t, p in zip(offs, times, payloads):
@@ -442,24 +480,44 @@ class LogReader:
                 sink: list | None = None, at: int = -1) -> dict | None:
         """The JSON object of one message payload (counted as read); None, and a problem,
         if it is not one."""
+        if self._encoding.get(topic, "json") != "json":
+            self._foreign(pos, topic, log_time, sink, at)
+            return None
         try:
             text = bytes(payload).decode()
             msg, end = _json_scan(text, 0)
             if end != len(text) or type(msg) is not dict:
-                raise ValueError("extra data")
-        except (ValueError, StopIteration, UnicodeDecodeError) as exc:
-            self._problem(pos, f"{topic}: message at log time {log_time} is not a JSON "
-                               f"object ({exc})", sink, at)
+                raise ValueError("extra data" if end != len(text) else "not an object")
+        except StopIteration:
+            why = "no JSON value"
+        except (ValueError, UnicodeDecodeError, RecursionError) as exc:
+            why = str(exc)
+        else:
+            check = self.checks.get(topic)
+            why = check(msg) if check is not None else None
+            if not why:
+                self.messages_read += 1
+                return msg
+            self._message_problem(pos, topic, f"{topic}: message at log time {log_time} "
+                                  f"left out: {why}", sink, at)
             return None
-        self.messages_read += 1
-        return msg
+        self._message_problem(pos, topic, f"{topic}: message at log time {log_time} is not "
+                              f"a JSON object ({why})", sink, at)
+        return None
+
+    def _foreign(self, pos: int, topic: str, log_time: int, sink, at: int) -> None:
+        """A message of a channel whose encoding is not JSON (a log of another tool)."""
+        self._message_problem(pos, f"{topic} encoding", f"{topic}: message encoding "
+                              f"{self._encoding[topic]!r} is not JSON: its messages are "
+                              f"left out (first at log time {log_time})", sink, at, limit=1)
 
     def _single(self, pos: int, rec, want) -> "Batch | None":
         """A batch of the one message outside chunks at file offset ``pos``."""
         (cid, _seq, log_time, _pub), payload = rec
         ch = self._chan.get(cid)
         if ch is None:
-            self._problem(pos, f"message on unknown channel {cid} skipped")
+            self._message_problem(pos, f"channel {cid}",
+                                  f"message on unknown channel {cid} skipped", None)
             return None
         if want is not None and ch.topic not in want:
             return None

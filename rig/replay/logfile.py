@@ -11,6 +11,7 @@ to the repository's file and says so (``notes``).
 """
 from __future__ import annotations
 
+import math
 import tempfile
 from pathlib import Path, PurePosixPath
 
@@ -18,7 +19,7 @@ from plant.config import ConfigError, loads_yaml
 from rig.errors import UserError
 from rig.log import LogReader
 
-__all__ = ["ReplayLog", "Frame", "frame_of", "message_of", "log_span", "fmt_t"]
+__all__ = ["ReplayLog", "Frame", "frame_of", "message_of", "can_problem", "log_span", "fmt_t"]
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -33,6 +34,33 @@ class Frame:
     def __init__(self, timestamp, arbitration_id, is_extended_id, is_fd, dlc, data):
         self.timestamp, self.arbitration_id = timestamp, arbitration_id
         self.is_extended_id, self.is_fd, self.dlc, self.data = is_extended_id, is_fd, dlc, data
+
+
+def can_problem(m: dict) -> str | None:
+    """Why a /can/rx or /can/tx message is not a CAN frame (rig.log.CAN_FIELDS), None
+    when it is one: ``ReplayLog.reader()`` leaves such messages out with a problem, so
+    ``frame_of``, ``message_of`` and the exports see frames only."""
+    try:
+        ts, fid, ext, fd, dlc, data = (m["timestamp"], m["arbitration_id"],
+                                       m["is_extended_id"], m["is_fd"], m["dlc"], m["data"])
+    except KeyError as exc:
+        return f"not a CAN frame (no {exc.args[0]!r})"
+    if type(ext) is not bool or type(fd) is not bool:
+        return "not a CAN frame (is_extended_id, is_fd not true/false)"
+    if type(fid) is not int or not 0 <= fid < (1 << (29 if ext else 11)):
+        return f"not a CAN frame (arbitration_id {fid!r})"
+    if ts is not None and (type(ts) not in (int, float) or not math.isfinite(ts)):
+        return f"not a CAN frame (timestamp {ts!r})"
+    try:
+        n = len(bytes.fromhex(data))
+    except (TypeError, ValueError):
+        return f"not a CAN frame (data {str(data)[:40]!r} is not hex)"
+    if type(dlc) is not int or not 0 <= dlc <= 64 or n > 64:
+        return f"not a CAN frame (dlc {dlc!r}, {n} data bytes)"
+    return None
+
+
+CAN_CHECKS = {"/can/rx": can_problem, "/can/tx": can_problem}
 
 
 def frame_of(m: dict) -> Frame:
@@ -100,7 +128,7 @@ class ReplayLog:
 
     # -- problems -----------------------------------------------------------------------
     def reader(self) -> LogReader:
-        return LogReader(self.path)
+        return LogReader(self.path, checks=CAN_CHECKS)
 
     def take_problems(self, reader) -> list[str]:
         """The problems of a finished (or abandoned) pass (a LogReader, or the problems
@@ -195,10 +223,17 @@ class ReplayLog:
     def dt(self) -> float:
         """The loop step [s]: the run's metadata, else rig.yaml loop.dt."""
         def build():
+            text = self.metadata.get("run", {}).get("dt")
             try:
-                return float(self.metadata.get("run", {})["dt"])
-            except (KeyError, ValueError, TypeError):
-                return self.rig.loop.dt
+                dt = float(text)
+            except (ValueError, TypeError):
+                dt = math.nan
+            if 0 < dt < 1:
+                return dt
+            if text is not None:
+                self.notes.append(f"the log's run metadata has dt = {text!r}, not a loop "
+                                  "step: rig.yaml loop.dt used")
+            return self.rig.loop.dt
         return self._once("dt", build)
 
     @property

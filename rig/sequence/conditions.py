@@ -27,7 +27,7 @@ import re
 from dataclasses import dataclass
 from typing import Callable
 
-from plant.config import ConfigError
+from plant.config import ConfigError, _kind
 from rig.sequence.setpoints import SETPOINTS, SIGNALS, numeric_setpoints
 
 __all__ = ["Condition", "compile_condition", "arrived", "MAX_LENGTH", "MAX_COMPARISONS", "MAX_DEPTH"]
@@ -39,11 +39,11 @@ MAX_DEPTH = 8           # nested parentheses
 NAN = math.nan
 _TOKEN = re.compile(r"""
     (?P<ws>\s+)
-  | (?P<num>[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?(?![A-Za-z_\d.]))
+  | (?P<num>[-+]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][-+]?[0-9]+)?(?![A-Za-z_\d.]))
   | (?P<name>[A-Za-z_]\w*(?:\.[A-Za-z_]\w*)?)
   | (?P<op><=|>=|==|<|>)
   | (?P<paren>[()])
-""", re.VERBOSE)
+""", re.VERBOSE)          # digits 0-9 only: float() would take other scripts' too
 
 # Closures take (signals, setpoints) and return a bool. One factory per operator so that
 # the comparison is a Python operator, not a call through operator.gt.
@@ -97,7 +97,7 @@ def compile_condition(text: object, file: str | None = None, line: int | None = 
 
     if not isinstance(text, str):
         raise fail(f"a condition is text such as \"omega_p > 148 and abs(nu) < 0.02\", "
-                   f"got {type(text).__name__}")
+                   f"got {_kind(text)}")
     if len(text) > MAX_LENGTH:
         raise fail(f"condition longer than {MAX_LENGTH} characters")
     tokens = _tokenize(text, fail)
@@ -126,8 +126,11 @@ def _tokenize(text: str, fail) -> list[tuple[str, str, int]]:
     while pos < len(text):
         m = _TOKEN.match(text, pos)
         if m is None:
-            hint = " (equality is '==')" if text[pos] == "=" else ""
-            raise fail(f"unexpected character '{text[pos]}' at column {pos + 1} in "
+            ch = text[pos]
+            hint = " (equality is '==')" if ch == "=" else ""
+            if not (ch.isascii() and ch.isprintable()):
+                hint += f" (U+{ord(ch):04X})"        # NBSP, a look-alike, a control
+            raise fail(f"unexpected character '{ch}' at column {pos + 1} in "
                        f"'{text}'{hint}")
         kind = m.lastgroup
         if kind != "ws":

@@ -11,6 +11,7 @@ The file format is described in README.md, section "Sequences".
 from __future__ import annotations
 
 import difflib
+import math
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -81,10 +82,13 @@ def _within(label: str):
     try:
         yield
     except ConfigError as e:
+        hint = _number_hint(e.message)
         if e.key is None or e.key == label or e.key.startswith(label):
-            raise
+            if not hint:
+                raise
+            raise ConfigError(e.message + hint, e.file, e.line, e.key) from None
         msg = e.message if e.key in e.message else f"{e.key}: {e.message}"
-        raise ConfigError(msg + _number_hint(e.message), e.file, e.line, label) from None
+        raise ConfigError(msg + hint, e.file, e.line, label) from None
 
 
 def _number_hint(message: str) -> str:
@@ -93,9 +97,11 @@ def _number_hint(message: str) -> str:
         return ""
     text = message.split("got text '", 1)[1].rstrip("'")
     try:
-        float(text)
+        value = float(text)
     except ValueError:
         return ""
+    if "e" not in text.lower() or not math.isfinite(value):
+        return ""       # quoted ('1'), or no finite number anyway (1e400)
     return f" (YAML reads {text} as text: write it with a dot, e.g. {float(text)!r})"
 
 
@@ -123,6 +129,7 @@ class _Spec:
 class _Reader:
     def __init__(self, file: str, bounds: Bounds, kin):
         self.file, self.bounds, self.kin = file, bounds, kin
+        self.written = 0        # steps read as written: YAML aliases can repeat a subtree
 
     def err(self, line: int | None, label: str | None, msg: str) -> ConfigError:
         return ConfigError(msg, self.file, line, label)
@@ -171,6 +178,11 @@ class _Reader:
 
     # -- one step as written --------------------------------------------------------------
     def step(self, value: Any, line: int, path: str) -> _Spec:
+        # every step written runs at least once (count >= 1), so more than MAX_STEPS of
+        # them is refused here, before a tree of aliased repeats takes minutes to read
+        self.written += 1
+        if self.written > MAX_STEPS:
+            raise self.err(line, path, f"more than {MAX_STEPS} steps (YAML aliases included)")
         if not isinstance(value, dict):
             raise self.err(line, path, "a step is a mapping: a name and one of "
                                        f"{', '.join(KINDS)}")
@@ -275,11 +287,10 @@ class _Reader:
             sec.done()
 
     def read_hold(self, spec: _Spec, body: Any, line: int) -> None:
-        if isinstance(body, (int, float)) and not isinstance(body, bool):
-            body = {"duration": body}
-            body = Section(body, self.file, "hold", line)
-        else:
+        if isinstance(body, (dict, list, bool)) or body is None:
             body = self.body(spec, body, line, "SECONDS or {duration: SECONDS}")
+        else:   # a scalar is the duration (text such as 1e3 gets the number hint)
+            body = Section({"duration": body}, self.file, "hold", line)
         with _within(spec.label):
             spec.duration = body.number("duration", unit="s", min=0, max=MAX_TIME)
             body.done()
@@ -351,6 +362,8 @@ class _Reader:
             else:
                 (key, target), = targets.items()
                 kw["duration"] = abs(float(target) - float(start[key])) / spec.rate
+                self.check_time(spec, kw["duration"], f"ramp of {key} at rate {spec.rate:g}",
+                                lines[key])
             self.check_rate(spec, start, targets, lines, kw["duration"])
         elif spec.kind == "hold":
             kw["duration"] = spec.duration
@@ -359,6 +372,10 @@ class _Reader:
         elif spec.kind == "shift":
             targets.setdefault("shift_rate", start["shift_rate"])
             expected = self.shift_time(spec, start["r_g"], targets)
+            if spec.timeout is None:
+                self.check_time(spec, shift_timeout(expected), f"a shift at shift_rate "
+                                f"{targets['shift_rate']:g} m/s (about {expected:.3g} s), "
+                                "by its default timeout,", lines.get("shift_rate", spec.line))
             kw.update(duration=expected, until=arrived(targets["r_g"], spec.tolerance),
                       tolerance=spec.tolerance,
                       timeout=spec.timeout if spec.timeout is not None else shift_timeout(expected),
@@ -367,6 +384,12 @@ class _Reader:
         state.update(targets)
         self.check_step(spec, step, lines)
         return step
+
+    def check_time(self, spec: _Spec, seconds: float, what: str, line: int) -> None:
+        """A duration that follows from a rate is bounded as a written one is."""
+        if seconds > MAX_TIME:
+            raise self.err(line, spec.label, f"{what} takes {seconds:.3g} s, more than "
+                                             f"{MAX_TIME:g} s for one step")
 
     def check_rate(self, spec: _Spec, start: dict, targets: dict, lines: dict,
                    duration: float) -> None:
