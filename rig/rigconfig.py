@@ -50,4 +50,23 @@ def load_rig_config(path: str | Path | None = None) -> RigConfig:
         sim=SimConfig.from_section(root.section("sim", default_empty=True)),
     )
     root.done()
+    _check_stop(cfg, root)
     return cfg
+
+
+def _check_stop(cfg: RigConfig, root: Section) -> None:
+    """The safe stop must be able to do what it is configured to: hold the clamping it
+    names (within the T_ms limit, which would clamp it) and ramp the largest torque the
+    limits allow to zero before its timeout releases the clamping anyway."""
+    ss, sec = cfg.safe_stop, root.section("safe_stop")
+    t_ms = cfg.limits.bands["T_ms"].soft
+    if ss.hold_T_ms > t_ms:
+        raise sec.error("hold_T_ms", f"{ss.hold_T_ms:g} N m is above the T_ms limit of "
+                                     f"{t_ms:g} N m (limits.T_ms), which would clamp it")
+    worst = max(cfg.limits.bands[k].soft for k in ("T_d", "T_l"))
+    ramp_s = worst / ss.torque_ramp_Nm_per_s
+    if ramp_s >= ss.timeout_s:
+        raise sec.error("torque_ramp_Nm_per_s", f"{ss.torque_ramp_Nm_per_s:g} N m/s takes "
+                        f"{ramp_s:.3g} s to ramp {worst:g} N m (limits.T_d, T_l) to zero: not "
+                        f"within timeout_s = {ss.timeout_s:g} s, after which the clamping is "
+                        f"released anyway")

@@ -578,3 +578,25 @@ def test_a_normal_stop_keeps_the_gentle_ramp_and_says_why_t_mp_froze():
     s.until(lambda d, c: c["T_d"] == 0.0)
     assert not any("no clamping" in t for t in s.texts())
     assert any("primary feedback lost, T_mp frozen" in t for t in s.texts())
+
+
+@pytest.mark.parametrize("old, new, message", [
+    ("hold_T_ms: 0.3", "hold_T_ms: 0.9", "safe_stop.hold_T_ms: 0.9 N m is above the T_ms limit"),
+    ("torque_ramp_Nm_per_s: 400", "torque_ramp_Nm_per_s: 40",
+     "safe_stop.torque_ramp_Nm_per_s: 40 N m/s takes 6.25 s to ramp 250 N m"),
+    ("shaft_torque_zero_Nm: 5 ", "shaft_torque_zero_Nm: 1.0e300 ", "safe_stop.shaft_torque_zero_Nm"),
+    ("timeout_s: 5 ", "timeout_s: 1.0e300 ", "safe_stop.timeout_s"),
+    ("stall_ms: 50", "stall_ms: 1.0e300", "watchdogs.stall_ms"),
+    ("overrun_budget: 50", "overrun_budget: 10000000000000000000", "watchdogs.overrun_budget"),
+])
+def test_a_protection_configured_away_is_refused(tmp_path, old, new, message):
+    """A value that would switch a watchdog or the stop off while looking configured."""
+    from rig.can.dbc import DEFAULT_DBC
+    from rig.rigconfig import DEFAULT_PATH, load_rig_config
+    text = DEFAULT_PATH.read_text()
+    assert old in text
+    (tmp_path / "empact.dbc").write_text(DEFAULT_DBC.read_text())
+    bad = tmp_path / "rig.yaml"
+    bad.write_text(text.replace(old, new))
+    with pytest.raises(ConfigError, match=message.replace(".", r"\.")):
+        load_rig_config(bad)

@@ -11,7 +11,12 @@ not following its command longer than this is a fault; 0 disables), tracking_fra
 
 safe_stop (optional keys): debounce_s (0.05 s the shaft torques must stay below
 shaft_torque_zero_Nm before release), settle_s (0.5 s after the torque ramp when the
-torque sensors are stale: release by time), release_Nm_per_s (2 N m/s, T_ms ramp down).
+torque sensors are stale: release by time), release_Nm_per_s (2 N m/s, T_ms ramp down),
+unclamped_ramp_Nm_per_s (4000 N m/s, the torque ramp once the clamping servo is down).
+
+Every value has a range that keeps its watchdog or stop meaningful (a stall limit of
+1e300 ms, or a 'zero' shaft torque of 1e300 N m, would switch the protection off while
+looking configured): outside it the file is refused, naming the key.
 """
 from __future__ import annotations
 
@@ -40,23 +45,27 @@ class WatchdogConfig:
     def from_section(cls, sec: Section) -> "WatchdogConfig":
         d = cls.__dataclass_fields__
         cfg = cls(
-            overrun_budget=sec.integer("overrun_budget", min=0),
-            stall_ms=sec.number("stall_ms", unit="ms", positive=True),
+            overrun_budget=sec.integer("overrun_budget", min=0, max=100_000),
+            stall_ms=sec.number("stall_ms", unit="ms", positive=True, max=1000),
             heartbeat_period_ms=sec.number("heartbeat_period_ms", unit="ms", positive=True, max=1000),
-            window_s=sec.number("window_s", unit="s", positive=True, default=d["window_s"].default),
-            bus_error_budget=sec.integer("bus_error_budget", min=0, default=d["bus_error_budget"].default),
-            reject_burst=sec.integer("reject_burst", min=2, default=d["reject_burst"].default),
-            reject_window_ms=sec.number("reject_window_ms", unit="ms", positive=True,
+            window_s=sec.number("window_s", unit="s", positive=True, max=60,
+                                default=d["window_s"].default),
+            bus_error_budget=sec.integer("bus_error_budget", min=0, max=100_000,
+                                         default=d["bus_error_budget"].default),
+            reject_burst=sec.integer("reject_burst", min=2, max=1000, default=d["reject_burst"].default),
+            reject_window_ms=sec.number("reject_window_ms", unit="ms", positive=True, max=10_000,
                                         default=d["reject_window_ms"].default),
-            arm_timeout_ms=sec.number("arm_timeout_ms", unit="ms", positive=True,
+            arm_timeout_ms=sec.number("arm_timeout_ms", unit="ms", positive=True, max=60_000,
                                       default=d["arm_timeout_ms"].default),
             plausibility_tol_rad_s=sec.number("plausibility_tol_rad_s", unit="rad/s", positive=True,
+                                              max=100,
                                               default=d["plausibility_tol_rad_s"].default),
             plausibility_frac=sec.number("plausibility_frac", min=0, max=1,
                                          default=d["plausibility_frac"].default),
-            plausibility_ms=sec.number("plausibility_ms", unit="ms", positive=True,
+            plausibility_ms=sec.number("plausibility_ms", unit="ms", positive=True, max=10_000,
                                        default=d["plausibility_ms"].default),
-            tracking_ms=sec.number("tracking_ms", unit="ms", min=0, default=d["tracking_ms"].default),
+            tracking_ms=sec.number("tracking_ms", unit="ms", min=0, max=10_000,
+                                  default=d["tracking_ms"].default),
             tracking_frac=sec.number("tracking_frac", min=0, max=1, default=d["tracking_frac"].default),
         )
         sec.done()
@@ -78,12 +87,12 @@ class SafeStopConfig:
     def from_section(cls, sec: Section) -> "SafeStopConfig":
         d = cls.__dataclass_fields__
         cfg = cls(
-            torque_ramp_Nm_per_s=sec.number("torque_ramp_Nm_per_s", unit="N m/s", positive=True),
-            shaft_torque_zero_Nm=sec.number("shaft_torque_zero_Nm", unit="N m", positive=True),
-            hold_T_ms=sec.number("hold_T_ms", unit="N m", min=0),
-            timeout_s=sec.number("timeout_s", unit="s", positive=True),
-            debounce_s=sec.number("debounce_s", unit="s", min=0, default=d["debounce_s"].default),
-            settle_s=sec.number("settle_s", unit="s", min=0, default=d["settle_s"].default),
+            torque_ramp_Nm_per_s=sec.number("torque_ramp_Nm_per_s", unit="N m/s", min=10, max=100_000),
+            shaft_torque_zero_Nm=sec.number("shaft_torque_zero_Nm", unit="N m", positive=True, max=50),
+            hold_T_ms=sec.number("hold_T_ms", unit="N m", min=0, max=10),
+            timeout_s=sec.number("timeout_s", unit="s", positive=True, max=60),
+            debounce_s=sec.number("debounce_s", unit="s", min=0, max=10, default=d["debounce_s"].default),
+            settle_s=sec.number("settle_s", unit="s", min=0, max=60, default=d["settle_s"].default),
             release_Nm_per_s=sec.number("release_Nm_per_s", unit="N m/s", positive=True,
                                         default=d["release_Nm_per_s"].default),
             unclamped_ramp_Nm_per_s=sec.number(
