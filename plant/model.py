@@ -76,6 +76,7 @@ from plant import stepkernel as sk
 from plant.actuators import N_C as N_DC, N_S as N_DS, S_TACT
 from plant.actuators import (ActuatorParams, Inverter, ServoAmp, actuator_params, as_reference,
                              drives_step)
+from plant.config import ConfigError
 from plant.integrator import DEFAULT_THETA, ThetaStep
 from plant.kinematics import N_Q, Q_NAMES, Kinematics
 from plant.linear import assemble
@@ -173,6 +174,24 @@ class Plant:
     def __init__(self, params, dt: float = 1e-3, r_g: float = 0.5, omega_p: float = 0.0,
                  *, theta: float = DEFAULT_THETA, actuators: ActuatorParams | None = None,
                  friction: bool = True, _depth: int = 0):
+        try:
+            self._build(params, dt, r_g, omega_p, theta, actuators, friction, _depth)
+        except (np.linalg.LinAlgError, FloatingPointError, OverflowError,
+                ZeroDivisionError) as exc:
+            # parameters that load (each within its own range) but make no model together,
+            # e.g. a stiffness of 1e300: the file named, not a numpy traceback
+            raise ConfigError(f"the plant model cannot be built from these parameters "
+                              f"({type(exc).__name__}: {exc}); check the stiffness, inertia "
+                              f"and damping values", getattr(params, "path", "") or
+                              "plant parameters") from None
+        if not (np.isfinite(self.M).all() and np.isfinite(self.K).all()
+                and np.isfinite(self._buf).all()):
+            raise ConfigError("the plant model cannot be built from these parameters (its "
+                              "matrices or initial state are not finite); check the "
+                              "stiffness, inertia and damping values",
+                              getattr(params, "path", "") or "plant parameters")
+
+    def _build(self, params, dt, r_g, omega_p, theta, actuators, friction, _depth) -> None:
         self.params = params
         self.h = h = float(dt)
         if not (1e-5 <= h <= 0.01):

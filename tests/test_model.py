@@ -169,3 +169,17 @@ def test_reading_truth_and_sensors_does_not_change_the_trajectory():
         b_pl.sensors
     assert a_pl._q == b_pl._q and a_pl._v == b_pl._v
     assert a_pl.truth == b_pl.truth
+
+
+def test_parameters_that_make_no_model_are_a_config_error_naming_the_file():
+    """Each value within its range, together no model (a stiffness of 1e300): one line
+    naming the parameter file, never a numpy traceback out of `rig run`."""
+    import dataclasses
+
+    from plant.config import ConfigError
+    from plant.params import load_params
+    p = load_params()
+    bad = dataclasses.replace(p, stiffness=dataclasses.replace(p.stiffness, k_worm=1e300))
+    with pytest.raises(ConfigError, match="the plant model cannot be built") as e:
+        Plant(bad)
+    assert p.path and p.path in str(e.value)
