@@ -229,3 +229,22 @@ def test_not_a_log_is_one_line(tmp_path, capsys, content, what):
         assert main(argv) == 2
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and what in err and str(path) in err
+
+
+def test_controllers_replay_of_a_log_without_setpoints_is_refused(tmp_path, capsys):
+    path = rig_log(tmp_path / "nosp.mcap", cycles=20)
+    assert main(["replay", str(path), "--controllers", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "no /rig/setpoints in the log" in err
+
+
+def test_export_of_a_log_without_frames_is_refused_not_an_empty_file(tmp_path, capsys):
+    def build(w):
+        s = w.register_schema("x", "jsonschema", b"{}")
+        c = w.register_channel("/rig/sensors", "json", s)
+        w.add_message(c, 0, b'{"omega_p": 1}', 0)
+    path = other_tool(tmp_path / "nof.mcap", build)
+    out = tmp_path / "x.blf"
+    assert main(["export", str(path), "--format", "blf", "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "no raw frames in the log" in err and not out.exists()

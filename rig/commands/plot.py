@@ -8,6 +8,7 @@ Figure 9: (a) tension S_0, S_1, (b) compression Q_0, (c) clamping forces F_p, F_
 """
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 from rig.errors import UserError
@@ -31,7 +32,8 @@ def load_series(path: str, topics=TOPICS, fields: dict | None = None) -> dict:
 
     cols: dict = {}
     t0 = None
-    for topic, t_ns, msg in read_log(path):
+    problems: list = []
+    for topic, t_ns, msg in read_log(path, problems=problems):
         if topic not in topics:
             continue
         if t0 is None:
@@ -43,6 +45,8 @@ def load_series(path: str, topics=TOPICS, fields: dict | None = None) -> dict:
             if keep is not None and k not in keep:
                 continue
             d.setdefault(k, []).append(np.nan if v is None else v)
+    for p in problems:            # one line each (a warning would print two, with a path)
+        print(f"rig: {p}", file=sys.stderr)
     return {tp: {k: np.asarray(v, dtype=float) for k, v in d.items()
                  if all(isinstance(x, (int, float)) for x in v[:1])}
             for tp, d in cols.items()}

@@ -104,7 +104,7 @@ def _controllers(args, log) -> int:
 def _controllers_text(rep: dict, log) -> None:
     verdict = "IDENTICAL" if rep["identical"] else "DIFFERENT"
     t0, t1 = rep["t_running"]
-    span = f"t = {t0:.3f} .. {t1:.3f} s" if t0 is not None else "none"
+    span = f"t = {t0:.3f} .. {t1:.3f} s" if t0 is not None and t1 is not None else "none"
     print(f"rig replay --controllers {log.path}: {verdict}: {rep['cycles_compared']} "
           f"RUNNING cycles of {rep['cycles']} compared ({span}); gains: {rep['gains']}; "
           f"params: {rep['params']}; setpoints: {rep['setpoints']}")

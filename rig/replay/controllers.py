@@ -66,7 +66,7 @@ def replay_controllers(log: ReplayLog | str, gains=None, gains_label: str | None
     logs of a few MB and more); the report is the same either way."""
     if not isinstance(log, ReplayLog):
         log = ReplayLog(log)
-    log.require(("/can/rx", "/rig/commands"), "replay the controllers")
+    log.require(("/can/rx", "/rig/setpoints", "/rig/commands"), "replay the controllers")
     progress = progress or NoProgress()
     rc, dt = log.rig, log.dt
     own = gains is None

@@ -55,6 +55,10 @@ def export(log: ReplayLog | str, fmt: str, out: str | Path, topics=None,
         if topics[0] not in log.channels:
             known = ", ".join(sorted(log.channels)) or "none"
             raise UserError(f"{log.path}: no topic {topics[0]!r} in the log (topics: {known})")
+    elif not any(t in log.channels for t in topics):
+        known = ", ".join(sorted(log.channels)) or "none"
+        raise UserError(f"{log.path}: no raw frames in the log (none of {', '.join(topics)}; "
+                        f"topics: {known}): nothing to export as {fmt}")
     progress = progress or NoProgress()
     out = Path(out)
     try:
