@@ -324,3 +324,18 @@ def test_statistics_match_the_definitions():
         dec.add(i)
     assert 100 <= len(dec.rows) < 200 and dec.rows[0] == 0
     assert len(set(b - a for a, b in zip(dec.rows, dec.rows[1:]))) == 1   # evenly spaced
+
+
+def test_bus_replay_with_frames_refused_exits_1(log, capsys, monkeypatch):
+    """A frame the bus refused means the device under test did not see the whole log."""
+    from rig.can.bus import CanBus
+    send, n = CanBus.send, [0]
+
+    def refusing(self, msg):
+        n[0] += 1
+        return False if n[0] % 100 == 0 else send(self, msg)   # every 100th refused
+
+    monkeypatch.setattr(CanBus, "send", refusing)
+    code = main(["replay", str(log), "--bus", "sim", "--speed", "0", "--json", "--quiet"])
+    out = json.loads(capsys.readouterr().out)
+    assert (code, out["failed"] > 0) == (1, True), out["failed"]

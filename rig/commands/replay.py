@@ -147,7 +147,7 @@ def _bus(args, log) -> int:
     rep = replay_bus(log, args.bus, speed=args.speed, all_frames=args.all,
                      progress=progress_for(log, "replay", args.quiet))
     emit("replay", rep, args.json, _bus_text)
-    return 0
+    return 1 if rep["failed"] else 0          # frames the bus refused: not a full replay
 
 
 def _bus_text(rep: dict) -> None:

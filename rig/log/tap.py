@@ -82,7 +82,10 @@ class LogTap:
             try:
                 self.path.parent.mkdir(parents=True, exist_ok=True)
             except OSError as exc:
-                raise UserError(f"cannot write log {self.path}: {exc.strerror}") from None
+                # (a file where a directory should be: mkdir says "File exists")
+                why = next((f"{d} is not a directory" for d in self.path.parents
+                            if d.exists() and not d.is_dir()), exc.strerror)
+                raise UserError(f"cannot write log {self.path}: {why}") from None
         self.batch_cycles = max(1, int(batch_cycles))
         self.max_batch = int(max_batch)
         self.blocking = bool(blocking)
