@@ -488,7 +488,7 @@ def test_readers_of_watchdogs_and_safe_stop():
             "w.yaml").section("watchdogs"))
     with pytest.raises(ConfigError, match="safe_stop.timeout_s: must be > 0"):
         SafeStopConfig.from_section(Section.from_text(
-            "safe_stop:\n  torque_ramp_Nm_per_s: 1\n  shaft_torque_zero_Nm: 1\n  hold_T_ms: 0\n  timeout_s: 0\n",
+            "safe_stop:\n  torque_ramp_Nm_per_s: 100\n  shaft_torque_zero_Nm: 1\n  hold_T_ms: 0\n  timeout_s: 0\n",
             "s.yaml").section("safe_stop"))
 
 
