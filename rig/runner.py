@@ -15,7 +15,7 @@ from operator import itemgetter
 from controllers.rig_controllers import INTERNAL_KEYS
 from rig.can.dbc import RIG_STATES
 from rig.errors import describe
-from rig.log.schema import CAN_FIELDS
+from rig.log.schema import CAN_FIELDS, can_row
 from rig.safety.safestop import SafeStop
 from rig.safety.supervisor import State
 from rig.sequence import SETPOINTS
@@ -183,7 +183,7 @@ class RigCycle:
             req["start"] = self._start_sent = True
         req["done"] = self._seq_done
         req["abort"] = self._seq_abort
-        req["fault"] = self._ctl_error or (self._log_lost() if self.tap is not None else None)
+        req["fault"] = self._ctl_error or (self.tap.lost() if self.tap is not None else None)
         if self.time_limit_s is not None and t >= self.time_limit_s and not req.get("estop"):
             req["estop"] = f"rig time limit of {self.time_limit_s:g} s reached"
         d = self.sup.update(t, meas, est_d, ages, health, req)
@@ -249,16 +249,6 @@ class RigCycle:
             return False
         return True
 
-    def _log_lost(self) -> str | None:
-        """The run's record is losing data (the writer died, the disk is full, or it fell
-        so far behind that batches were dropped): a test without its evidence is stopped."""
-        tap = self.tap
-        if tap.problem:
-            return f"log lost: {tap.problem}"
-        if tap.dropped:
-            return f"log lost: {tap.dropped} messages dropped (the writer fell behind)"
-        return None
-
     def _controllers(self, t: float, meas: dict, sp: dict) -> dict | None:
         """The controllers' commands; when they raise (code control engineers edit), the
         last commands sent, held (a stop's ratio hold then keeps its last T_mp), and a
@@ -270,8 +260,7 @@ class RigCycle:
                 return ctrl
             except Exception as exc:  # noqa: BLE001 - a fault and a stop, not a crash
                 self._ctl_error = f"controllers raised {describe(exc)}: last commands held"
-        return dict(self.sup.last) if self.decision is not None and self.decision.passthrough \
-            else None
+        return dict(self.sup.last) if self.decision.passthrough else None
 
     def _emergency(self, info) -> bool:
         """The rest of a run whose cycle raised: the safe stop alone (rig/safety/safestop.py,
@@ -280,8 +269,7 @@ class RigCycle:
         stop, t, ep = self._emergency_stop, info.t, self.ep
         try:
             ep.ingest(self.bus.recv_all(), t)
-            torque_frame = ep.config.db.signal_frame["T_in"]
-            fresh = ep.age(torque_frame, t) <= max(ep.limit(torque_frame), ep.dt)
+            fresh = ep.config.db.signal_frame["T_in"] not in ep.stale(t)
             meas = self.meas
             stop.step(t, ep.dt, meas["T_in"] if fresh else None, meas["T_ds"] if fresh else None)
             for level, text in stop.events:
@@ -293,13 +281,8 @@ class RigCycle:
             on = not stop.done
             cmd.update(en_mp=on, en_ms=on, en_d=on, en_l=on, rig_state=RIG_STATES["FAULT"])
             self.commands = cmd
-            out = ep.encode(cmd, cycle=info.cycle, now=t)
-            self.bus.send_all(out)
+            self._send_logged(ep.encode(cmd, cycle=info.cycle, now=t), t, info.t_ns)
             if self.tap is not None:
-                put = self._ch_tx.put
-                for m in out:
-                    put(info.t_ns, (m.timestamp, m.arbitration_id, m.is_extended_id, m.is_fd,
-                                    m.dlc, m.data))
                 self._ch_cmd.put(info.t_ns, self._get_cmd(cmd) + ("FAULT",))
                 self.tap.tick()
             if not stop.done:
@@ -322,7 +305,11 @@ class RigCycle:
             final[k] = 0.0
         for k in ENABLE_KEYS:
             final[k] = False
-        out = self.ep.encode_now(final, now=t)
+        self._send_logged(self.ep.encode_now(final, now=t), t, t_ns)
+
+    def _send_logged(self, out: list, t: float, t_ns: int) -> None:
+        """Frames sent outside the cycle's own path (the last word, the emergency stop):
+        through the fault injector and the bus, and on /can/tx at once."""
         if self.injector is not None:
             out = self.injector.apply_tx(out, t)
         if not self._bus_off:
@@ -330,7 +317,7 @@ class RigCycle:
         if self.tap is not None:
             put = self._ch_tx.put
             for m in out:
-                put(t_ns, (m.timestamp, m.arbitration_id, m.is_extended_id, m.is_fd, m.dlc, m.data))
+                put(t_ns, can_row(m))
 
     def _log(self, t, t_ns, info, frames, out, meas, est_d, sp, cmd, d) -> None:
         app = self._ch_rx.append                  # (every channel's append is the tap's)

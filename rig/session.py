@@ -83,12 +83,13 @@ def refuse_existing_log(path) -> None:
 def log_problem(tap) -> str | None:
     """Why the closed log does not hold everything the run put, or None: a run whose
     record is incomplete must not pass for a complete one."""
-    if tap.problem:
-        return tap.problem
+    live = tap.lost()                 # what the run's cycles saw too (rig/runner.py)
+    if live:
+        return live
     summary = tap.summary
     if summary is None:
         return f"log {tap.path}: the writer did not confirm the end of the file"
-    lost = tap.dropped + int(summary.get("dropped", 0) or 0)
+    lost = int(summary.get("dropped", 0) or 0)
     if lost or summary.get("bad_frames"):
         return (f"log {tap.path}: {lost} messages and {summary.get('bad_frames', 0)} "
                 f"batches lost on the way to the file")
@@ -177,8 +178,9 @@ class Session:
         res.log_problem = log_problem(tap) if tap is not None else None
         return res
 
-    def _signals(self, rig: RigCycle):
-        """Ctrl-C and SIGTERM run the safe stop (an e-stop request to the supervisor)."""
+    def _signals(self, rig: RigCycle) -> None:
+        """Ctrl-C and SIGTERM run the safe stop (an e-stop request to the supervisor); the
+        handlers they replace are kept for _restore after the log is closed."""
         old = {}
 
         def handler(signum, frame):
@@ -189,7 +191,6 @@ class Session:
             for s in (signal.SIGINT, signal.SIGTERM):
                 old[s] = signal.signal(s, handler)
         self._old_signals = old
-        return old
 
     @staticmethod
     def _restore(old):

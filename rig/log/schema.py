@@ -41,6 +41,11 @@ CAN_FIELDS = (
     ("dlc", "integer", "data length [bytes]"),
     ("data", "hex", "payload as a hex string"),
 )
+
+
+def can_row(m) -> tuple:
+    """A python-can Message as the /can/rx, /can/tx row (CAN_FIELDS order)."""
+    return (m.timestamp, m.arbitration_id, m.is_extended_id, m.is_fd, m.dlc, m.data)
 CAN_SCHEMA_NAME = "rig.CanFrame"
 
 

@@ -202,6 +202,15 @@ class LogTap:
         self._buf.clear()
         self._queue(frame)
 
+    def lost(self) -> str | None:
+        """Why the record is losing data now (the writer died, the disk is full, or it fell
+        so far behind that batches were dropped), or None (cheap: read every cycle)."""
+        if self.problem:
+            return f"log lost: {self.problem}"
+        if self.dropped:
+            return f"log lost: {self.dropped} messages dropped (the writer fell behind)"
+        return None
+
     # -- transport ------------------------------------------------------------------
     def _send(self, msg) -> None:
         self._queue(pickle.dumps(msg, protocol=pickle.HIGHEST_PROTOCOL))

@@ -16,7 +16,7 @@ import math
 
 from plant.model import Actuation, Plant, PlantError
 from rig.devices import Endpoint
-from rig.log.schema import CAN_FIELDS
+from rig.log.schema import CAN_FIELDS, can_row
 from rig.sim.devices import DEVICES, HEARTBEAT, SimDevices
 
 COMMAND_FRAMES = tuple(sorted({frame for frame, _, _ in DEVICES.values()})) + (HEARTBEAT,)
@@ -69,7 +69,7 @@ class SimNode:
         if self._log_frames and frames:
             put, t_ns = self._ch_rx.put, round(t * 1e9)
             for m in frames:
-                put(t_ns, _frame_row(m))
+                put(t_ns, can_row(m))
 
     def advance(self) -> None:
         """One plant step with the torques the devices give (zero where off)."""
@@ -112,7 +112,7 @@ class SimNode:
             if self._log_frames:
                 put = self._ch_tx.put
                 for m in out:
-                    put(t_ns, _frame_row(m))
+                    put(t_ns, can_row(m))
             for text in events:
                 self._ch_ev.put(t_ns, (self.t, text))
             if self._ch_truth is not None and self.failed is None:
@@ -130,7 +130,3 @@ class SimNode:
             self.tap.tick()
         return True
 
-
-def _frame_row(m) -> tuple:
-    """A python-can Message as the /can/rx, /can/tx row (rig.log.schema.CAN_FIELDS)."""
-    return (m.timestamp, m.arbitration_id, m.is_extended_id, m.is_fd, m.dlc, m.data)
