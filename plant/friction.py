@@ -198,19 +198,3 @@ class LuGre:
 
     def reset(self, z: float = 0.0) -> None:
         self.z, self.F, self.dF_dv = z, 0.0, 0.0
-
-
-def bench() -> dict:
-    """`rig bench friction`: time [us] of one LuGre step (lugre_update), sliding and
-    sticking, medians of 7 repeats, CPU time."""
-    import time
-    import timeit
-
-    p = LuGreParams(name="b", kind="translational", sigma0=1e8, sigma1=2e4, sigma2=200.0,
-                    Fc=20.0, Fs=30.0, vs=1e-4, load_c=0.05, load_s=0.07)
-    n, out = 50000, {}
-    for key, v in (("sliding", 1e-3), ("sticking", 0.0)):
-        ts = sorted(timeit.repeat(lambda v=v: lugre_update(1e-6, v, 1e-3, 1e4, p), number=n,
-                                  repeat=7, timer=time.process_time))
-        out[f"friction_lugre_update_{key}_us"] = round(ts[3] / n * 1e6, 3)
-    return out

@@ -451,32 +451,3 @@ def elongation_for_F_s(R_p: float, R_s: float, F_s: float, T_p: float, omega_p: 
         dL -= err / slope
     raise ValueError(f"no belt elongation gives F_s = {F_s:g} N at T_p = {T_p:g} N m "
                      "(torque beyond the grip of the belt?)")
-
-
-def bench() -> dict:
-    """`rig bench variator`: per-call times [us] of the belt coupling of one plant step
-    (clamping forces, slip, belt torque), medians of 7 repeats, CPU time."""
-    import time
-    import timeit
-
-    from plant.kinematics import Kinematics
-    from plant.params import load_params
-    from plant.traction import belt_torque, slip_partials
-
-    P = load_params()
-    vm, tp, beta = VariatorModel(P), P.traction, P.geometry.beta
-    kin = Kinematics(P)
-    cases = {"UD": (0.7, 60.0), "UR": (0.7, 0.0), "OD": (1.6, 60.0)}
-    calls = {}
-    for name, (r_g, T_p) in cases.items():
-        R_p, R_s = kin.radii_for_ratio(r_g)
-        calls[f"clamping_forces_{name}_us"] = (
-            lambda R_p=R_p, R_s=R_s, T_p=T_p: clamping_forces(R_p, R_s, 2.2e-4, T_p, 150.0, vm))
-    R_p, R_s = kin.radii_for_ratio(0.7)
-    calls["slip_partials_us"] = lambda: slip_partials(150.0, 104.0, 0.7, tp)
-    calls["belt_torque_us"] = lambda: belt_torque(0.012, 0.7, 1e4, R_s, beta, tp)
-    n, out = 20000, {}
-    for key, fn in calls.items():
-        ts = sorted(timeit.repeat(fn, number=n, repeat=7, timer=time.process_time))
-        out["variator_" + key] = round(ts[3] / n * 1e6, 3)
-    return out

@@ -22,9 +22,9 @@ if str(ROOT) not in sys.path:   # when run as the peer program
 
 from rig.can.bus import CAN_ERR_BUSOFF, CanBus, _bus_kwargs, open_bus, parse_bus_spec  # noqa: E402
 from rig.can.config import BusConfig, CanConfig  # noqa: E402
-from rig.devices import Endpoint  # noqa: E402
+from rig.can.endpoint import Endpoint  # noqa: E402
 from rig.errors import UserError  # noqa: E402
-from test_devices import COMMANDS, MEASURED  # noqa: E402  (the shared lockstep values)
+from test_can_endpoint import COMMANDS, MEASURED  # noqa: E402  (the shared lockstep values)
 
 CFG = CanConfig.default()
 
@@ -106,8 +106,8 @@ def test_own_frames_coming_back_are_not_device_frames():
     with open_bus(spec, cfg, rig_ep.tx_ids) as rig, open_bus(spec, cfg, dev_ep.tx_ids) as dev:
         n_rig = n_dev = 0
         for k in range(10):
-            n_rig += rig.send_all(rig_ep.encode(COMMANDS, k))
-            n_dev += dev.send_all(dev_ep.encode(MEASURED, k))
+            n_rig += len(rig.send_all(rig_ep.encode(COMMANDS, k)))
+            n_dev += len(dev.send_all(dev_ep.encode(MEASURED, k)))
         time.sleep(0.01)
         got = rig.recv_all()
         assert {m.arbitration_id for m in got} == dev_ep.tx_ids - {CFG.db.frame("ESTOP").frame_id}
@@ -155,7 +155,7 @@ def test_interface_errors_are_counted_never_raised():
     assert bus.counts["rx_errors"] == 2
     assert [m.arbitration_id for m in bus.recv_all()] == [3]   # the next call goes on
     assert bus.send(msg(4)) is False and bus.counts["tx_errors"] == 1
-    assert bus.send_all([msg(5), msg(6)]) == 0
+    assert bus.send_all([msg(5), msg(6)]) == []
     events = bus.events()
     assert any("could not unpack" in e for e in events) and any("transmit" in e for e in events)
     bus.close()
@@ -167,14 +167,14 @@ def test_a_cycle_sent_at_once_on_the_lockstep_bus_still_counts_each_refusal():
     import queue
     spec = parse_bus_spec("sim")
     with open_bus(spec) as a, open_bus(spec) as b:
-        assert a.send_all([msg(0x300 + i) for i in range(3)]) == 3 and a.counts["tx"] == 3
+        assert len(a.send_all([msg(0x300 + i) for i in range(3)])) == 3 and a.counts["tx"] == 3
         time.sleep(0.01)
         assert [m.arbitration_id for m in b.recv_all()] == [0x300, 0x301, 0x302]
         small = can.Bus(interface="virtual", channel=a.bus.channel_id)
         bounded = queue.Queue(maxsize=2)                      # holds 2 frames
         small.channel[small.channel.index(small.queue)] = small.queue = bounded
         try:
-            assert a.send_all([msg(0x310 + i) for i in range(4)]) == 2
+            assert len(a.send_all([msg(0x310 + i) for i in range(4)])) == 2
             assert a.counts["tx"] == 5 and a.counts["tx_errors"] == 2
             assert sum("0x312" in e or "0x313" in e for e in a.events()) == 2
             time.sleep(0.01)                 # the other receiver has each frame once

@@ -123,5 +123,5 @@ def test_cli_refuses_an_overloaded_config(tmp_path, capsys):
 
 
 def test_bench_figure():
-    from rig.can.busload import bench
-    assert bench() == {"bus_load_pct": pytest.approx(58.95)}
+    from bench.can import bus_load_figure
+    assert bus_load_figure() == {"bus_load_pct": pytest.approx(58.95)}

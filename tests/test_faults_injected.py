@@ -1,4 +1,4 @@
-"""Every catalogue fault injected into the simulated rig (rig/faultsuite.py), one lockstep
+"""Every catalogue fault injected into the simulated rig (rig/faults/suite.py), one lockstep
 run each through configs/sequences/faults.yaml (150 rad/s, 80 N m, T_ms 0.3 N m).
 
 'stop' faults: detected within bound_ms, exit non-zero, FAULT through the safe stop (done,
@@ -12,9 +12,9 @@ import json
 import pytest
 
 from rig.cli import main
-from rig.faultsuite import (INJECT_AT_S, NU_MAX, deadline_s, default_jobs, device_problems,
+from rig.faults.suite import (INJECT_AT_S, NU_MAX, deadline_s, default_jobs, device_problems,
                             judge, markdown_table, run_suite)
-from rig.safety.faults import catalogue
+from rig.faults.catalogue import catalogue
 
 pytestmark = pytest.mark.slow
 
@@ -81,7 +81,7 @@ def test_stop_fault_keeps_the_belt_from_slipping(suite, name):
     assert W < 5.0, W
 
 
-def test_devices_disabled_at_the_end_of_every_stop(suite):
+def test_can_endpoint_disabled_at_the_end_of_every_stop(suite):
     """The simulated devices themselves, not only the rig's last commands (the 200 Hz
     INV_CMD must get its disabling frame out before the run ends)."""
     left = {n: device_problems(suite[n]) for n in STOP if device_problems(suite[n])}

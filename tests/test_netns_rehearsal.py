@@ -15,9 +15,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from rig import netns                              # noqa: E402
 from rig.can.config import CanConfig               # noqa: E402
-from rig.devices import Endpoint                   # noqa: E402
+from rig.can.endpoint import Endpoint                   # noqa: E402
 from rig.frame_audit import gaps_over, sent_vs_received  # noqa: E402
-from test_devices import MEASURED                  # noqa: E402  (the shared values)
+from test_can_endpoint import MEASURED                  # noqa: E402  (the shared values)
 
 CFG = CanConfig.default()
 
@@ -105,7 +105,7 @@ def test_vm_rehearsal_config_raises_only_the_copy(tmp_path):
 
 
 def test_cyclictest_summary_parsed():
-    from rig.bench import _cyclictest
+    from bench.rig import _cyclictest
     text = ("# /dev/cpu_dma_latency set to 0us\n000000 000000\n000010 000060\n"
             "000020 000039\n000500 000001\n# Total: 000000100\n# Min Latencies: 00004\n"
             "# Avg Latencies: 00012\n# Max Latencies: 04821\n# Histogram Overflows: 00000\n")
@@ -120,7 +120,7 @@ def test_sim_and_rig_as_two_processes_complete_without_fault_or_lost_frame(tmp_p
     ok, why = netns.available()
     if not ok:
         pytest.skip(f"two-process udp_multicast rehearsal skipped: {why}")
-    from rig.bench import run_two_processes
+    from bench.rig import run_two_processes
     run = run_two_processes(tmp_path, ROOT / "configs/sequences/smoke.yaml", sim_s=60,
                             timeout=170)
     assert "error" not in run, run.get("error")

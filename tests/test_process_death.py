@@ -37,7 +37,7 @@ import pytest  # noqa: E402
 
 from rig.can.config import CanConfig  # noqa: E402
 from rig.can.dbc import STATUS_ENABLED, STATUS_WATCHDOG  # noqa: E402
-from rig.safety.faults import DT_MS, MARGIN_MS  # noqa: E402
+from rig.faults.catalogue import DT_MS, MARGIN_MS  # noqa: E402
 from test_can_bus import NETNS_SETUP, netns_missing  # noqa: E402  (the same namespace)
 
 GROUP = "udp_multicast:239.74.163.2"
@@ -97,7 +97,7 @@ def driver(victim: str, out: Path, attempts: int = 5) -> dict:
 def _attempt(victim: str, out: Path) -> dict:
     from rig.can.bus import open_bus
     from rig.can.dbc import RIG_STATES
-    from rig.devices import Endpoint
+    from rig.can.endpoint import Endpoint
 
     cfg = CanConfig.default()
     py = [sys.executable, "-m", "rig.cli"]

@@ -32,9 +32,8 @@ def own(log):
     return replay_controllers(log)
 
 
-def _running_cycles(path) -> int:
-    return sum(1 for _, _, m in read_log(path, topics=["/rig/commands"])
-               if m["state"] == "RUNNING")
+def _cycles(path) -> int:
+    return sum(1 for _ in read_log(path, topics=["/rig/commands"]))
 
 
 # -- controllers ---------------------------------------------------------------------------
@@ -42,7 +41,8 @@ def _running_cycles(path) -> int:
 def test_controllers_reproduce_the_log_bit_for_bit(log, own):
     assert own["identical"] is True
     assert own["setpoints"] == "sequence" and own["gains"] == "log"
-    assert own["cycles_compared"] == _running_cycles(log) > 1000
+    # every cycle, in every state (IDLE, ARMED, RUNNING, the safe stop): the whole run
+    assert own["cycles_compared"] == own["cycles"] == _cycles(log) > 1000
     for name in ("T_mp", "T_ms", "T_d", "T_l"):
         c = own["channels"][name]
         assert c["max_abs"] == 0.0 and c["rms"] == 0.0 and c["mismatches"] == 0

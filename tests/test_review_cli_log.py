@@ -30,21 +30,32 @@ def test_default_log_names_never_collide(tmp_path, monkeypatch):
     fake = types.SimpleNamespace(timezone=real_dt.timezone,
                                  datetime=types.SimpleNamespace(now=lambda tz=None: fixed))
     monkeypatch.setattr(rig.session, "_dt", fake)
-    monkeypatch.setattr(rig.session, "REPO", tmp_path)
-    first = default_log_path("smoke")
+    monkeypatch.chdir(tmp_path)             # the default log directory is ./logs
+    first = default_log_path("smoke").resolve()
     assert first == tmp_path / "logs" / "smoke-20260102T030405Z.mcap"
     first.parent.mkdir()
     first.write_bytes(b"x")
-    second = default_log_path("smoke")       # the same sequence within the same second
+    second = default_log_path("smoke").resolve()   # the same sequence within the same second
     assert second != first and not second.exists()
 
 
 def test_without_log_the_run_goes_to_logs_and_says_where(tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(rig.session, "REPO", tmp_path)
-    assert main(["run", SMOKE, "--fast", "--quiet"]) == 0
+    monkeypatch.delenv("RIG_LOG_DIR", raising=False)
+    monkeypatch.chdir(tmp_path)             # ./logs of the directory the rig runs in
+    assert main(["run", str(ROOT / SMOKE), "--fast", "--quiet"]) == 0
     made = list((tmp_path / "logs").glob("smoke-*.mcap"))
     assert len(made) == 1
-    assert f"log: {made[0]}" in capsys.readouterr().out
+    assert f"log: logs/{made[0].name}" in capsys.readouterr().out
+
+
+def test_the_log_directory_is_the_operators_choice(tmp_path, monkeypatch, capsys):
+    """--log-dir, else RIG_LOG_DIR, else ./logs."""
+    monkeypatch.setenv("RIG_LOG_DIR", str(tmp_path / "env"))
+    assert main(["run", SMOKE, "--fast", "--quiet"]) == 0
+    assert len(list((tmp_path / "env").glob("smoke-*.mcap"))) == 1
+    assert main(["run", SMOKE, "--fast", "--quiet", "--log-dir", str(tmp_path / "opt")]) == 0
+    assert len(list((tmp_path / "opt").glob("smoke-*.mcap"))) == 1
+    assert len(list((tmp_path / "env").glob("smoke-*.mcap"))) == 1
 
 
 def test_a_log_path_that_cannot_be_a_file_is_one_line_exit_2(tmp_path, capsys):

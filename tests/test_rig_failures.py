@@ -139,6 +139,7 @@ def test_replay_of_a_run_whose_controllers_raised_says_so(monkeypatch, tmp_path)
     assert "controllers raised ZeroDivisionError" in res.reason
     calls[0] = 100000                       # the replay's controllers raise where the rig's did
     rep = replay_controllers(str(log))
-    assert rep["identical"] and rep["cycles_compared"] == 2000
-    assert any("the controllers raise ZeroDivisionError: float division by zero at "
-               in n and "the comparison ends there" in n for n in rep["notes"])
+    # the replayed rig faults where the run did and follows its stop to the end
+    assert rep["identical"] and rep["cycles_compared"] == rep["cycles"] > 2000
+    assert any(n.startswith("the controllers raise ZeroDivisionError: float division by "
+                            "zero at ") and " at t = 2.0" in n for n in rep["notes"]), rep["notes"]

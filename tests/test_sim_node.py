@@ -6,7 +6,7 @@ import pytest
 
 from plant.params import load_params
 from rig.can.bus import open_bus, parse_bus_spec
-from rig.devices import Endpoint
+from rig.can.endpoint import Endpoint
 from rig.rigconfig import load_rig_config
 from rig.sim.devices import SimConfig
 from rig.sim.node import SimNode

@@ -182,7 +182,7 @@ class CanBus:
         """Keep the ID, receive stamp and data of every own frame the bus hands back
         (udp_multicast: the kernel stamps a datagram once, so the stamp is the same in
         every receiver's socket): what this node put on the bus, to compare with what
-        another node received (rig.bench.loop)."""
+        another node received (bench.rig.loop)."""
         self.echoes = (array("H"), array("d"), bytearray())
 
     def kernel_drops(self) -> int | None:
@@ -234,26 +234,28 @@ class CanBus:
         self.counts["tx_errors"] += 1
         self._events.append(("tx", f"0x{msg.arbitration_id:03X}: {exc}"))
 
-    def send_all(self, msgs) -> int:
-        """Send each frame of ``msgs``; returns how many went out."""
+    def send_all(self, msgs) -> list:
+        """Send each frame of ``msgs``; returns the frames the interface accepted, in order
+        (a refused one is counted and left out: the log's /can/tx holds what went out)."""
         if not msgs:
-            return 0
-        sent = 0
+            return []
         many = self._send_many
         if many is not None:                # FastVirtualBus: the cycle's frames in one call
+            sent: list = []
             while msgs:
                 n, exc = many(msgs)
-                sent += n
                 self.counts["tx"] += n
                 if exc is None:
+                    if not sent:
+                        return msgs if isinstance(msgs, list) else list(msgs)
+                    sent.extend(msgs)
                     break
+                sent.extend(msgs[:n])
                 self._refused(msgs[n], exc)  # counted, not sent again; the rest go on
                 msgs = msgs[n + 1:]
             return sent
         send = self.send
-        for msg in msgs:
-            sent += send(msg)
-        return sent
+        return [msg for msg in msgs if send(msg)]
 
     def recv_all(self, limit: int | None = None) -> list[can.Message]:
         """Frames waiting now (at most ``limit`` or ``max_drain``), own echoes and error

@@ -93,8 +93,3 @@ def check_bus_load(cfg: CanConfig, dt: float = 1e-3) -> BusLoadReport:
             f"bus.max_load_pct {report.max_load_pct:g} % ({figures}); lower frame rates in "
             f"rig.yaml frames: (see `rig bus-load`)")
     return report
-
-
-def bench() -> dict:
-    """`rig bench bus-load`: the default configuration's worst-case load."""
-    return {"bus_load_pct": round(bus_load(CanConfig.default()).total_pct, 3)}

@@ -2,7 +2,7 @@
 
 Benchmarks live here and never in timed tests: the machines are shared and noisy, so
 each figure is a median over repeats. Each NAME maps to a function returning a dict of
-figures; the functions live beside the code they measure.
+figures; the functions live in the bench/ package, apart from the product code they measure.
 """
 from __future__ import annotations
 
@@ -14,18 +14,18 @@ from rig.errors import UserError
 
 # NAME -> "module:function"; the function takes no argument and returns {figure: value}.
 BENCHES: dict[str, str] = {
-    "bus-load": "rig.can.busload:bench",
-    "can-codec": "rig.can.bench:codec",
-    "log": "rig.log.bench:bench_log",
-    "safety": "rig.safety.bench:supervisor_cycle",
-    "sequence": "rig.sequence.bench:run",
-    "variator": "plant.variator:bench",
-    "friction": "plant.friction:bench",
-    "plant": "plant.bench:run",
-    "lockstep": "rig.bench:lockstep",
-    "loop": "rig.bench:loop",
-    "replay": "rig.replay.bench:run",
-    "controllers": "controllers.bench:run",
+    "bus-load": "bench.can:bus_load_figure",
+    "can-codec": "bench.can:codec",
+    "log": "bench.log:bench_log",
+    "safety": "bench.safety:supervisor_cycle",
+    "sequence": "bench.sequence:run",
+    "variator": "bench.plant:variator",
+    "friction": "bench.plant:friction",
+    "plant": "bench.plant:run",
+    "lockstep": "bench.rig:lockstep",
+    "loop": "bench.rig:loop",
+    "replay": "bench.replay:run",
+    "controllers": "bench.controllers:run",
 }
 
 

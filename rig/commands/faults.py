@@ -6,7 +6,7 @@ injected and what it does. Inject one with ``rig run SEQUENCE --inject NAME@SECO
 
 ``--suite`` injects every fault (or those named by ``--only``) into its own run of
 configs/sequences/faults.yaml and measures detection time, outcome and slip
-(rig/faultsuite.py); exit 0 only if every fault is handled as the catalogue says. With
+(rig/faults/suite.py); exit 0 only if every fault is handled as the catalogue says. With
 ``--json`` the records are printed as JSON; ``--table FILE`` turns such a JSON file into
 the README's markdown table.
 """
@@ -51,7 +51,7 @@ def run(args) -> int:
 
 def _table(path: str) -> int:
     from rig.errors import UserError
-    from rig.faultsuite import markdown_table
+    from rig.faults.suite import markdown_table
     try:
         with open(path, encoding="utf-8") as fh:
             records = json.load(fh)
@@ -66,7 +66,7 @@ def _table(path: str) -> int:
 
 def _suite(args) -> int:
     from rig.errors import UserError
-    from rig.faultsuite import INJECT_AT_S, SEQUENCE, default_jobs, run_suite
+    from rig.faults.suite import INJECT_AT_S, SEQUENCE, default_jobs, run_suite
 
     at = INJECT_AT_S if args.at is None else args.at
     if not math.isfinite(at) or at < 0:
@@ -100,7 +100,7 @@ def _suite(args) -> int:
 
 def _faults(config):
     from rig.can.config import DEFAULT_CONFIG, CanConfig
-    from rig.safety.faults import catalogue
+    from rig.faults.catalogue import catalogue
     from rig.safety.settings import WatchdogConfig
 
     rig = Section.load(config or DEFAULT_CONFIG)

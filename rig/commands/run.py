@@ -28,7 +28,9 @@ def register(sub) -> None:
     p.add_argument("--fast", action="store_true",
                    help="lockstep as fast as the CPU allows (simulated rig only)")
     p.add_argument("--log", metavar="PATH", help="MCAP log, a new file (default "
-                   "logs/<sequence>-<UTC>.mcap in the project directory)")
+                   "LOGDIR/<sequence>-<UTC>.mcap)")
+    p.add_argument("--log-dir", metavar="LOGDIR", help="directory of the default log names "
+                   "(default: $RIG_LOG_DIR, else ./logs)")
     p.add_argument("--config", metavar="PATH", help="rig configuration (configs/rig.yaml)")
     p.add_argument("--gains", metavar="PATH", help="controller gains (configs/controllers.yaml)")
     p.add_argument("--params", metavar="PATH", help="plant parameters (configs/plant/empact.yaml)")
@@ -54,7 +56,8 @@ def run(args) -> int:
                   "about 20 s)", file=sys.stderr)
     session = Session(args.sequence, bus=args.bus, fast=args.fast, log=args.log,
                       config=args.config, gains=args.gains, params=args.params,
-                      inject=args.inject, progress=None if args.quiet else Progress())
+                      inject=args.inject, progress=None if args.quiet else Progress(),
+                      log_dir=args.log_dir)
     res = session.run()
     t = res.timing
     if args.json:
@@ -64,7 +67,7 @@ def run(args) -> int:
                           "cycles": res.cycles, "faults": res.faults, "log": res.log,
                           "log_problem": res.log_problem,
                           "timing": t,
-                          "frames": dict(res.rig.ep.stats) if res.rig is not None else {}}))
+                          "frames": dict(res.rig.hw.stats) if res.rig is not None else {}}))
         return 0 if res.ok and not res.log_problem else 1
     print(f"rig run {session.seq.name}: {'completed' if res.ok else 'FAILED'}: {res.reason}")
     print(f"  {res.sim_time:.2f} s of rig time in {res.wall_time:.2f} s wall "

@@ -7,7 +7,6 @@ the rig's DBC from the device side and logs /can/rx, /can/tx, /plant/truth and
 from __future__ import annotations
 
 import math
-import signal
 import sys
 
 
@@ -35,26 +34,27 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from plant.params import load_params
+    import dataclasses
+    import os
+
     from rig.can.bus import open_bus, parse_bus_spec
-    from rig.can.busload import check_bus_load
-    from rig.devices import Endpoint
+    from rig.can.endpoint import Endpoint
     from rig.errors import UserError
-    from rig.log import LogTap
+    from rig.log.runlog import log_problem, open_run_log, refuse_existing_log
     from rig.loop import Loop
-    from rig.rigconfig import load_rig_config
     from rig.rt import apply_realtime
-    from rig.session import log_problem, refuse_existing_log
+    from rig.runfiles import load_run_files
+    from rig.signals import on_stop_signals
     from rig.sim.node import SimNode
 
-    rc = load_rig_config(args.config)
-    params = load_params(args.params)
     spec = parse_bus_spec(args.bus)
     if spec.is_sim:
         raise UserError("--bus sim is the in-process simulator of `rig run`; give `rig sim` "
                         "a bus another process can reach, e.g. udp_multicast:239.74.163.2")
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise UserError(f"--duration {args.duration:g}: a time in seconds > 0")
+    files = load_run_files(config=args.config, params=args.params, with_gains=False)
+    rc, params = files.rc, files.params
     stops = params.stops
     lo, hi = (stops.r_g_min, stops.r_g_max) if stops is not None else (0.0, math.inf)
     if not (math.isfinite(args.ratio) and lo <= args.ratio <= hi):
@@ -66,10 +66,7 @@ def run(args) -> int:
             open(args.report, "a", encoding="utf-8").close()
         except OSError as exc:
             raise UserError(f"--report {args.report}: cannot write: {exc.strerror or exc}") from None
-    import dataclasses
-    import os
     dt = rc.loop.dt
-    check_bus_load(rc.can, dt)
     cpus = sorted(os.sched_getaffinity(0))
     cpu = args.cpu if args.cpu is not None else next(
         (c for c in cpus if c != rc.loop.cpu), -1)
@@ -83,10 +80,8 @@ def run(args) -> int:
         if args.report:
             bus.record_echoes()
         if args.log:
-            tap = LogTap(args.log, blocking=False, avoid_cpu=cpu)
-            tap.metadata("sim", {"software": "empact-rig", "bus": spec.text, "dt": repr(dt)})
-            tap.attach("rig.yaml", rc.text, "application/yaml")
-            tap.attach("plant.yaml", params.source_text, "application/yaml")
+            tap = open_run_log(args.log, files, record="sim", blocking=False, avoid_cpu=cpu,
+                               meta={"bus": spec.text, "dt": repr(dt)})
         node = SimNode(rc.can, rc.sim, params, bus, dt=dt, r_g0=args.ratio, tap=tap)
     except BaseException:               # a refusal before the start: the bus closed too
         bus.close()
@@ -94,12 +89,6 @@ def run(args) -> int:
             tap.close()
         raise
     loop = Loop.from_config(loop_cfg, lockstep=False)
-
-    def stop(signum, frame):
-        loop.stop()
-
-    for s in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(s, stop)
     rt = None
     if not args.no_rt:
         rt = apply_realtime(loop_cfg)
@@ -109,27 +98,28 @@ def run(args) -> int:
     print(f"rig sim: devices on {spec.text}, {1 / dt:.0f} Hz", file=sys.stderr, flush=True)
     stats = None
     status = 0
-    try:
-        bus.discard_pending()           # the start-up backlog: staler than any watchdog
-        stats = loop.run(node.cycle, max_cycles=max_cycles)
-    finally:
-        if rt is not None:
-            rt.restore()
+    with on_stop_signals(lambda name: loop.stop()):
         try:
-            if args.report:
-                _report(args.report, stats or loop.stats(), node, bus, rc.can.db)
-        except OSError as exc:          # the run's record is still closed below
-            print(f"rig sim: --report {args.report}: cannot write: {exc.strerror or exc}",
-                  file=sys.stderr)
-            status = 1
+            bus.discard_pending()           # the start-up backlog: staler than any watchdog
+            stats = loop.run(node.cycle, max_cycles=max_cycles)
         finally:
-            bus.close()
-            if tap is not None:
-                tap.close()
-                problem = log_problem(tap)
-                if problem:
-                    print(f"rig sim: log INCOMPLETE: {problem}", file=sys.stderr)
-                    status = 1
+            if rt is not None:
+                rt.restore()
+            try:
+                if args.report:
+                    _report(args.report, stats or loop.stats(), node, bus, rc.can.db)
+            except OSError as exc:          # the run's record is still closed below
+                print(f"rig sim: --report {args.report}: cannot write: {exc.strerror or exc}",
+                      file=sys.stderr)
+                status = 1
+            finally:
+                bus.close()
+                if tap is not None:
+                    tap.close()
+                    problem = log_problem(tap)
+                    if problem:
+                        print(f"rig sim: log INCOMPLETE: {problem}", file=sys.stderr)
+                        status = 1
     print(f"rig sim: {stats['cycles']} cycles, lateness p50/p99/max "
           f"{stats['lateness_us_p50']:.0f}/{stats['lateness_us_p99']:.0f}/"
           f"{stats['lateness_us_max']:.0f} us, overruns {stats['overruns']}, "

@@ -8,11 +8,12 @@ sequence, controllers and supervisor (rig/replay/controllers.py); batches of cyc
 bounded. The same code runs in-process with ``parallel=False`` (and where fork is not
 available): the two give the same cycles, bit for bit (float64 through pickle).
 
-A cycle is ``(t, frames, setpoints, running, logged)``: the loop time t [s] of the
-/rig/commands message that closes it (rig/loop.py's formula), the cycle's /can/rx
+A cycle is ``(t, frames, setpoints, state, logged, timing)``: the loop time t [s] of
+the /rig/commands message that closes it (rig/loop.py's formula), the cycle's /can/rx
 frames as ``Frame`` argument tuples in the logged order (``Frame(*f)``), the
-/rig/setpoints message in force if it is a new one (else None), whether the logged
-state is RUNNING, and the logged commands (COMMAND_KEYS order; None when not RUNNING).
+/rig/setpoints message in force if it is a new one (else None), the logged state, the
+logged commands (COMMAND_KEYS order) and the cycle's /rig/timing message (``(overruns,
+stall_us)``; None for a cycle that logged none, the emergency stop's).
 
 Damage: the feed ends at the first /rig/commands message that a log problem precedes
 (the inputs after it are incomplete); ``damaged`` is then the last problem before it
@@ -32,7 +33,7 @@ from controllers.rig_controllers import COMMAND_KEYS
 
 __all__ = ["Feed", "TOPICS"]
 
-TOPICS = ("/can/rx", "/rig/setpoints", "/rig/commands")
+TOPICS = ("/can/rx", "/rig/setpoints", "/rig/commands", "/rig/timing")
 _MAX_SEND = 2048                   # cycles per pipe message (a foreign log's big chunk)
 _PARALLEL_MIN_BYTES = 2 << 20      # smaller logs: in-process (a fork costs more)
 _SWITCH_S = 5e-4                   # the child's GIL hand-over: its decompression thread
@@ -145,33 +146,46 @@ def _child(conn, log) -> None:
 
 
 def _produce(log, state: _State):
-    """Lists of cycles, one per chunk of the log (see the module docstring)."""
+    """Lists of cycles, one per chunk of the log (see the module docstring). A cycle's
+    /rig/timing message follows its /rig/commands one (the same log time), possibly in
+    the next chunk: the last cycle of a chunk waits for the next."""
     reader = log.reader()
     problems = reader.problems
     rx: list = []                  # the frames of the open cycle
     tail_bad = None                # a bad frame among them
     lsp = sent = None
     t0 = None
+    carry = None                   # the last cycle of the previous chunk, waiting
     try:
         for b in reader.batches(TOPICS):
             rx_off, _, rx_msgs = b.get("/can/rx")
             sp_off, _, sp_msgs = b.get("/rig/setpoints")
             c_off, c_times, c_msgs = b.get("/rig/commands")
+            tm_off, tm_times, tm_msgs = b.get("/rig/timing")
             found = b.problems
             before = len(problems) - len(found)   # problems of earlier records
             stop = None
             if tail_bad:
                 _stop(state, problems[:before], tail_bad)
+                if carry is not None:
+                    yield [carry]
                 return
             if before:
                 stop = 0
             elif found:
                 stop = bisect_left(c_off, found[0][0])
-            out = []
-            ri = si = 0
-            n_rx, n_sp = len(rx_off), len(sp_off)
+            out = [] if carry is None else [carry]
+            await_ = carry                         # the cycle whose timing comes next
+            carry = None
+            ri = si = ti = 0
+            n_rx, n_sp, n_tm = len(rx_off), len(sp_off), len(tm_off)
             for j, (co, t_ns, m) in enumerate(zip(c_off, c_times, c_msgs)):
                 bad = None
+                if ti < n_tm:                      # timing of the cycle before this one
+                    e = bisect_left(tm_off, co, ti)
+                    if e > ti and await_ is not None:
+                        _timing(await_, tm_times, tm_msgs, ti, e)
+                    ti = e
                 if ri < n_rx:
                     e = bisect_left(rx_off, co, ri)
                     if e > ri and j != stop:
@@ -195,21 +209,38 @@ def _produce(log, state: _State):
                     sent = new = lsp
                 else:
                     new = None
-                if m.get("state") == "RUNNING":     # (m: a dict, the reader's promise)
-                    out.append((t, frames, new, True, tuple(map(m.get, COMMAND_KEYS))))
-                else:
-                    out.append((t, frames, new, False, None))
+                # (m: a dict, the reader's promise)
+                await_ = [t, frames, new, m.get("state"), tuple(map(m.get, COMMAND_KEYS)),
+                          None, t_ns]
+                out.append(await_)
+            if ti < n_tm and await_ is not None:
+                _timing(await_, tm_times, tm_msgs, ti, n_tm)
             if ri < n_rx:                         # frames after the last commands
                 tail_bad = _frames(rx, rx_msgs[ri:])
             if si < n_sp:
                 lsp = sp_msgs[-1]
+            if out and n_tm and await_ is out[-1] and await_[5] is None:
+                carry = out.pop()                 # its timing may be in the next chunk
             if out:
                 yield out
+        if carry is not None:
+            yield [carry]
         state.problems = [str(p) for p in problems]
         if tail_bad:
             state.problems.append(tail_bad)
     finally:
         reader.close()
+
+
+def _timing(cycle: list, times, msgs, a: int, b: int) -> None:
+    """The /rig/timing message of ``cycle`` among ``msgs[a:b]`` (the one at its log time):
+    (overruns, stall_us)."""
+    t_ns = cycle[6]
+    for k in range(a, b):
+        if times[k] == t_ns:
+            m = msgs[k]
+            cycle[5] = (m.get("overruns") or 0, m.get("stall_us") or 0.0)
+            return
 
 
 def _stop(state: _State, problems, extra: str | None = None) -> None:

@@ -39,7 +39,7 @@ from pathlib import Path
 from controllers.estimate import Estimator
 from plant.kinematics import Kinematics
 from plant.model import Plant
-from rig.devices import Endpoint
+from rig.can.endpoint import Endpoint
 from rig.errors import UserError
 from rig.replay.logfile import Frame, ReplayLog, fmt_t as _t
 from rig.replay.progress import NoProgress

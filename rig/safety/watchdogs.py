@@ -40,17 +40,6 @@ def frame_signals(db: Database) -> dict[str, tuple[str, ...]]:
     return {f.name: f.keys for f in feedback_frames(db)}
 
 
-def health_from(stats: dict, info=None, bus_off: bool = False, bus_errors: int = 0) -> dict:
-    """The ``health`` input from the rig Endpoint's ``stats`` and the loop's CycleInfo.
-    bus_errors: error frames counted by the endpoint plus any the interface reports."""
-    from rig.devices import REJECT_REASONS
-    return {"rejected": {r: stats.get(r, 0) for r in REJECT_REASONS},
-            "unknown_ids": stats.get("unknown_id", 0),
-            "bus_errors": stats.get("error_frames", 0) + bus_errors, "bus_off": bus_off,
-            "overruns": getattr(info, "overruns", 0),
-            "stall_s": getattr(info, "stall_us", 0.0) * 1e-6}
-
-
 @dataclass(frozen=True)
 class Finding:
     """One watchdog result: key (stable, for once-only events), level, text."""

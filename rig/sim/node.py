@@ -8,36 +8,49 @@ tell it from the hardware except by the bus it was given. One cycle:
     publish   the feedback frames due this cycle (noise, status, faults applied)
 
 ``rig sim`` runs ``cycle`` on its own real-time loop; ``rig run --bus sim`` interleaves
-``publish`` / rig cycle / ``receive`` + ``advance`` in lockstep in one process.
+``publish`` / rig cycle / ``receive`` + ``advance`` in lockstep in one process
+(rig/lockstep.py). Injected faults wrap the node (rig.faults.injector.FaultyDevices);
+nothing here knows of them.
 """
 from __future__ import annotations
 
 import math
 
 from plant.model import Actuation, Plant, PlantError
-from rig.devices import Endpoint
+from rig.can.endpoint import Endpoint
 from rig.log.schema import CAN_FIELDS, can_row
 from rig.sim.devices import DEVICES, HEARTBEAT, SimDevices
 
 COMMAND_FRAMES = tuple(sorted({frame for frame, _, _ in DEVICES.values()})) + (HEARTBEAT,)
 
 
-class SimNode:
+class DeviceCycle:
+    """The real-time node's cycle (rig sim) over ``receive``, ``advance``, ``publish``."""
+
+    def cycle(self, info=None) -> bool:
+        self.receive(self.t)
+        self.advance()
+        self.publish()
+        if self.tap is not None:
+            self.tap.tick()
+        return True
+
+
+class SimNode(DeviceCycle):
     """Devices + plant. ``bus`` is a rig.can.bus.CanBus; ``tap`` an optional LogTap."""
 
     def __init__(self, can_cfg, sim_cfg, params, bus, dt: float = 1e-3, r_g0: float = 0.5,
-                 tap=None, injector=None, log_truth: bool = True, log_frames: bool = True):
+                 tap=None, log_truth: bool = True, log_frames: bool = True):
         self.dt = dt
         self.bus = bus
         self.ep = Endpoint.devices(can_cfg, dt)
         self.devices = SimDevices(sim_cfg)
         self.plant = Plant(params, dt=dt, r_g=r_g0)
         self.failed: str | None = None     # why the plant model failed (PlantError), if it did
-        self.injector = injector
+        self.estop_pressed = False         # the ESTOP node's button
         self.k = 0
         self.t = 0.0
         self._last_rx = dict.fromkeys(COMMAND_FRAMES, -math.inf)
-        self._traction_scale = 1.0
         self.tap = tap
         self.events: list[str] = []
         self._log_frames = tap is not None and log_frames   # in lockstep the rig logs them
@@ -62,9 +75,6 @@ class SimNode:
             if stamp != self._last_rx[name]:
                 self._last_rx[name] = stamp
                 self.devices.command(name, ep.values, t)
-        if self.injector is not None:
-            for dev in self.injector.device_actions(t)["trip"]:
-                self.devices.trip(dev, "injected fault")
         self.devices.check_watchdogs(t)
         if self._log_frames and frames:
             put, t_ns = self._ch_rx.put, round(t * 1e9)
@@ -73,11 +83,6 @@ class SimNode:
 
     def advance(self) -> None:
         """One plant step with the torques the devices give (zero where off)."""
-        if self.injector is not None:
-            scale = self.injector.plant_actions(self.t)["traction_scale"]
-            if scale != self._traction_scale:
-                self._traction_scale = scale
-                self.plant.gross_slip(scale)
         if self.failed is None:
             try:
                 self.plant.step(Actuation(*self.devices.torques()))   # (T_mp, T_ms, T_d, T_l)
@@ -94,12 +99,8 @@ class SimNode:
         """Feedback frames due this cycle, stamped with the node's clock."""
         if self.failed is None:
             values = self.devices.feedback(self.plant.sensors)
-            if self.injector is not None:
-                values["estop"] = bool(self.injector.device_actions(self.t)["estop"])
-            out = self.ep.encode(values, cycle=self.k, now=self.t)
-            if self.injector is not None:
-                out = self.injector.apply_tx(out, self.t)
-            self.bus.send_all(out)
+            values["estop"] = bool(self.estop_pressed)
+            out = self.bus.send_all(self.ep.encode(values, cycle=self.k, now=self.t))
         else:
             out = []
         dev_events, ep_events, bus_events = self.devices.events, self.ep.events(), self.bus.events()
@@ -120,13 +121,3 @@ class SimNode:
         if events:
             self.events.extend(events)
         return out
-
-    def cycle(self, info=None) -> bool:
-        """The real-time node's cycle (rig sim): receive, advance, publish."""
-        self.receive(self.t)
-        self.advance()
-        self.publish()
-        if self.tap is not None:
-            self.tap.tick()
-        return True
-

@@ -78,3 +78,51 @@ def run(repeats: int = 5) -> dict:
             "plant_newton_per_1000": round(1000.0 * pl.n_newton / n, 2),
             "plant_lu_per_1000": round(1000.0 * pl.n_factor / n, 1),
             "plant_substepped_per_1000": round(1000.0 * pl.n_substepped / n, 2)}
+
+
+def variator() -> dict:
+    """`rig bench variator`: per-call times [us] of the belt coupling of one plant step
+    (clamping forces, slip, belt torque), medians of 7 repeats, CPU time."""
+    import time
+    import timeit
+
+    from plant.kinematics import Kinematics
+    from plant.variator import VariatorModel, clamping_forces
+    from plant.params import load_params
+    from plant.traction import belt_torque, slip_partials
+
+    P = load_params()
+    vm, tp, beta = VariatorModel(P), P.traction, P.geometry.beta
+    kin = Kinematics(P)
+    cases = {"UD": (0.7, 60.0), "UR": (0.7, 0.0), "OD": (1.6, 60.0)}
+    calls = {}
+    for name, (r_g, T_p) in cases.items():
+        R_p, R_s = kin.radii_for_ratio(r_g)
+        calls[f"clamping_forces_{name}_us"] = (
+            lambda R_p=R_p, R_s=R_s, T_p=T_p: clamping_forces(R_p, R_s, 2.2e-4, T_p, 150.0, vm))
+    R_p, R_s = kin.radii_for_ratio(0.7)
+    calls["slip_partials_us"] = lambda: slip_partials(150.0, 104.0, 0.7, tp)
+    calls["belt_torque_us"] = lambda: belt_torque(0.012, 0.7, 1e4, R_s, beta, tp)
+    n, out = 20000, {}
+    for key, fn in calls.items():
+        ts = sorted(timeit.repeat(fn, number=n, repeat=7, timer=time.process_time))
+        out["variator_" + key] = round(ts[3] / n * 1e6, 3)
+    return out
+
+
+def friction() -> dict:
+    """`rig bench friction`: time [us] of one LuGre step (lugre_update), sliding and
+    sticking, medians of 7 repeats, CPU time."""
+    import time
+    import timeit
+
+    from plant.friction import LuGreParams, lugre_update
+
+    p = LuGreParams(name="b", kind="translational", sigma0=1e8, sigma1=2e4, sigma2=200.0,
+                    Fc=20.0, Fs=30.0, vs=1e-4, load_c=0.05, load_s=0.07)
+    n, out = 50000, {}
+    for key, v in (("sliding", 1e-3), ("sticking", 0.0)):
+        ts = sorted(timeit.repeat(lambda v=v: lugre_update(1e-6, v, 1e-3, 1e4, p), number=n,
+                                  repeat=7, timer=time.process_time))
+        out[f"friction_lugre_update_{key}_us"] = round(ts[3] / n * 1e6, 3)
+    return out

@@ -31,13 +31,13 @@ from pathlib import Path
 
 __all__ = ["run"]
 
-SMOKE = Path(__file__).resolve().parents[2] / "configs" / "sequences" / "smoke.yaml"
+SMOKE = Path(__file__).resolve().parents[1] / "configs" / "sequences" / "smoke.yaml"
 
 
 def _read_parts(log) -> tuple[float, float, float, float, list]:
     """(reader pass [s], decompression + CRC [s], frames into objects [s], device layer
     ingest [s], the cycles as (t, frames, commands) for the step timing)."""
-    from rig.devices import Endpoint
+    from rig.can.endpoint import Endpoint
     from rig.log.reader import _inflate
     from rig.replay.feed import TOPICS, _frames
     from rig.replay.logfile import Frame
@@ -82,7 +82,7 @@ def _read_parts(log) -> tuple[float, float, float, float, list]:
 def _steps(log, cycles) -> dict:
     """Seconds spent in each step of the loop over ``cycles`` (as replay_controllers)."""
     from controllers.rig_controllers import RigControllers
-    from rig.devices import Endpoint
+    from rig.can.endpoint import Endpoint
     from rig.safety.supervisor import Decision, State, Supervisor
     from rig.sequence import SequenceRunner
 

@@ -16,7 +16,7 @@ from rig.rigconfig import load_rig_config
 from rig.sequence.executor import SequenceRunner
 from rig.sequence.parser import load_sequence
 
-SEQUENCE = Path(__file__).resolve().parents[2] / "configs" / "sequences" / "paper_validation.yaml"
+SEQUENCE = Path(__file__).resolve().parents[1] / "configs" / "sequences" / "paper_validation.yaml"
 
 
 def _per_call_us(fn, number: int = 20000, repeat: int = 7) -> float:

@@ -1,4 +1,4 @@
-"""The device layer (rig/devices.py): both ends of the protocol, in lockstep without a bus."""
+"""The device layer (rig/can/endpoint.py): both ends of the protocol, in lockstep without a bus."""
 import math
 
 import can
@@ -6,7 +6,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from rig.can.config import CanConfig
-from rig.devices import Endpoint
+from rig.can.endpoint import Endpoint
 
 CFG = CanConfig.default()
 DT = 1e-3

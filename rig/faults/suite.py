@@ -1,7 +1,7 @@
 """The fault suite: every catalogue fault injected into one short loaded run, measured.
 
 Why: a rig is trusted only for the faults that have been injected and watched. For each
-fault of ``rig.safety.faults.catalogue()`` the suite runs the simulated rig (lockstep,
+fault of ``rig.faults.catalogue.catalogue()`` the suite runs the simulated rig (lockstep,
 deterministic) through configs/sequences/faults.yaml with ``--inject NAME@AT`` and
 measures, from the run and its MCAP log:
 
@@ -39,9 +39,9 @@ import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from rig.safety.faults import Freeze, Other
+from rig.faults.actions import Freeze, Other
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 SEQUENCE = REPO / "configs" / "sequences" / "faults.yaml"
 INJECT_AT_S = 4.7       # s after the start: in the sequence's "loaded" hold (shift done)
 NU_MAX = 0.05           # -, the slip the safe stop must keep under (issue 7)
@@ -52,7 +52,7 @@ AMP_KEYS = ("en_mp", "en_ms", "en_d", "en_l")
 
 def _faults(config: str | None):
     from rig.rigconfig import load_rig_config
-    from rig.safety.faults import catalogue
+    from rig.faults.catalogue import catalogue
     rc = load_rig_config(config)
     return rc, catalogue(rc.can, rc.watchdogs, rc.sim.device_watchdog_s * 1e3)
 

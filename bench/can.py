@@ -28,7 +28,7 @@ def _mid_values(fc) -> dict:
 
 
 def codec() -> dict:
-    from rig.devices import Endpoint
+    from rig.can.endpoint import Endpoint
 
     cfg = CanConfig.default()
     rows = {}
@@ -74,3 +74,10 @@ def codec() -> dict:
         "can_rig_cycle_us": round(_median_us(rig_cycle, number=800), 3),
         "can_frames_1khz": frames_per_cycle,
     }
+
+
+def bus_load_figure() -> dict:
+    """`rig bench bus-load`: the default configuration's worst-case load."""
+    from rig.can.busload import bus_load
+    from rig.can.config import CanConfig
+    return {"bus_load_pct": round(bus_load(CanConfig.default()).total_pct, 3)}

@@ -1,4 +1,4 @@
-"""rig/safety/faults.py: the catalogue, `rig faults --json`, parse_inject, the injectors."""
+"""rig/faults/: the catalogue, `rig faults --json`, parse_inject, the injectors."""
 import json
 import math
 
@@ -8,8 +8,9 @@ import pytest
 from rig.can.codec import CHECKSUM
 from rig.can.config import CanConfig
 from rig.errors import UserError
-from rig.safety.faults import (Corrupt, Drop, Freeze, Injection, Injector, Noise, Other,
-                               catalogue, parse_inject)
+from rig.faults.actions import Corrupt, Drop, Freeze, Noise, Other
+from rig.faults.catalogue import Injection, catalogue, parse_inject
+from rig.faults.injector import Injector
 from rig.safety.supervisor import State, Supervisor
 from rig.safety.watchdogs import feedback_frames, frame_signals
 
