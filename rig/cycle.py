@@ -17,23 +17,15 @@ from __future__ import annotations
 from operator import itemgetter
 
 from controllers.rig_controllers import INTERNAL_KEYS
-from rig.can.dbc import RIG_STATES
 from rig.errors import describe
 from rig.log.schema import CAN_FIELDS, can_row
 from rig.safety.safestop import SafeStop
 from rig.safety.supervisor import State
 from rig.sequence import SETPOINTS
 
-__all__ = ["RigUpdate", "RigCycle", "SENSOR_KEYS", "STATUS_KEYS", "ESTIMATE_KEYS",
-           "COMMAND_KEYS", "ENABLE_KEYS", "REALTIME_WARMUP_S"]
+__all__ = ["RigUpdate", "RigCycle", "ESTIMATE_KEYS", "REALTIME_WARMUP_S"]
 
-SENSOR_KEYS = ("theta_mp", "omega_mp", "T_mp_act", "theta_ms", "omega_ms", "T_ms_act",
-               "omega_p", "omega_s", "theta_d", "omega_d", "T_d_act", "theta_l", "omega_l",
-               "T_l_act", "T_in", "T_ds", "T_lm")
-STATUS_KEYS = ("mp_status", "ms_status", "d_status", "l_status")
 ESTIMATE_KEYS = ("r_g", "nu", "F_s_est", "T_p_est", "T_s_est")
-COMMAND_KEYS = ("T_mp", "T_ms", "T_d", "T_l")
-ENABLE_KEYS = ("en_mp", "en_ms", "en_d", "en_l")
 TIMING_FIELDS = (("cycle", "integer"), ("lateness_us", "number"), ("compute_us", "number"),
                  ("overruns", "integer"), ("missed", "integer"), ("stall_us", "number"))
 EVENT_FIELDS = (("t", "number"), ("level", "string"), ("text", "string"))
@@ -47,7 +39,7 @@ _RUNNING = State.RUNNING
 
 class RigUpdate:
     """One rig's computation per cycle: ``update(t, meas, ages, health, requests)`` ->
-    the commands (COMMAND_KEYS, ENABLE_KEYS and the heartbeat's ``rig_state``).
+    the commands (the torques, the enables and the heartbeat's ``rig_state``).
 
     After each call: ``decision`` (the supervisor's), ``est_d`` (the estimates by name),
     ``setpoints`` and ``status`` (the sequence's), ``events`` [(level, text)] of this
@@ -145,7 +137,8 @@ class RigUpdate:
 class RigCycle:
     """One rig, one hardware interface. Call ``cycle(info)`` once per loop step (a
     rig.loop.CycleInfo); it returns False when the run has finished (SAFE, or FAULT with
-    its stop done). ``update`` is the RigUpdate this cycle runs."""
+    its stop done). ``update`` is the RigUpdate this cycle runs. The log's channels take
+    their fields from the hardware's signal keys (rig.can.dbc.SignalKeys: the DBC's)."""
 
     def __init__(self, *, hardware, update: RigUpdate, tap=None, start_after_s: float = 0.0,
                  time_limit_s: float | None = None):
@@ -160,31 +153,33 @@ class RigCycle:
         self.requests: dict = {"start": False}
         self.reading = hardware.reading
         self.meas: dict = hardware.reading.meas
-        self.commands: dict = {k: 0.0 for k in COMMAND_KEYS}
+        keys = hardware.keys
+        self._command_keys, self._enable_keys = keys.commands, keys.enables
+        self.commands: dict = {k: 0.0 for k in keys.commands}
         self.faults: list[str] = []
         self.events: list[tuple[float, str, str]] = []   # kept for the caller's summary
         self.finished = False
         self.ok = False
         self.internal_error: str | None = None   # the rig's own code raised (see cycle)
         self._emergency_stop: SafeStop | None = None
-        self._get_sensors = itemgetter(*SENSOR_KEYS)
-        self._get_status = itemgetter(*STATUS_KEYS)
+        self._get_sensors = itemgetter(*keys.sensors)
+        self._get_status = itemgetter(*keys.status)
         self._get_est = itemgetter(*ESTIMATE_KEYS)
-        self._get_cmd = itemgetter(*(COMMAND_KEYS + ENABLE_KEYS))
+        self._get_cmd = itemgetter(*(keys.commands + keys.enables))
         self._get_sp = itemgetter(*SETPOINTS)
         self.tap = tap
         self._t_ns = 0
         if tap is not None:
             self._ch_rx = tap.channel("/can/rx", CAN_FIELDS)
             self._ch_tx = tap.channel("/can/tx", CAN_FIELDS)
-            self._ch_sen = tap.channel("/rig/sensors", SENSOR_KEYS + ESTIMATE_KEYS
-                                       + tuple((k, "integer") for k in STATUS_KEYS))
+            self._ch_sen = tap.channel("/rig/sensors", keys.sensors + ESTIMATE_KEYS
+                                       + tuple((k, "integer") for k in keys.status))
             # setpoints and commands exactly (17 digits): replay compares them bit for bit
             self._ch_sp = tap.channel("/rig/setpoints", tuple(
                 (s.name, "number" if s.numeric else "string") for s in SETPOINTS.values()),
                 digits=17)
-            self._ch_cmd = tap.channel("/rig/commands", COMMAND_KEYS + tuple(
-                (k, "boolean") for k in ENABLE_KEYS) + (("state", "string"),), digits=17)
+            self._ch_cmd = tap.channel("/rig/commands", keys.commands + tuple(
+                (k, "boolean") for k in keys.enables) + (("state", "string"),), digits=17)
             self._ch_ctl = tap.channel("/rig/controllers", INTERNAL_KEYS)
             self._ch_tim = tap.channel("/rig/timing", TIMING_FIELDS)
             self._ch_ev = tap.channel("/rig/events", EVENT_FIELDS)
@@ -308,7 +303,8 @@ class RigCycle:
             if cmd["T_mp"] is None:
                 cmd["T_mp"] = 0.0
             on = not stop.done
-            cmd.update(en_mp=on, en_ms=on, en_d=on, en_l=on, rig_state=RIG_STATES["FAULT"])
+            cmd.update(dict.fromkeys(self._enable_keys, on),
+                       rig_state=self.sup.state_codes["FAULT"])
             self.commands = cmd
             self._log_tx(hw.write(cmd, info.cycle, t), info.t_ns)
             if self.tap is not None:
@@ -330,9 +326,9 @@ class RigCycle:
         """The run is over: every command frame once more, now, torque zero and disabled
         (a 200 Hz inverter frame would otherwise wait for its slot that never comes)."""
         final = dict(cmd)
-        for k in COMMAND_KEYS:
+        for k in self._command_keys:
             final[k] = 0.0
-        for k in ENABLE_KEYS:
+        for k in self._enable_keys:
             final[k] = False
         self._log_tx(self.hw.write_now(final, t), t_ns)
 

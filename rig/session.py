@@ -29,7 +29,6 @@ from pathlib import Path
 
 from controllers.rig_controllers import RigControllers
 from rig.can.bus import open_bus, parse_bus_spec
-from rig.can.dbc import RIG_NODE
 from rig.can.endpoint import Endpoint
 from rig.cycle import REALTIME_WARMUP_S, RigCycle, RigUpdate
 from rig.errors import UserError
@@ -257,9 +256,10 @@ def build_update(files, dt: float, *, gains=None, params=None, sequence=None) ->
     params = params if params is not None else files.params
     ctl = RigControllers(gains if gains is not None else files.gains, params, dt)
     db = rc.can.db
-    frame_signals = {f.name: frozenset(f.keys) for f in db.received_by([RIG_NODE])}
+    frame_signals = {f.name: frozenset(f.keys) for f in db.received_by([db.controller])}
     sup = Supervisor(rc.limits, rc.watchdogs, rc.safe_stop, dt, frame_signals=frame_signals,
-                     load_ratio=params.driveline.load_ratio)
+                     load_ratio=params.driveline.load_ratio, state_codes=db.rig_states,
+                     amps=db.keys.amps)
     seq = sequence if sequence is not None else SequenceRunner(files.seq, dt)
     return RigUpdate(ctl, sup, seq)
 

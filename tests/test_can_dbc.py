@@ -4,9 +4,10 @@ import math
 import pytest
 
 from plant.config import ConfigError
-from rig.can.dbc import DEVICE_NODES, RIG_NODE, RIG_STATES, Database, load_dbc
+from rig.can.dbc import Database, load_dbc
 
 DB = load_dbc()
+RIG_NODE, DEVICE_NODES = DB.controller, DB.device_nodes
 
 # Measurements and Commands of COMMON.md: what the device layer must carry.
 MEASUREMENTS = {
@@ -76,9 +77,34 @@ def test_rates_and_send_types():
     assert all(f.send_type == "Cyclic" for n, f in DB.frames.items() if n != "ESTOP")
 
 
-def test_rig_states_match_the_value_table():
+def test_the_names_the_rig_works_with_come_from_the_dbc():
+    """The controller node (NodeRole), the heartbeat's state codes (VAL_ of rig_state) and
+    the signal key lists, in the DBC's order (the log channels' field order)."""
+    assert RIG_NODE == "RIG"
+    assert DEVICE_NODES == ("AMP_P", "AMP_S", "INV_D", "INV_L", "SPD", "TQ", "ESTOP")
     s = sig("rig_state")
-    assert {v: k for k, v in s.choices.items()} == RIG_STATES
+    assert DB.rig_states == {v: k for k, v in s.choices.items()} == {
+        "INIT": 0, "IDLE": 1, "RUN": 2, "SAFE_STOP": 3, "FAULT": 4, "ESTOP": 5}
+    k = DB.keys
+    assert k.sensors == ("theta_mp", "omega_mp", "T_mp_act", "theta_ms", "omega_ms",
+                         "T_ms_act", "omega_p", "omega_s", "theta_d", "omega_d", "T_d_act",
+                         "theta_l", "omega_l", "T_l_act", "T_in", "T_ds", "T_lm")
+    assert k.status == ("mp_status", "ms_status", "d_status", "l_status")
+    assert k.commands == ("T_mp", "T_ms", "T_d", "T_l")
+    assert k.enables == ("en_mp", "en_ms", "en_d", "en_l")
+    assert k.amps == ("mp", "ms", "d", "l")
+
+
+def test_a_dbc_without_one_controller_or_its_states_is_refused(tmp_path):
+    text = (tmp_path / "x.dbc")
+    src = open(DB.path, encoding="utf-8").read()
+    text.write_text(src.replace('BA_ "NodeRole" BU_ RIG 0;\n', ""))
+    with pytest.raises(ConfigError, match="exactly one node with NodeRole controller"):
+        Database(text)
+    i = src.index("VAL_ 80 rig_state")
+    text.write_text(src[:i] + src[src.index("\n", i) + 1:])          # no VAL_ table
+    with pytest.raises(ConfigError, match="rig_state with a VAL_ table"):
+        Database(text)
 
 
 GOOD_FRAME = """BO_ 256 CMD: 2 A
@@ -87,12 +113,22 @@ GOOD_FRAME = """BO_ 256 CMD: 2 A
  SG_ CMD_crc : 8|8@1+ (1,0) [0|255] "" B
 """
 HEAD = 'VERSION ""\nNS_ :\nBS_:\nBU_: A B\n'
-TAIL = 'BA_DEF_ BO_ "GenMsgCycleTime" INT 0 65535;\nBA_ "GenMsgCycleTime" BO_ 256 1;\n'
+# the controller node A and its state signal (a VAL_ table): what every rig DBC needs
+STATE = """BO_ 80 HB: 2 A
+ SG_ rig_state : 0|4@1+ (1,0) [0|15] "" B
+ SG_ HB_alive : 4|4@1+ (1,0) [0|15] "" B
+ SG_ HB_crc : 8|8@1+ (1,0) [0|255] "" B
+"""
+TAIL = ('BA_DEF_ BU_ "NodeRole" ENUM "controller","device";\n'
+        'BA_DEF_DEF_ "NodeRole" "device";\n'
+        'BA_DEF_ BO_ "GenMsgCycleTime" INT 0 65535;\nBA_ "GenMsgCycleTime" BO_ 256 1;\n'
+        'BA_ "GenMsgCycleTime" BO_ 80 10;\nBA_ "NodeRole" BU_ A 0;\n'
+        'VAL_ 80 rig_state 0 "IDLE" 1 "RUN" ;\n')
 
 
 def write(tmp_path, body, tail=TAIL):
     p = tmp_path / "x.dbc"
-    p.write_text(HEAD + body + tail)
+    p.write_text(HEAD + STATE + body + tail)
     return p
 
 
@@ -108,7 +144,7 @@ def test_a_conforming_dbc_loads(tmp_path):
     (GOOD_FRAME.replace("CMD_crc : 8|8", "CMD_crc : 9|7").replace("2 A", "3 A"), TAIL,
      "checksum"),
     (GOOD_FRAME.replace("x : 0|4@1+", "x : 3|4@0+"), TAIL, "Motorola"),
-    (GOOD_FRAME, "", "GenMsgCycleTime"),
+    (GOOD_FRAME, TAIL.replace('BA_ "GenMsgCycleTime" BO_ 256 1;\n', ""), "GenMsgCycleTime"),
 ])
 def test_bad_dbcs_are_refused_naming_the_frame(tmp_path, body, tail, message):
     with pytest.raises(ConfigError) as e:

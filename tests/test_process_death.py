@@ -96,7 +96,6 @@ def driver(victim: str, out: Path, attempts: int = 5) -> dict:
 
 def _attempt(victim: str, out: Path) -> dict:
     from rig.can.bus import open_bus
-    from rig.can.dbc import RIG_STATES
     from rig.can.endpoint import Endpoint
 
     cfg = CanConfig.default()
@@ -107,7 +106,7 @@ def _attempt(victim: str, out: Path) -> dict:
     mon = open_bus(GROUP, cfg.bus)
     feedback, commands = Endpoint.rig(cfg), Endpoint.devices(cfg)
     rig_ids = Endpoint.rig(cfg).tx_ids
-    run_state = RIG_STATES["RUN"]
+    run_state = cfg.db.rig_states["RUN"]
     try:
         with open(out / "sim.err", "w") as err:
             procs["sim"] = subprocess.Popen(

@@ -3,7 +3,7 @@ warn once, the safe stop's command profile, watchdogs firing at the right cycle,
 import pytest
 
 from plant.config import ConfigError, Section
-from rig.can.dbc import RIG_STATES
+from rig.can.dbc import load_dbc
 from rig.safety.settings import SafeStopConfig, WatchdogConfig
 from rig.safety.supervisor import State
 
@@ -415,7 +415,7 @@ def test_heartbeat_every_period_with_alive_counter_and_state():
     assert [t for t, _ in hbs[:3]] == [0.0, 0.01, 0.02]
     assert len(hbs) == 300
     assert [hb[0] for _, hb in hbs[:3]] == [0, 1, 2] and hbs[16][1][0] == 0   # 4-bit, wraps
-    assert hbs[0][1][1] == RIG_STATES["RUN"]
+    assert hbs[0][1][1] == load_dbc().rig_states["RUN"]
 
 
 def test_rig_state_codes_follow_the_dbc():

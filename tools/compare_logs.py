@@ -1,12 +1,13 @@
 """Compare two MCAP logs record by record: the evidence that a change left a run alone.
 
-    python3 tools/compare_logs.py A.mcap B.mcap [A2.mcap B2.mcap ...]
+    python3 tools/compare_logs.py [--except-attachment NAME] A.mcap B.mcap [A2 B2 ...]
 
 Equal means: the same channels (topic, schema name and text, encodings), the same
 messages in the same order (channel topic, log time, publish time, payload bytes), the
 same attachments (name, media type, data) and the same metadata records apart from the
-wall-clock start (``started_utc``). Exit 0 when every pair is equal, 1 otherwise, with
-the first difference of each pair on one line.
+wall-clock start (``started_utc``); ``--except-attachment NAME`` leaves that attachment
+out (a change of the file itself, e.g. of the DBC, said so in the commit). Exit 0 when
+every pair is equal, 1 otherwise, with the first difference of each pair on one line.
 """
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ from mcap.reader import make_reader
 WALL_CLOCK_KEYS = {"started_utc"}
 
 
-def _records(path: str):
+def _records(path: str, skip=()):
     with open(path, "rb") as f:
         reader = make_reader(f)
         chans = {}
@@ -29,16 +30,17 @@ def _records(path: str):
             msgs.append((channel.topic, message.log_time, message.publish_time,
                          bytes(message.data)))
         f.seek(0)
-        atts = [(a.name, a.media_type, bytes(a.data)) for a in reader.iter_attachments()]
+        atts = [(a.name, a.media_type, bytes(a.data)) for a in reader.iter_attachments()
+                if a.name not in skip]
         f.seek(0)
         meta = [(m.name, {k: v for k, v in m.metadata.items() if k not in WALL_CLOCK_KEYS})
                 for m in reader.iter_metadata()]
     return sorted(chans.items()), msgs, atts, meta
 
 
-def first_difference(a: str, b: str) -> str | None:
-    ca, ma, aa, xa = _records(a)
-    cb, mb, ab, xb = _records(b)
+def first_difference(a: str, b: str, skip=()) -> str | None:
+    ca, ma, aa, xa = _records(a, skip)
+    cb, mb, ab, xb = _records(b, skip)
     if ca != cb:
         return "channels differ"
     for i, (x, y) in enumerate(zip(ma, mb)):
@@ -55,12 +57,16 @@ def first_difference(a: str, b: str) -> str | None:
 
 
 def main(argv: list[str]) -> int:
+    skip = set()
+    while argv[:1] == ["--except-attachment"] and len(argv) > 1:
+        skip.add(argv[1])
+        argv = argv[2:]
     if len(argv) < 2 or len(argv) % 2:
         print(__doc__.strip().splitlines()[2], file=sys.stderr)
         return 2
     bad = 0
     for a, b in zip(argv[::2], argv[1::2]):
-        diff = first_difference(a, b)
+        diff = first_difference(a, b, skip)
         n = len(_records(a)[1])
         print(f"{'equal' if diff is None else 'DIFFERENT'}: {a} {b} ({n} messages)"
               + ("" if diff is None else f": {diff}"))

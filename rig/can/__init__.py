@@ -5,11 +5,11 @@ from rig.can.bus import BusSpec, CanBus, open_bus, parse_bus_spec
 from rig.can.busload import BusLoadReport, bus_load, check_bus_load
 from rig.can.codec import EncodeError, FrameCodec, SignalSpec
 from rig.can.config import BusConfig, CanConfig, FrameTiming, frame_bits
-from rig.can.dbc import (DEVICE_NODES, RIG_NODE, RIG_STATES, STATUS_ENABLED, STATUS_FAULT,
-                         STATUS_TRIPPED, STATUS_WATCHDOG, Database, load_dbc)
+from rig.can.dbc import (STATUS_ENABLED, STATUS_FAULT, STATUS_TRIPPED, STATUS_WATCHDOG,
+                         Database, SignalKeys, load_dbc)
 
 __all__ = ["BusSpec", "CanBus", "open_bus", "parse_bus_spec", "BusLoadReport", "bus_load",
            "check_bus_load", "EncodeError", "FrameCodec", "SignalSpec", "BusConfig",
-           "CanConfig", "FrameTiming", "frame_bits", "DEVICE_NODES", "RIG_NODE", "RIG_STATES",
+           "CanConfig", "FrameTiming", "frame_bits", "SignalKeys",
            "STATUS_ENABLED", "STATUS_FAULT", "STATUS_TRIPPED", "STATUS_WATCHDOG", "Database",
            "load_dbc"]

@@ -1,7 +1,10 @@
 """The CAN database: configs/empact.dbc read by cantools, checked, compiled per frame.
 
 Database-first: cantools parses the DBC and stays the reference (``Database.cantools``);
-every frame becomes a rig.can.codec.FrameCodec. A DBC that breaks the rig's conventions
+every frame becomes a rig.can.codec.FrameCodec. The names the rig works with come from it:
+the controller node (node attribute ``NodeRole`` = controller) and the device nodes, the
+heartbeat's state codes (the ``VAL_`` table of ``rig_state``), and the signal key lists
+(``SignalKeys``: the measurements, status nibbles, torque commands and enables). A DBC that breaks the rig's conventions
 (one sender per frame, one 4-bit ``<FRAME>_alive`` and one byte-aligned ``<FRAME>_crc``
 per frame, Intel order, integer signals, standard IDs, classic length, value signal names
 unique across frames because they are the keys of the shared values dicts) is refused
@@ -19,17 +22,33 @@ import cantools
 from plant.config import ConfigError
 from rig.can.codec import FrameCodec, SignalSpec
 
-__all__ = ["Database", "load_dbc", "DEFAULT_DBC", "STATUS_ENABLED", "STATUS_FAULT",
-           "STATUS_TRIPPED", "STATUS_WATCHDOG", "RIG_STATES", "RIG_NODE", "DEVICE_NODES"]
+__all__ = ["Database", "SignalKeys", "load_dbc", "DEFAULT_DBC", "STATUS_ENABLED",
+           "STATUS_FAULT", "STATUS_TRIPPED", "STATUS_WATCHDOG", "STATUS_SUFFIX"]
 
 DEFAULT_DBC = Path(__file__).resolve().parents[2] / "configs" / "empact.dbc"
 
-# Bits of the *_status nibbles of the amplifier and inverter feedback frames.
+# Bits of the <amp>_status nibbles of the amplifier and inverter feedback frames (the
+# DBC's signal comments): 0 enabled, 1 fault, 2 tripped, 3 watchdog.
 STATUS_ENABLED, STATUS_FAULT, STATUS_TRIPPED, STATUS_WATCHDOG = 1, 2, 4, 8
-# RIG_HEARTBEAT.rig_state values (VAL_ table of the DBC).
-RIG_STATES = {"INIT": 0, "IDLE": 1, "RUN": 2, "SAFE_STOP": 3, "FAULT": 4, "ESTOP": 5}
-RIG_NODE = "RIG"
-DEVICE_NODES = ("AMP_P", "AMP_S", "INV_D", "INV_L", "SPD", "TQ", "ESTOP")
+STATUS_SUFFIX = "_status"      # a drive's status nibble: <amp>_status (mp_status, ...)
+STATE_SIGNAL = "rig_state"     # the controller's state in its heartbeat (a VAL_ table)
+
+
+@dataclasses.dataclass(frozen=True)
+class SignalKeys:
+    """The signal names of the controller's side, in the DBC's frame (ID) and signal
+    order: ``sensors`` the measurements of the cyclic frames it receives (status nibbles
+    apart), ``status`` the status nibbles, ``commands`` the values of the cyclic frames
+    it sends (the state signal apart) and ``enables`` their 1-bit signals, ``amps`` the
+    drives (a status nibble's name without its suffix: mp, ms, d, l)."""
+    sensors: tuple
+    status: tuple
+    commands: tuple
+    enables: tuple
+
+    @property
+    def amps(self) -> tuple:
+        return tuple(k[:-len(STATUS_SUFFIX)] for k in self.status)
 
 
 class Database:
@@ -58,6 +77,16 @@ class Database:
                 self.signal_frame[key] = fc.name
             self.frames[fc.name] = fc
             self.by_id[fc.frame_id] = fc
+        roles = {n.name: _attribute(self.cantools, n, "NodeRole", "device")
+                 for n in self.cantools.nodes}
+        controllers = [n for n in self.nodes if roles[n] == "controller"]
+        if len(controllers) != 1:
+            raise ConfigError(f"needs exactly one node with NodeRole controller (the rig), has "
+                              f"{controllers or 'none'}", self.path)
+        self.controller = controllers[0]
+        self.device_nodes = tuple(n for n in self.nodes if n != self.controller)
+        self.rig_states = self._state_codes()
+        self.keys = self._keys()
 
     def __repr__(self) -> str:
         return f"Database({self.path!r}, {len(self.frames)} frames)"
@@ -79,6 +108,26 @@ class Database:
         return sorted((f for f in self.frames.values()
                        if f.sender not in nodes and nodes.intersection(f.receivers)),
                       key=lambda f: f.frame_id)
+
+    def _state_codes(self) -> dict[str, int]:
+        """{state name: code} of the controller's state signal (its VAL_ table)."""
+        name = self.signal_frame.get(STATE_SIGNAL)
+        spec = next((sg for sg in self.frames[name].signals if sg.name == STATE_SIGNAL),
+                    None) if name else None
+        if spec is None or not spec.choices or self.frames[name].sender != self.controller:
+            raise ConfigError(f"needs the controller's signal {STATE_SIGNAL} with a VAL_ table "
+                              "of its states", self.path)
+        return {label: raw for raw, label in spec.choices.items()}
+
+    def _keys(self) -> SignalKeys:
+        rx = [f for f in self.received_by([self.controller]) if f.send_type == "Cyclic"]
+        tx = [f for f in self.sent_by([self.controller]) if f.send_type == "Cyclic"]
+        status = tuple(k for f in rx for k in f.keys if k.endswith(STATUS_SUFFIX))
+        sensors = tuple(k for f in rx for k in f.keys if not k.endswith(STATUS_SUFFIX))
+        out = [sg for f in tx for sg in f.signals if sg.name != STATE_SIGNAL]
+        return SignalKeys(sensors=sensors, status=status,
+                          commands=tuple(sg.name for sg in out if not sg.is_bool),
+                          enables=tuple(sg.name for sg in out if sg.is_bool))
 
     # -- building ---------------------------------------------------------------------
     def _error(self, label: str, message: str) -> ConfigError:

@@ -31,7 +31,6 @@ import can
 
 from rig.can.codec import CHECKSUM, COUNTER, LENGTH, RANGE, REASONS
 from rig.can.config import CanConfig
-from rig.can.dbc import DEVICE_NODES, RIG_NODE
 
 __all__ = ["Endpoint", "REJECT_REASONS"]
 
@@ -118,13 +117,13 @@ class Endpoint:
     @classmethod
     def rig(cls, config: CanConfig, dt: float = 1e-3) -> "Endpoint":
         """The controller's side (node RIG)."""
-        return cls(config, (RIG_NODE,), dt)
+        return cls(config, (config.db.controller,), dt)
 
     @classmethod
     def devices(cls, config: CanConfig, dt: float = 1e-3,
-                nodes: Iterable[str] = DEVICE_NODES) -> "Endpoint":
+                nodes: Iterable[str] | None = None) -> "Endpoint":
         """The simulator's side: every device node (or the ``nodes`` it plays)."""
-        return cls(config, nodes, dt)
+        return cls(config, config.db.device_nodes if nodes is None else nodes, dt)
 
     def __repr__(self) -> str:
         return f"Endpoint({'+'.join(self.nodes)}: rx {len(self.rx_frames)}, tx {len(self.tx_frames)})"

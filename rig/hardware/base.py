@@ -52,6 +52,7 @@ class HardwareInterface:
 
     name = "hardware"
     reading: Reading          # refilled by every read
+    keys: object              # rig.can.dbc.SignalKeys: the measurements and commands by name
 
     def activate(self) -> None:
         """Just before the first cycle."""

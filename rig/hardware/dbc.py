@@ -32,6 +32,7 @@ class DbcHardware(HardwareInterface):
         # frames whose age the watchdogs judge (an e-stop frame is sent only when pressed)
         self._limits = tuple((n, ep.limit(n)) for n in ep.rx_frames if ep.limit(n) > 0)
         self._signal_frame = can_cfg.db.signal_frame
+        self.keys = can_cfg.db.keys       # the signal names of the rig's side (the DBC's)
 
     @property
     def endpoint(self) -> Endpoint:

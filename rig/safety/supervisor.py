@@ -28,11 +28,11 @@ import enum
 import math
 from dataclasses import dataclass, field
 
-from rig.can.dbc import RIG_STATES
+from rig.can.dbc import load_dbc
 from rig.safety.limits import Limits
 from rig.safety.safestop import SafeStop
 from rig.safety.settings import SafeStopConfig, WatchdogConfig
-from rig.safety.watchdogs import AMPS, Watchdogs, frame_signals, status_value
+from rig.safety.watchdogs import Watchdogs, frame_signals, status_value
 
 WARN_REARM_S = 1.0  # s: a warning condition absent this long ends its episode
 _ZERO = {"T_mp": 0.0, "T_ms": 0.0, "T_d": 0.0, "T_l": 0.0}
@@ -51,9 +51,6 @@ class State(enum.IntEnum):
 
 
 _LIVE = frozenset((State.ARMED, State.RUNNING, State.STOPPING))  # amplifiers (being) enabled
-# what the watchdogs are told is enabled (read only, shared by every cycle)
-_ENABLED_ALL = dict.fromkeys(AMPS, True)
-_ENABLED_NONE = dict.fromkeys(AMPS, False)
 
 
 @dataclass(frozen=True)
@@ -105,16 +102,23 @@ class Supervisor:
     def __init__(self, limits: Limits, watchdog_cfg: WatchdogConfig,
                  safe_stop_cfg: SafeStopConfig, dt: float,
                  frame_signals: dict | None = None, load_ratio: float | None = None,
-                 status_bits: dict | None = None):
+                 status_bits: dict | None = None, state_codes: dict | None = None,
+                 amps: tuple | None = None):
         """dt [s]: the loop step. frame_signals {frame: measurement keys} tells which
         signals a stale frame takes away (rig/can's DBC view). load_ratio (omega_l per
         omega_s, plant gears) adds the omega_s plausibility check; omega_p is always
-        checked against omega_d (the drive motor turns the input shaft)."""
+        checked against omega_d (the drive motor turns the input shaft). state_codes:
+        the heartbeat's state codes, amps: the drives (default: configs/empact.dbc's)."""
         self.limits, self.wcfg, self.scfg, self.dt = limits, watchdog_cfg, safe_stop_cfg, dt
         plaus = [("omega_p", "omega_d", 1.0)]
         if load_ratio:
             plaus.append(("omega_s", "omega_l", float(load_ratio)))
-        self.watchdogs = Watchdogs(watchdog_cfg, limits, frame_signals, plaus, status_bits)
+        self.watchdogs = Watchdogs(watchdog_cfg, limits, frame_signals, plaus, status_bits, amps)
+        self.amps = self.watchdogs.amps
+        self.state_codes = dict(state_codes) if state_codes is not None else load_dbc().rig_states
+        # what the watchdogs are told is enabled (read only, shared by every cycle)
+        self._enabled_all = dict.fromkeys(self.amps, True)
+        self._enabled_none = dict.fromkeys(self.amps, False)
         self.state = State.IDLE
         self.stop: SafeStop | None = None
         self.last: dict = dict(_ZERO)
@@ -134,11 +138,12 @@ class Supervisor:
     def from_config(cls, root, dt: float, db=None, load_ratio: float | None = None) -> "Supervisor":
         """From the whole rig.yaml Section (limits, watchdogs, safe_stop) and the DBC
         (rig.can.dbc.Database; default configs/empact.dbc) for the frame -> signals map."""
-        from rig.can.dbc import load_dbc
+        db = db or load_dbc()
         return cls(Limits.from_section(root.section("limits")),
                    WatchdogConfig.from_section(root.section("watchdogs")),
                    SafeStopConfig.from_section(root.section("safe_stop")), dt,
-                   frame_signals=frame_signals(db or load_dbc()), load_ratio=load_ratio)
+                   frame_signals=frame_signals(db), load_ratio=load_ratio,
+                   state_codes=db.rig_states, amps=db.keys.amps)
 
     # -- events and transitions --------------------------------------------------------
     def _emit(self, level: str, text: str) -> None:
@@ -321,12 +326,12 @@ class Supervisor:
 
     def _run_if_enabled(self, t: float, meas: dict) -> None:
         bit = self.watchdogs.bits["enabled"]
-        off = [a for a in AMPS if not (status_value(meas.get(f"{a}_status")) or 0) & bit]
+        off = [a for a in self.amps if not (status_value(meas.get(f"{a}_status")) or 0) & bit]
         if not off:   # (an amplifier that never enables is the watchdogs' fault)
             self._goto(State.RUNNING, "amplifiers enabled")
 
     def _enabled(self) -> dict[str, bool]:
-        return _ENABLED_ALL if self._live else _ENABLED_NONE
+        return self._enabled_all if self._live else self._enabled_none
 
     def _decide(self) -> Decision:
         st = self.state
@@ -349,15 +354,15 @@ class Supervisor:
         """RIG_HEARTBEAT.rig_state (DBC codes): RUN while armed or running, SAFE_STOP while
         any stop runs (the devices must keep following the commands), FAULT or ESTOP after
         a fault stop, IDLE otherwise."""
-        st = self.state
+        st, codes = self.state, self.state_codes
         if self.stop is not None and not self.stop.done:
-            return RIG_STATES["SAFE_STOP"]
+            return codes["SAFE_STOP"]
         if st in (State.ARMED, State.RUNNING):
-            return RIG_STATES["RUN"]
+            return codes["RUN"]
         if st == State.FAULT:
             estop = self._fault_keys & {"estop", "estop_frame"}
-            return RIG_STATES["ESTOP" if estop else "FAULT"]
-        return RIG_STATES["IDLE"]
+            return codes["ESTOP" if estop else "FAULT"]
+        return codes["IDLE"]
 
     def _heartbeat(self, t: float) -> tuple[int, int] | None:
         """(alive, rig_state) every heartbeat_period_ms; alive counts mod 16 (4-bit)."""

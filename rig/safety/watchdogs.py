@@ -17,22 +17,26 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Iterable
 
-from rig.can.dbc import (RIG_NODE, STATUS_ENABLED, STATUS_FAULT, STATUS_TRIPPED,
-                        STATUS_WATCHDOG, Database)
+from rig.can.dbc import (STATUS_ENABLED, STATUS_FAULT, STATUS_TRIPPED, STATUS_WATCHDOG,
+                        Database, load_dbc)
 from rig.safety.limits import Limits
 from rig.safety.settings import WatchdogConfig
 
-AMPS = ("mp", "ms", "d", "l")
-# Bits of <x>_status (mp_status, ms_status, d_status, l_status): the DBC's status nibble.
+# Bits of <amp>_status (mp_status, ms_status, d_status, l_status): the DBC's status nibble.
 AMP_STATUS_BITS = {"enabled": STATUS_ENABLED, "fault": STATUS_FAULT, "tripped": STATUS_TRIPPED,
                    "watchdog": STATUS_WATCHDOG}
 DOWN_BITS = ("fault", "tripped", "watchdog")   # any of these: the amplifier gives no torque
-_TORQUE = {"mp": "T_mp", "ms": "T_ms", "d": "T_d", "l": "T_l"}
+
+
+def default_amps() -> tuple:
+    """The drives of the default DBC (configs/empact.dbc): mp, ms, d, l. A drive ``amp``
+    reports ``<amp>_status`` and its torque ``T_<amp>_act``; the rig commands ``T_<amp>``."""
+    return load_dbc().keys.amps
 
 
 def feedback_frames(db: Database) -> list:
     """The cyclic frames the devices send to the rig: each one is watched for staleness."""
-    return [f for f in db.received_by([RIG_NODE]) if f.send_type == "Cyclic"]
+    return [f for f in db.received_by([db.controller]) if f.send_type == "Cyclic"]
 
 
 def frame_signals(db: Database) -> dict[str, tuple[str, ...]]:
@@ -87,10 +91,11 @@ class Watchdogs:
     def __init__(self, cfg: WatchdogConfig, limits: Limits,
                  frame_signals: dict[str, Iterable[str]] | None = None,
                  plausibility: list[tuple[str, str, float]] | None = None,
-                 status_bits: dict[str, int] | None = None):
+                 status_bits: dict[str, int] | None = None, amps: tuple | None = None):
         """frame_signals: which measurement keys each frame carries (to tell which signals
         a stale frame takes away); plausibility: (shaft key, encoder key, encoder turns per
-        shaft turn) pairs; status_bits: overrides AMP_STATUS_BITS."""
+        shaft turn) pairs; status_bits: overrides AMP_STATUS_BITS; amps: the drives
+        (default_amps())."""
         self.cfg, self.limits = cfg, limits
         self.frame_signals = {k: frozenset(v) for k, v in (frame_signals or {}).items()}
         self.plausibility = list(plausibility or [])
@@ -108,9 +113,10 @@ class Watchdogs:
         self._aged: set[str] = set()        # every frame ``ages`` has named so far
         # per amplifier: (name, status key, torque key, measured torque key, tracking floor,
         # persistence keys of "not enabled" and "torque does not follow")
-        self._amps = tuple((a, f"{a}_status", _TORQUE[a], f"{_TORQUE[a]}_act",
-                            0.1 * limits.bands[_TORQUE[a]].soft, f"en:{a}", f"track:{a}")
-                           for a in AMPS)
+        self.amps = tuple(amps) if amps is not None else default_amps()
+        self._amps = tuple((a, f"{a}_status", f"T_{a}", f"T_{a}_act",
+                            0.1 * limits.bands[f"T_{a}"].soft, f"en:{a}", f"track:{a}")
+                           for a in self.amps)
         self._down_mask = sum(self.bits[k] for k in DOWN_BITS)
         # the windowed counters: (health key, window, budget, what)
         self._windowed = (("bus_errors", self._bus_errors, cfg.bus_error_budget, "bus errors"),
