@@ -10,7 +10,7 @@ import statistics
 import time
 
 from plant.config import Section
-from rig.can.config import DEFAULT_CONFIG
+from rig.can.config import default_config_path
 from rig.can.dbc import STATUS_ENABLED
 from rig.safety.supervisor import Supervisor
 
@@ -40,7 +40,7 @@ def _time(sup, t, meas, est, ages, health, ctrl) -> tuple[float, float]:
 
 
 def supervisor_cycle() -> dict:
-    root = Section.load(DEFAULT_CONFIG)
+    root = Section.load(default_config_path())
     ctrl = {"T_mp": 0.5, "T_ms": 0.4, "T_d": 120.0, "T_l": -60.0}
     running, stopping = [], []
     for _ in range(_REPEATS):

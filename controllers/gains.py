@@ -14,7 +14,7 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from plant.config import ConfigError, Section, load_yaml, loads_yaml
+from plant.config import ConfigError, Section, config_path, load_yaml, loads_yaml
 
 from controllers.pid import PIDGains
 
@@ -25,8 +25,9 @@ INF = math.inf
 
 
 def default_path() -> Path:
-    """<repo>/configs/controllers.yaml, found relative to this package."""
-    return Path(__file__).resolve().parents[1] / "configs" / "controllers.yaml"
+    """The default gains: controllers.yaml of the configuration directory
+    (plant.config.config_dir)."""
+    return config_path("controllers.yaml")
 
 
 @dataclass(frozen=True)

@@ -16,17 +16,47 @@ The reader is used like this::
 Consumers keep the plain values they read; no YAML node leaves their loader.
 
 It lives in plant/ because plant/ is the bottom of the dependency order
-(plant <- controllers <- rig): every package may use it without a cycle.
+(plant <- controllers <- rig): every package may use it without a cycle. For the same
+reason it knows where the default files are (``config_path``): the directory named by
+RIG_CONFIG_DIR, else ./configs where it holds a rig.yaml (a tree `rig init` wrote, or the
+repository's own), else the files the package carries (plant/configs, a link to the
+repository's configs/ that a built wheel holds as package data).
 """
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
 from typing import Any, Iterator
 
 import yaml
 
-__all__ = ["ConfigError", "Section", "load_yaml", "loads_yaml"]
+__all__ = ["ConfigError", "Section", "load_yaml", "loads_yaml", "config_dir", "config_path",
+           "packaged_config_dir", "CONFIG_DIR_ENV"]
+
+CONFIG_DIR_ENV = "RIG_CONFIG_DIR"
+
+
+def packaged_config_dir() -> Path:
+    """The default configuration tree the installed package carries."""
+    return Path(__file__).resolve().parent / "configs"
+
+
+def config_dir() -> Path:
+    """Where the default files are: $RIG_CONFIG_DIR, else ./configs if it holds a
+    rig.yaml, else the packaged tree (see the module docstring)."""
+    env = os.environ.get(CONFIG_DIR_ENV)
+    if env:
+        return Path(env)
+    local = Path("configs")
+    if (local / "rig.yaml").is_file():
+        return local.resolve()
+    return packaged_config_dir()
+
+
+def config_path(*parts: str) -> Path:
+    """A default file, e.g. ``config_path("plant", "empact.yaml")``."""
+    return config_dir().joinpath(*parts)
 
 
 class ConfigError(Exception):

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from plant.config import Section, load_yaml, loads_yaml
+from plant.config import Section, config_path, load_yaml, loads_yaml
 
 __all__ = ["SOURCES", "param", "Geometry", "Actuation", "Driveline", "Inertia", "Stiffness",
            "Damping", "PlantParams", "load_params", "default_path"]
@@ -29,8 +29,9 @@ SOURCES = ("paper", "derived", "estimate")
 
 
 def default_path() -> Path:
-    """<repo>/configs/plant/empact.yaml, found relative to this package."""
-    return Path(__file__).resolve().parents[1] / "configs" / "plant" / "empact.yaml"
+    """The default plant parameters: plant/empact.yaml of the configuration directory
+    (plant.config.config_dir)."""
+    return config_path("plant", "empact.yaml")
 
 
 def param(sec: Section, key: str, unit: str, *, min: float | None = None,

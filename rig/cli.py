@@ -31,6 +31,7 @@ EXIT_INTERNAL = 3
 
 # Modules that add subcommands, in the order `rig --help` lists them.
 COMMAND_MODULES = [
+    "rig.commands.init",
     "rig.commands.run",
     "rig.commands.sim",
     "rig.commands.plot",

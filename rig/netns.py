@@ -13,7 +13,8 @@ import shutil
 import subprocess
 from pathlib import Path
 
-RIG_YAML = Path(__file__).resolve().parents[1] / "configs" / "rig.yaml"
+from rig.can.config import default_config_path
+
 VM_STALE_MS = 50      # ms: rig-side feedback staleness for a rehearsal on a VM that stalls
 VM_STALL_MS = 150     # ms: hold-up of a process (the host preempting this VM, back to back)
                       # a whole-chain rehearsal (rig bench loop) tolerates: feedback
@@ -68,7 +69,8 @@ def vm_rehearsal_config(out: Path, stale_ms: float | None = VM_STALE_MS,
     shipped) raise the devices' own watchdog and the loop's single-stall limit, so a
     stall of the rig process is not taken for a lost controller either.
     ``stale_ms=None``: the shipped limits. The DBC is copied beside it."""
-    text = RIG_YAML.read_text(encoding="utf-8")
+    rig_yaml = default_config_path()
+    text = rig_yaml.read_text(encoding="utf-8")
     if stale_ms is not None:
         def raise_limit(m):
             ms = float(m.group(1))
@@ -80,9 +82,9 @@ def vm_rehearsal_config(out: Path, stale_ms: float | None = VM_STALE_MS,
             text, n = re.subn(rf"(\n\s+{key}:\s*)([0-9.]+)",
                               lambda m: f"{m.group(1)}{max(float(m.group(2)), ms):g}", text)
             if n != 1:
-                raise ValueError(f"{RIG_YAML}: no single '{key}:' to raise")
+                raise ValueError(f"{rig_yaml}: no single '{key}:' to raise")
     out = Path(out)
     path = out / "rig.yaml"
     path.write_text(text, encoding="utf-8")
-    (out / "empact.dbc").write_text((RIG_YAML.parent / "empact.dbc").read_text(encoding="utf-8"))
+    (out / "empact.dbc").write_text((rig_yaml.parent / "empact.dbc").read_text(encoding="utf-8"))
     return path

@@ -9,13 +9,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from plant.config import ConfigError, Section
-from rig.can.config import CanConfig
+from rig.can.config import CanConfig, default_config_path
 from rig.rt import LoopConfig
 from rig.safety.limits import Limits
 from rig.safety.settings import SafeStopConfig, WatchdogConfig
 from rig.sim.devices import SimConfig
 
-DEFAULT_PATH = Path(__file__).resolve().parents[1] / "configs" / "rig.yaml"
 
 
 @dataclass(frozen=True)
@@ -31,7 +30,7 @@ class RigConfig:
 
 
 def load_rig_config(path: str | Path | None = None) -> RigConfig:
-    path = Path(path) if path else DEFAULT_PATH
+    path = Path(path) if path else default_config_path()
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:

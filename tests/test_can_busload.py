@@ -6,7 +6,9 @@ import pytest
 
 from plant.config import ConfigError
 from rig.can.busload import bus_load, check_bus_load
-from rig.can.config import DEFAULT_CONFIG, CanConfig, frame_bits
+from rig.can.config import CanConfig, default_config_path, frame_bits
+
+DEFAULT_CONFIG = default_config_path()
 from rig.cli import main
 from rig.errors import UserError
 

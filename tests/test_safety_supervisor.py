@@ -591,11 +591,12 @@ def test_a_normal_stop_keeps_the_gentle_ramp_and_says_why_t_mp_froze():
 ])
 def test_a_protection_configured_away_is_refused(tmp_path, old, new, message):
     """A value that would switch a watchdog or the stop off while looking configured."""
-    from rig.can.dbc import DEFAULT_DBC
-    from rig.rigconfig import DEFAULT_PATH, load_rig_config
-    text = DEFAULT_PATH.read_text()
+    from rig.can.config import default_config_path
+    from rig.can.dbc import default_dbc_path
+    from rig.rigconfig import load_rig_config
+    text = default_config_path().read_text()
     assert old in text
-    (tmp_path / "empact.dbc").write_text(DEFAULT_DBC.read_text())
+    (tmp_path / "empact.dbc").write_text(default_dbc_path().read_text())
     bad = tmp_path / "rig.yaml"
     bad.write_text(text.replace(old, new))
     with pytest.raises(ConfigError, match=message.replace(".", r"\.")):

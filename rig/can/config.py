@@ -20,13 +20,17 @@ from pathlib import Path
 
 import can
 
-from plant.config import ConfigError, Section
-from rig.can.dbc import DEFAULT_DBC, Database, load_dbc
+from plant.config import ConfigError, Section, config_path
+from rig.can.dbc import Database, default_dbc_path, load_dbc
 
-__all__ = ["BusConfig", "FrameTiming", "CanConfig", "DEFAULT_CONFIG", "frame_bits",
+__all__ = ["BusConfig", "FrameTiming", "CanConfig", "default_config_path", "frame_bits",
            "DEFAULT_STALE_PERIODS"]
 
-DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "rig.yaml"
+def default_config_path() -> Path:
+    """rig.yaml of the configuration directory (plant.config.config_dir)."""
+    return config_path("rig.yaml")
+
+
 DEFAULT_STALE_PERIODS = 4
 
 
@@ -47,7 +51,7 @@ class BusConfig:
     fd: bool = False
     data_bitrate: int = 5_000_000
     max_load_pct: float = 80.0
-    dbc: str = str(DEFAULT_DBC)
+    dbc: str = field(default_factory=lambda: str(default_dbc_path()))
     options: dict = field(default_factory=dict)   # interface -> {kwarg: value}
 
     @classmethod
@@ -60,7 +64,7 @@ class BusConfig:
         max_load = sec.number("max_load_pct", unit="%", min=1, max=100, default=80.0)
         dbc = sec.string("dbc", default="")
         base = Path(sec.file).parent if sec.file and not sec.file.startswith("<") else Path.cwd()
-        dbc_path = str((base / dbc) if dbc else DEFAULT_DBC)
+        dbc_path = str((base / dbc) if dbc else default_dbc_path())
         options: dict = {}
         opt = sec.section("options", default_empty=True)
         for name in opt.keys():
@@ -111,11 +115,11 @@ class CanConfig:
 
     @classmethod
     def load(cls, path: str | Path | None = None) -> "CanConfig":
-        return cls.from_section(Section.load(path or DEFAULT_CONFIG))
+        return cls.from_section(Section.load(path or default_config_path()))
 
     @classmethod
     def default(cls) -> "CanConfig":
-        return cls.load(DEFAULT_CONFIG)
+        return cls.load(default_config_path())
 
     def schedule(self, dt: float = 1e-3) -> dict[str, tuple[int, int]]:
         """frame name -> (period in loop cycles, phase); see ``_plan``."""

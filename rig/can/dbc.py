@@ -19,13 +19,16 @@ from pathlib import Path
 
 import cantools
 
-from plant.config import ConfigError
+from plant.config import ConfigError, config_path
 from rig.can.codec import FrameCodec, SignalSpec
 
-__all__ = ["Database", "SignalKeys", "load_dbc", "DEFAULT_DBC", "STATUS_ENABLED",
+__all__ = ["Database", "SignalKeys", "load_dbc", "default_dbc_path", "STATUS_ENABLED",
            "STATUS_FAULT", "STATUS_TRIPPED", "STATUS_WATCHDOG", "STATUS_SUFFIX"]
 
-DEFAULT_DBC = Path(__file__).resolve().parents[2] / "configs" / "empact.dbc"
+def default_dbc_path() -> Path:
+    """empact.dbc of the configuration directory (plant.config.config_dir)."""
+    return config_path("empact.dbc")
+
 
 # Bits of the <amp>_status nibbles of the amplifier and inverter feedback frames (the
 # DBC's signal comments): 0 enabled, 1 fault, 2 tripped, 3 watchdog.
@@ -226,7 +229,7 @@ def _load(path: str, mtime: float) -> Database:
 
 def load_dbc(path: str | Path | None = None) -> Database:
     """The compiled database of ``path`` (default configs/empact.dbc), cached per file."""
-    path = str(path or DEFAULT_DBC)
+    path = str(path or default_dbc_path())
     try:
         mtime = os.stat(path).st_mtime
     except OSError:

@@ -10,19 +10,19 @@ import json
 
 from plant.config import Section
 from rig.can.busload import bus_load, check_bus_load
-from rig.can.config import DEFAULT_CONFIG, CanConfig
+from rig.can.config import CanConfig, default_config_path
 
 
 def register(sub) -> None:
     p = sub.add_parser("bus-load", help="worst-case CAN bus load of a configuration")
-    p.add_argument("--config", default=str(DEFAULT_CONFIG), metavar="PATH",
+    p.add_argument("--config", default=None, metavar="PATH",
                    help="rig configuration (default: configs/rig.yaml)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    root = Section.load(args.config)
+    root = Section.load(args.config or default_config_path())
     cfg = CanConfig.from_section(root)
     dt = 1e-3
     if root.has("loop"):  # the loop's step sets which cycle is the busiest; read, not owned

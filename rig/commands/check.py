@@ -8,14 +8,11 @@ from __future__ import annotations
 
 from rig.sequence import load_sequence
 
-DEFAULT_CONFIG = "configs/rig.yaml"
-
-
 def register(sub) -> None:
     p = sub.add_parser("check", help="validate a sequence against the rig limits, without running it")
     p.add_argument("sequence", metavar="SEQUENCE", help="sequence file (configs/sequences/*.yaml)")
-    p.add_argument("--config", default=DEFAULT_CONFIG, metavar="PATH",
-                   help=f"rig configuration with the limits (default {DEFAULT_CONFIG})")
+    p.add_argument("--config", default=None, metavar="PATH",
+                   help="rig configuration with the limits (default configs/rig.yaml)")
     p.add_argument("--gains", default=None, metavar="PATH",
                    help="controller gains (default configs/controllers.yaml)")
     p.add_argument("--params", default=None, metavar="PATH",

@@ -99,11 +99,11 @@ def _suite(args) -> int:
 
 
 def _faults(config):
-    from rig.can.config import DEFAULT_CONFIG, CanConfig
+    from rig.can.config import CanConfig, default_config_path
     from rig.faults.catalogue import catalogue
     from rig.safety.settings import WatchdogConfig
 
-    rig = Section.load(config or DEFAULT_CONFIG)
+    rig = Section.load(config or default_config_path())
     wd = WatchdogConfig.from_section(rig.section("watchdogs"))
     sim = rig.section("sim", default_empty=True)
     dev_ms = sim.number("device_watchdog_ms", unit="ms", positive=True, default=20.0)

@@ -112,8 +112,8 @@ def catalogue(can_cfg: CanConfig | None = None, wd: WatchdogConfig | None = None
 
 def _default_watchdogs() -> WatchdogConfig:
     from plant.config import Section
-    from rig.can.config import DEFAULT_CONFIG
-    return WatchdogConfig.from_section(Section.load(DEFAULT_CONFIG).section("watchdogs"))
+    from rig.can.config import default_config_path
+    return WatchdogConfig.from_section(Section.load(default_config_path()).section("watchdogs"))
 
 
 def _drop(frame: str):

@@ -163,10 +163,11 @@ class ReplayLog:
         return self._once("rig", self._load_rig)
 
     def _load_rig(self):
-        from rig.rigconfig import DEFAULT_PATH, load_rig_config
+        from rig.can.config import default_config_path
+        from rig.rigconfig import load_rig_config
         text = self._text("rig.yaml")
         if text is None:
-            self._note_default("rig.yaml", DEFAULT_PATH)
+            self._note_default("rig.yaml", default_config_path())
             return load_rig_config(None)
         dbc_text = self._dbc_text()
         try:
