@@ -1,7 +1,9 @@
-"""MCAP logging off the real-time loop: ``LogTap`` (loop side, ~1 us per message),
-a writer process (JSON, zstd chunks, summary), and a tolerant reader.
+"""MCAP logging off the real-time loop: ``LogTap`` (loop side: a tuple appended per
+message, pickled at the handover; `rig bench log` gives both costs, ``tap_put_us`` and
+``tap_handover_us_per_msg``), a writer process (JSON, zstd chunks, summary), and a
+tolerant reader.
 
-Channels, fields and units are documented in README.md, "Log channels".
+Channels, fields and units are documented in docs/log-channels.md.
 """
 from rig.log.reader import (Attachment, LogProblem, LogReader, read_attachments,
                             read_log, read_metadata)

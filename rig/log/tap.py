@@ -1,5 +1,6 @@
-"""The loop side of the logger: ``put`` appends a tuple (~0.2 us), ``tick`` hands the
-batch to the writer process every ``batch_cycles`` cycles as one pickled frame.
+"""The loop side of the logger: ``put`` appends a tuple, ``tick`` hands the batch to the
+writer process every ``batch_cycles`` cycles as one pickled frame (`rig bench log`:
+``tap_put_us`` per put, ``tap_handover_us_per_msg`` for the pickling).
 
     tap = LogTap("logs/run.mcap", blocking=lockstep)
     rx = tap.channel("/can/rx", CAN_FIELDS)
