@@ -12,17 +12,17 @@ average said the machine was busy); ``replay_rt_factor_two_processes`` forces tw
 layer, estimates, sequence, controllers, supervisor, comparison) and of the child
 (reading), which a busy machine inflates less than the wall times.
 
-The breakdown, per logged 1 ms cycle [us], times the same work in parts on the same
-log, one process: the reader (``read``: decompression and CRC, ``inflate``, the chunk
-indexes and JSON of the three topics used), the raw frames into objects (``frames``)
-and through the device layer (``ingest``), then on cycles held in memory each step of
-the loop (estimates, sequence re-run, controllers, supervisor command path), with the
-cyclic GC off (those cycles held in memory would make it walk millions of objects; the
-replay itself holds one chunk's worth).
+The split, per logged 1 ms cycle [us], one process: the reading (``read``: the reader's
+pass over the four topics, decompression and CRC included; ``inflate`` alone), then the
+parts of the replay's cycle (the rig's own: rig/cycle.py) timed where they run
+(bench.split): ``device_layer`` (LogPlayer.read: the frames through the DBC endpoint,
+ages, health), ``estimates``, ``supervisor`` (its update: watchdogs, limits, state
+machine, the stop), ``sequence``, ``controllers``, ``commands`` (the supervisor's command
+path: limits, enables), ``update`` (all of RigUpdate.update) and ``cycle`` (RigCycle.cycle
+with its reading and comparison-free write).
 """
 from __future__ import annotations
 
-import gc
 import os
 import statistics
 import tempfile
@@ -34,13 +34,10 @@ __all__ = ["run"]
 SMOKE = Path(__file__).resolve().parents[1] / "configs" / "sequences" / "smoke.yaml"
 
 
-def _read_parts(log) -> tuple[float, float, float, float, list]:
-    """(reader pass [s], decompression + CRC [s], frames into objects [s], device layer
-    ingest [s], the cycles as (t, frames, commands) for the step timing)."""
-    from rig.can.endpoint import Endpoint
+def _read_parts(log) -> tuple[float, float]:
+    """(reader pass [s], decompression + CRC [s])."""
     from rig.log.reader import _inflate
-    from rig.replay.feed import TOPICS, _frames
-    from rig.replay.logfile import Frame
+    from rig.replay.feed import TOPICS
 
     pc = time.perf_counter
     t0 = pc()
@@ -54,74 +51,27 @@ def _read_parts(log) -> tuple[float, float, float, float, list]:
             a = pc()
             _inflate(r._zstd, item[2])
             inflate += pc() - a
-    ep = Endpoint.rig(log.rig.can, log.dt)
-    cycles, raw = [], []
-    frames_s = ingest_s = 0.0
-    t_first = None
-    for topic, t_ns, m in log.reader().messages(TOPICS):
-        if topic == "/can/rx":
-            raw.append(m)
-        elif topic == "/rig/commands":
-            if t_first is None:
-                t_first = t_ns
-            t = (t_ns - t_first) / 1e9
-            args: list = []
-            a = pc()
-            _frames(args, raw)
-            rx = [Frame(*f) for f in args]
-            b = pc()
-            ep.ingest(rx, t)
-            c = pc()
-            frames_s += b - a
-            ingest_s += c - b
-            cycles.append((t, rx, m))
-            raw = []
-    return read, inflate, frames_s, ingest_s, cycles
+    return read, inflate
 
 
-def _steps(log, cycles) -> dict:
-    """Seconds spent in each step of the loop over ``cycles`` (as replay_controllers)."""
+def _split(path) -> dict:
+    """The replay's cycle in parts [us per cycle] (see the module docstring)."""
+    from bench.split import per_cycle_us, timed
+    from controllers.estimate import Estimator
     from controllers.rig_controllers import RigControllers
-    from rig.can.endpoint import Endpoint
-    from rig.safety.supervisor import Decision, State, Supervisor
+    from rig.cycle import RigCycle, RigUpdate
+    from rig.hardware.player import LogPlayer
+    from rig.replay import ReplayLog, replay_controllers
+    from rig.safety.supervisor import Supervisor
     from rig.sequence import SequenceRunner
 
-    rc, dt = log.rig, log.dt
-    ep = Endpoint.rig(rc.can, dt)
-    ctl = RigControllers(log.gains, log.params, dt)
-    sup = Supervisor(rc.limits, rc.watchdogs, rc.safe_stop, dt)
-    dec = Decision(State.RUNNING, True, True, True, True, passthrough=True)
-    seq = SequenceRunner(log.sequence()[0], dt)
-    est, meas = ctl.est, ep.values
-    T = dict.fromkeys(("estimates", "sequence", "controllers", "commands"), 0.0)
-    pc = time.perf_counter
-    t_run = None
-    signals: dict = {}
-    for t, rx, m in cycles:
-        ep.ingest(rx, t)
-        a = pc()
-        est.update(meas)
-        T["estimates"] += pc() - a
-        if m.get("state") != "RUNNING":
-            continue
-        if t_run is None:
-            t_run = t
-            ctl.reset(meas)
-        a = pc()
-        signals.update(meas)
-        signals.update(r_g=est.r_g, nu=est.nu, F_s_est=est.F_s, F_s=est.F_s,
-                       T_p_est=est.T_p, T_s_est=est.T_s)
-        sp = seq.update(t - t_run, signals)[0]
-        b = pc()
-        ctrl = ctl.step(meas, sp, estimated=True)
-        c = pc()
-        sup.commands(dec, ctrl, meas)
-        dec.events.clear()
-        d = pc()
-        T["sequence"] += b - a
-        T["controllers"] += c - b
-        T["commands"] += d - c
-    return T
+    parts = {"device_layer": (LogPlayer, "read"), "estimates": (Estimator, "update"),
+             "supervisor": (Supervisor, "update"), "sequence": (SequenceRunner, "update"),
+             "controllers": (RigControllers, "step"), "commands": (Supervisor, "commands"),
+             "update": (RigUpdate, "update"), "cycle": (RigCycle, "cycle")}
+    with timed(parts) as (acc, calls):
+        rep = replay_controllers(ReplayLog(path), parallel=False)
+    return per_cycle_us(acc, calls, rep["cycles"])
 
 
 def _timed(path, parallel):
@@ -145,13 +95,8 @@ def run(repeats: int = 3) -> dict:
         two = [_timed(path, True) for _ in range(repeats)]
         one = [_timed(path, False) for _ in range(repeats)]
         log = ReplayLog(path)
-        gc.disable()       # the parts hold every cycle: the GC would walk them all
-        try:
-            parts = [_read_parts(log)[:-1] for _ in range(repeats)]
-            cycles = _read_parts(log)[-1]
-            steps = [_steps(log, cycles) for _ in range(repeats)]
-        finally:
-            gc.enable()
+        parts = [_read_parts(log) for _ in range(repeats)]
+        steps = [_split(path) for _ in range(repeats)]
     rep = auto[-1][3]
     n = rep["cycles"]
 
@@ -177,10 +122,8 @@ def run(repeats: int = 3) -> dict:
         "replay_cpu_one_process_us_per_cycle": us(med(one, 1)),
         "replay_read_us_per_cycle": us(med(parts, 0)),
         "replay_inflate_us_per_cycle": us(med(parts, 1)),
-        "replay_frames_us_per_cycle": us(med(parts, 2)),
-        "replay_ingest_us_per_cycle": us(med(parts, 3)),
         "replay_load_average": round(os.getloadavg()[0], 2),
     }
     for key in steps[0]:
-        out[f"replay_{key}_us_per_cycle"] = us(statistics.median(s[key] for s in steps))
+        out[f"replay_{key}_us_per_cycle"] = statistics.median(s[key] for s in steps)
     return out

@@ -23,7 +23,7 @@ frames:                     # rig/can/config.py: per-frame rate [Hz] (default: t
   INV_D_FB:      {rate_hz: 200,  stale_ms: 20}  # driving motor inverter + encoder
   INV_L_FB:      {rate_hz: 200,  stale_ms: 20}  # load motor inverter + encoder
   TORQUE:        {rate_hz: 100,  stale_ms: 40}  # T_in, T_ds, T_lm
-  RIG_HEARTBEAT: {rate_hz: 100,  stale_ms: 20}  # = watchdogs.heartbeat_period_ms; devices
+  RIG_HEARTBEAT: {rate_hz: 100,  stale_ms: 20}  # the controller heartbeat; devices
                                                 # time out after sim.device_watchdog_ms
   ESTOP:         {rate_hz: 20,   stale_ms: 0}   # sent while pressed (IfActive), not aged
 
@@ -53,7 +53,6 @@ limits:                     # rig/safety: soft limits clamp and warn, hard limit
 watchdogs:                  # rig/safety
   overrun_budget: 50        # loop overruns tolerated in any 1 s window
   stall_ms: 50              # a single stall longer than this is a fault
-  heartbeat_period_ms: 10   # the controller heartbeat to the devices
 
 safe_stop:                  # rig/safety: ramp torques out, keep clamping, then release
   torque_ramp_Nm_per_s: 400 # N m/s, load and drive torque ramp to zero

@@ -1,13 +1,15 @@
 """The compiler of the plant's per-step functions (numba, nopython mode).
 
-Why: the plant must run far faster than real time at the rig's 1 ms step (issue 2:
-plant_rt_factor >= 50 on one core) and the model is scalar arithmetic in loops, which
-CPython runs at ~50 us per step. Compiled, the same functions run in a few us. They stay
+Why: the plant must run far faster than real time at the rig's 1 ms step
+(plant_rt_factor >= 50 on one core, `rig bench --json plant`) and the model is scalar
+arithmetic in loops, which CPython runs a hundred times slower than compiled code
+(NUMBA_DISABLE_JIT=1 rig bench --json plant: docs/figures.md). They stay
 ordinary Python functions (callable from tests and from the slower tools), written once:
 ``NUMBA_DISABLE_JIT=1`` runs the identical code interpreted, for debugging.
 
 Compiled code is cached next to the sources (``cache=True``, numba's __pycache__ files),
-so only the first process after an install or an edit pays the compile (about 10 s).
+so only the first process after an install or an edit pays the compile (about 20 s of
+CPU, docs/figures.md).
 IEEE semantics are kept (no fastmath): the trajectories are deterministic and the same
 in every process.
 """

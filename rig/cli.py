@@ -20,11 +20,11 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 from rig import __version__
 from rig.errors import ConfigError, UserError, describe
 
-EXIT_STATUS = ("exit status: 0 success; 1 the run or check failed (rig run: aborted, fault, "
-               "e-stop, incomplete log; rig replay --controllers: not identical; rig replay --bus: "
-               "frames refused; rig faults "
+EXIT_STATUS = ("exit status: 0 success; 1 the run or the comparison failed (rig run: aborted, "
+               "fault, e-stop, incomplete log; rig sim: incomplete log or report; rig replay "
+               "--controllers: not identical; rig replay --bus: frames refused; rig faults "
                "--suite: a fault not handled); 2 refused (bad argument, file, sequence, log, "
-               "bus); 3 internal error (a bug: one line, RIG_TRACEBACK=1 prints the "
+               "bus: one line); 3 internal error (a bug: one line, RIG_TRACEBACK=1 prints the "
                "traceback); 130 Ctrl-C outside a rig's run (rig run before its loop "
                "starts, replay, export, ...)")
 EXIT_INTERNAL = 3

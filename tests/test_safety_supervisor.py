@@ -405,26 +405,14 @@ def test_secondary_speed_plausibility_uses_the_load_ratio():
     assert "omega_s = 100 rad/s implausible" in transitions(s)[-1]
 
 
-def test_heartbeat_every_period_with_alive_counter_and_state():
-    s = Synth(make())
-    hbs = []
-    for i in range(3000):
-        d, _ = s.step(start=(i == 0))
-        if d.heartbeat is not None:
-            hbs.append((round(s.t - DT, 6), d.heartbeat))
-    assert [t for t, _ in hbs[:3]] == [0.0, 0.01, 0.02]
-    assert len(hbs) == 300
-    assert [hb[0] for _, hb in hbs[:3]] == [0, 1, 2] and hbs[16][1][0] == 0   # 4-bit, wraps
-    assert hbs[0][1][1] == load_dbc().rig_states["RUN"]
-
-
 def test_rig_state_codes_follow_the_dbc():
     import cantools
     db = cantools.database.load_file("configs/empact.dbc")
     names = {v: str(k) for v, k in db.get_message_by_name("RIG_HEARTBEAT")
              .get_signal_by_name("rig_state").choices.items()}
     s = Synth(make())
-    codes = [s.step()[0].heartbeat[1]]                 # IDLE
+    s.step()
+    codes = [s.sup.rig_state()]                        # IDLE
     s.step(start=True)
     s.run(20)
     codes.append(s.sup.rig_state())                    # RUNNING
@@ -433,16 +421,6 @@ def test_rig_state_codes_follow_the_dbc():
     s.until(lambda d, c: d.finished)
     codes.append(s.sup.rig_state())                    # after the e-stop's stop
     assert [names[c] for c in codes] == ["IDLE", "RUN", "SAFE_STOP", "ESTOP"]
-
-
-def test_heartbeat_after_a_stall_does_not_burst():
-    s = Synth(make())
-    s.step()
-    s.t = 0.1
-    d, _ = s.step()
-    assert d.heartbeat is not None
-    d, _ = s.step()
-    assert d.heartbeat is None
 
 
 # -- e-stops ----------------------------------------------------------------------------
@@ -479,12 +457,12 @@ def test_fault_during_a_normal_stop_turns_it_into_a_fault_stop_without_a_step():
 def test_readers_of_watchdogs_and_safe_stop():
     rig = Section.load("configs/rig.yaml")
     w = WatchdogConfig.from_section(rig.section("watchdogs"))
-    assert (w.overrun_budget, w.stall_ms, w.heartbeat_period_ms) == (50, 50.0, 10.0)
+    assert (w.overrun_budget, w.stall_ms) == (50, 50.0)
     s = SafeStopConfig.from_section(rig.section("safe_stop"))
     assert (s.torque_ramp_Nm_per_s, s.shaft_torque_zero_Nm, s.hold_T_ms, s.timeout_s) == (400, 5, 0.3, 5)
     with pytest.raises(ConfigError, match=r"w.yaml:3: watchdogs.stall: unknown key"):
         WatchdogConfig.from_section(Section.from_text(
-            "watchdogs:\n  overrun_budget: 5\n  stall: 3\n  stall_ms: 50\n  heartbeat_period_ms: 10\n",
+            "watchdogs:\n  overrun_budget: 5\n  stall: 3\n  stall_ms: 50\n",
             "w.yaml").section("watchdogs"))
     with pytest.raises(ConfigError, match="safe_stop.timeout_s: must be > 0"):
         SafeStopConfig.from_section(Section.from_text(

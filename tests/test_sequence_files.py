@@ -329,9 +329,9 @@ def test_rig_check_refusal_is_one_line_exit_2(tmp_path, capsys):
     assert "none.yaml: file not found" in capsys.readouterr().err
 
 
-def test_readme_example_loads():
-    readme = (ROOT / "README.md").read_text(encoding="utf-8")
-    section = readme[readme.index("## Sequences"):]
+def test_documented_example_loads():
+    doc = (ROOT / "docs" / "sequences.md").read_text(encoding="utf-8")
+    section = doc[doc.index("## The format"):]
     example = section.split("```yaml\n", 1)[1].split("```", 1)[0]
     seq = parse(example)
     assert [s.kind for s in seq.steps][:6] == ["set", "ramp", "ramp", "hold", "wait", "shift"]

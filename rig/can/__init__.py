@@ -1,5 +1,5 @@
 """CAN protocol of the rig: database (configs/empact.dbc), compiled codecs, bus load,
-transports. The device layer (the protocol endpoint of either side) is rig/can/endpoint.py; README "CAN protocol"
+transports. The device layer (the protocol endpoint of either side) is rig/can/endpoint.py; docs/protocol.md
 documents frames, signals, scaling and rates."""
 from rig.can.bus import BusSpec, CanBus, open_bus, parse_bus_spec
 from rig.can.busload import BusLoadReport, bus_load, check_bus_load

@@ -6,7 +6,7 @@ this module turns each frame's signal list into three small straight-line functi
 that a 1 kHz loop spends about a microsecond per frame instead of cantools' 2-9 us. The
 property tests (tests/test_can_codec.py) hold them equal to cantools' encode/decode.
 
-Conventions (README "CAN protocol"):
+Conventions (docs/protocol.md):
 - Intel byte order, standard IDs, classic CAN (at most 8 bytes).
 - Each frame has one ``<FRAME>_alive`` signal (4-bit counter) and one ``<FRAME>_crc`` byte
   (rig/can/crc.py: CRC-8 SAE J1850 over ID and payload with that byte zeroed).

@@ -1,4 +1,4 @@
-"""CRC-8 SAE J1850 of the frame checksums (configs/empact.dbc, README "CAN protocol").
+"""CRC-8 SAE J1850 of the frame checksums (configs/empact.dbc, docs/protocol.md).
 
 Polynomial 0x1D, initial value 0xFF, final XOR 0xFF, no reflection (check value of
 b"123456789" is 0x4B). A frame's checksum runs over its 11-bit ID as two bytes (low,

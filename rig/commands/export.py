@@ -2,7 +2,7 @@
 
 Raw frames (/can/rx and /can/tx by default, or the --topic given) go to Vector's BLF or
 ASC through python-can's writers, or to CSV; any other topic (decoded channels such as
-/rig/sensors) goes to CSV, one column per field. README "Replay and export".
+/rig/sensors) goes to CSV, one column per field. docs/replay.md.
 """
 from __future__ import annotations
 

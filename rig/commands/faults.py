@@ -8,7 +8,7 @@ injected and what it does. Inject one with ``rig run SEQUENCE --inject NAME@SECO
 configs/sequences/faults.yaml and measures detection time, outcome and slip
 (rig/faults/suite.py); exit 0 only if every fault is handled as the catalogue says. With
 ``--json`` the records are printed as JSON; ``--table FILE`` turns such a JSON file into
-the README's markdown table.
+the markdown table of docs/faults.md.
 """
 from __future__ import annotations
 

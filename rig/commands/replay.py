@@ -8,7 +8,7 @@
                --params), simulated vs logged measurements; --plot PNG draws Figure 8
 --bus SPEC     the logged frames back on a bus with their timing (--speed, --all)
 Problems of the log (truncated, damaged) are one line each on stderr; what can be read
-is used. README "Replay and export" documents the reports (--json).
+is used. docs/replay.md documents the reports (--json).
 """
 from __future__ import annotations
 

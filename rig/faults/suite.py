@@ -29,7 +29,7 @@ and max_nu_clamped < NU_MAX unless the fault is itself a loss of traction (gross
 watchdog counter raised when it has a bound. ``problems`` lists every failed check.
 
     recs = run_suite(jobs=2)          # list of dicts (JSON-ready), catalogue order
-    print(markdown_table(recs))       # the README "Faults" table
+    print(markdown_table(recs))       # the table of docs/faults.md
 """
 from __future__ import annotations
 
@@ -314,7 +314,7 @@ def _nu_cell(r: dict) -> str:
 
 
 def markdown_table(records: list[dict]) -> str:
-    """The README table: name | what | outcome | bound ms | measured detection ms | max nu
+    """The table of docs/faults.md: name | what | outcome | bound ms | measured detection ms | max nu
     during the stop (max |nu| from the injection to the end; the slip work W_slip_stop).
     A failed check shows as **FAILS: ...**; one that every 'stop' row fails is written
     once under the table."""

@@ -1,4 +1,4 @@
-"""Replay of rig logs for offline validation (README "Replay and export").
+"""Replay of rig logs for offline validation (docs/replay.md).
 
     from rig.replay import ReplayLog, replay_controllers, replay_plant, replay_bus, export
     rep = replay_controllers("logs/run.mcap")           # {"identical": ..., "channels": ...}

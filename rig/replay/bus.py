@@ -33,7 +33,7 @@ def replay_bus(log: ReplayLog | str, bus, speed: float = 1.0, all_frames: bool =
                progress=None, lead_s: float = 0.01) -> dict:
     """Send the frames; ``bus``: a --bus SPEC text or a rig.can.bus.BusSpec. Returns
     {"frames", "log_seconds", "wall_seconds", "late_frames", "late_max_ms", "start_ns",
-    "speed", "problems", ...} (README "Replay and export")."""
+    "speed", "problems", ...} (docs/replay.md)."""
     if not isinstance(log, ReplayLog):
         log = ReplayLog(log)
     if not speed >= 0:

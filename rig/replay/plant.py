@@ -131,8 +131,8 @@ def _num(x, key: str) -> float:
 
 def replay_plant(log: ReplayLog | str, params=None, params_label: str | None = None,
                  plot: str | Path | None = None, progress=None, max_points: int = 4000) -> dict:
-    """Drive the model with the logged commands and compare; returns the report (README
-    "Replay and export"). ``params``: plant.params.PlantParams to try (default the log's);
+    """Drive the model with the logged commands and compare; returns the report
+    (docs/replay.md). ``params``: plant.params.PlantParams to try (default the log's);
     ``plot``: a PNG path for Figure 8 (measurement solid, simulation dashed)."""
     if not isinstance(log, ReplayLog):
         log = ReplayLog(log)

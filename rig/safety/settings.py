@@ -29,7 +29,6 @@ from plant.config import Section
 class WatchdogConfig:
     overrun_budget: int
     stall_ms: float
-    heartbeat_period_ms: float
     window_s: float = 1.0
     bus_error_budget: int = 20
     reject_burst: int = 5
@@ -47,7 +46,6 @@ class WatchdogConfig:
         cfg = cls(
             overrun_budget=sec.integer("overrun_budget", min=0, max=100_000),
             stall_ms=sec.number("stall_ms", unit="ms", positive=True, max=1000),
-            heartbeat_period_ms=sec.number("heartbeat_period_ms", unit="ms", positive=True, max=1000),
             window_s=sec.number("window_s", unit="s", positive=True, max=60,
                                 default=d["window_s"].default),
             bus_error_budget=sec.integer("bus_error_budget", min=0, max=100_000,

@@ -7,7 +7,7 @@ Pure and deterministic (no clock, no I/O): the integrator calls, once per cycle,
     # run the controllers if d.passthrough; while stopping, run the ratio controller with
     # setpoint r_g = d.r_g_hold (shift_rate 0) if d.override["T_mp"] is None
     cmd = sup.commands(d, ctrl_cmd, meas)                     # the dict to encode and send
-    publish d.events on /rig/events; send d.heartbeat (alive, state) when not None
+    publish d.events on /rig/events; the heartbeat carries sup.rig_state() at its DBC rate
 
 ``requests``: start, stop, reset [bool]; estop [reason text or bool: Ctrl-C, SIGTERM];
 abort [the sequence's abort reason or None]; done [bool: the sequence finished]; fault
@@ -41,7 +41,7 @@ _INF = math.inf
 
 
 class State(enum.IntEnum):
-    """Rig states; the value is what the heartbeat carries."""
+    """Rig states (the heartbeat carries rig_state(): the DBC's state codes)."""
     IDLE = 0
     ARMED = 1
     RUNNING = 2
@@ -75,7 +75,6 @@ class Decision:
     override: dict | None = None       # STOPPING/FAULT: T_mp (None: ratio ctrl), T_ms, T_d, T_l
     r_g_hold: float | None = None      # ratio setpoint while stopping
     phase: str = ""                    # safe stop phase: ramp, hold, release, done
-    heartbeat: tuple[int, int] | None = None   # (alive 0..15, rig_state code) when due
     events: list[Event] = field(default_factory=list)
     finished: bool = False             # SAFE, or FAULT with its stop done
     ok: bool = False                   # finished in SAFE
@@ -129,8 +128,6 @@ class Supervisor:
         self._t: float | None = None
         self._t_state = 0.0
         self._start_pending: float | None = None
-        self._hb_next: float | None = None
-        self._alive = 0
         self._decision: Decision | None = None
         self._not_finite: set[str] = set()   # command keys a controller gave as NaN/inf
 
@@ -302,7 +299,6 @@ class Supervisor:
                 self._goto(State.SAFE, f"safe stop complete ({self.stop.reason})")
 
         d = self._decide()
-        d.heartbeat = self._heartbeat(t)
         self._decision = d
         return d
 
@@ -346,7 +342,7 @@ class Supervisor:
         elif self.stop is not None:
             phase = "done"
         return Decision(st, on, on, on, on, st == State.RUNNING, override, r_g_hold, phase,
-                        None, self._events,
+                        self._events,
                         st == State.SAFE or (st == State.FAULT and not stopping),
                         st == State.SAFE)
 
@@ -363,17 +359,6 @@ class Supervisor:
             estop = self._fault_keys & {"estop", "estop_frame"}
             return codes["ESTOP" if estop else "FAULT"]
         return codes["IDLE"]
-
-    def _heartbeat(self, t: float) -> tuple[int, int] | None:
-        """(alive, rig_state) every heartbeat_period_ms; alive counts mod 16 (4-bit)."""
-        period = self.wcfg.heartbeat_period_ms / 1000.0
-        if self._hb_next is not None and t < self._hb_next - 0.5 * self.dt:
-            return None
-        nxt = t + period if self._hb_next is None else self._hb_next + period
-        self._hb_next = nxt if nxt > t else t + period   # after a stall: no burst
-        hb = (self._alive, self.rig_state())
-        self._alive = (self._alive + 1) % 16
-        return hb
 
     # -- commands ------------------------------------------------------------------------
     def commands(self, d: Decision, ctrl: dict | None = None, meas: dict | None = None) -> dict:

@@ -5,7 +5,7 @@
     run = SequenceRunner(seq, dt=1e-3)
     setpoints, events, status = run.update(t, signals)           # every loop cycle
 
-The format is described in README.md, section "Sequences"; the setpoints a sequence may
+The format is described in docs/sequences.md; the setpoints a sequence may
 set are the table in rig/sequence/setpoints.py.
 """
 from rig.sequence.conditions import Condition, compile_condition

@@ -254,7 +254,7 @@ def _resolve(name: str, fail, text: str) -> tuple[str, str]:
         raise fail(f"setpoint '{name}' is text, not a number, and cannot be compared in '{text}'")
     close = difflib.get_close_matches(name, sorted(SIGNALS) + list(numeric), n=1)
     hint = (f"did you mean '{close[0]}'?" if close else
-            "a measurement, estimate or setpoint name, see README 'Sequences'")
+            "a measurement, estimate or setpoint name, see docs/sequences.md")
     raise fail(f"unknown signal '{name}' in '{text}' ({hint})")
 
 

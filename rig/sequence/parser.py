@@ -6,7 +6,7 @@ checked against configs/rig.yaml limits (rig/sequence/bounds.py), all before the
 sends a frame. Messages read ``FILE:LINE: steps[3] 'shift up': what is wrong`` (step
 indices count from 0, as the list in the file).
 
-The file format is described in README.md, section "Sequences".
+The file format is described in docs/sequences.md.
 """
 from __future__ import annotations
 

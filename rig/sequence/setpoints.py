@@ -1,7 +1,7 @@
 """The ONE table of what a sequence may set, and the names a condition may read.
 
 Why a table: the parser (which keys are setpoints), the limit check (what bounds each),
-the executor (defaults, which may be ramped), `rig check` and the README all read it, so a
+the executor (defaults, which may be ramped), `rig check` and docs/sequences.md all read it, so a
 new controller setpoint is one row here.
 
 Units are SI. ``bound`` names the configs/rig.yaml limit (or the rule) that a target of
@@ -23,7 +23,7 @@ class Setpoint:
     name: str
     unit: str                    # SI unit ('-' for none, '' for text)
     default: float | str         # value before the sequence (or its `initial:`) sets it
-    bound: str                   # what limits a target (for messages, `rig check`, README)
+    bound: str                   # what limits a target (for messages, `rig check`, the docs)
     doc: str
     choices: tuple = ()          # text setpoints: the allowed values
     rampable: bool = True        # may be the target of a `ramp` step
