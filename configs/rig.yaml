@@ -64,7 +64,15 @@ safe_stop:                  # rig/safety: ramp torques out, keep clamping, then 
                             # down (no clamping left: every cycle of torque slips the belt)
 
 sim:                        # rig/sim: the simulated devices
-  device_watchdog_ms: 20    # no valid command or heartbeat for this long: torque off
+  device_watchdog_ms: 20    # no valid command or heartbeat for this long: lost_link reaction
+  lost_link:                # each device's reaction to a lost link (torque_off | hold |
+                            # keep_torque), chosen so that the belt stays clamped:
+    AMP_P: hold             # the primary servo's own position loop holds the ratio (hold:)
+    AMP_S: keep_torque      # the secondary servo keeps its last torque (clamping kept)
+    INV_D: torque_off       # the driving and load motors drop their torque
+    INV_L: torque_off
+  hold: {kp: 0.5, kd: 0.025, T_max: 3.5}  # the hold reaction's PD on the motor angle:
+                            # N m/rad, N m s/rad, N m (the ratio loop's PD, M_p's rating)
   noise:                    # standard deviation of sensor noise, in the signal's unit
     omega_p: 0.02
     omega_s: 0.02

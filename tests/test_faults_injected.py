@@ -22,11 +22,11 @@ FAULTS = catalogue()
 STOP = [f.name for f in FAULTS if f.outcome == "stop"]
 TOLERATE = [f.name for f in FAULTS if f.outcome == "tolerate"]
 
-# The devices' own watchdog (20 ms without heartbeat/commands) takes torque off all four
-# devices at once, the secondary clamping servo included (issue 7: torque-free within
-# 20 ms): the belt is unclamped within ~40 ms and then freewheels (|nu| ~17 % at F_s = 0,
-# ~3 % at most while F_s > 1 kN, slip work ~1 J against ~2 J of a normal stop). Slip of
-# an unclamped belt does no work on it, so the belt is judged by its slip while clamped.
+# Where the rig's frames stop reaching the devices, their own watchdog (20 ms without
+# heartbeat/commands) takes each device's lost-link reaction before the rig can act
+# (rig.yaml sim.lost_link): the inverters drop their torque, the primary servo holds the
+# ratio and the secondary servo keeps clamping, so the driveline's twist unwinds through a
+# clamped belt (|nu| about 0.4 %, slip work about 4 J counted from the injection).
 DEVICE_OWNED_STOPS = {"heartbeat_loss", "bus_off", "stall_long"}
 
 
@@ -73,8 +73,8 @@ def test_stop_fault_keeps_the_belt_from_slipping(suite, name):
         assert r["detection_ms"] <= r["bound_ms"]
         return
     assert r["max_nu_clamped"] < NU_MAX, f"max |nu| while clamped {r['max_nu_clamped']:.4f}"
-    if name not in DEVICE_OWNED_STOPS:     # the rig's own safe stop: slip bounded throughout
-        assert r["max_nu"] < NU_MAX, f"max |nu| {r['max_nu']:.4f}"
+    # at any clamping force: the devices' own reactions keep the belt clamped too
+    assert r["max_nu"] < NU_MAX, f"max |nu| {r['max_nu']:.4f}"
     # slip work of the stop [J]: a normal safe stop costs ~2 J (gross slip ~16 J); where the
     # devices stopped on their own before the rig could notice, count from the injection
     W = r["W_slip_fault"] if name in DEVICE_OWNED_STOPS else r["W_slip_stop"]

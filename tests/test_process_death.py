@@ -2,11 +2,14 @@
 udp_multicast inside a private network namespace (`unshare -rn`), one of them SIGKILLed
 mid-run.
 
-(a) rig killed: the simulated devices must be torque-free within their watchdog
-    (sim.device_watchdog_ms = 20 ms) of the last rig frame, plus one judging cycle and
-    the catalogue's transport margin: the sim's MCAP log has a 'watchdog:' event for
-    every device and its feedback frames (/can/tx) report status 'watchdog' with zero
-    torque; the delay is measured in the log's own clock (/can/rx of the sim -> /can/tx).
+(a) rig killed: every simulated device must take its lost-link reaction (rig.yaml
+    sim.lost_link) within its watchdog (sim.device_watchdog_ms = 20 ms) of the last rig
+    frame, plus one judging cycle and the catalogue's transport margin: the sim's MCAP
+    log has a 'watchdog:' event for every device and its feedback frames (/can/tx)
+    report status 'watchdog'; a torque_off device (the inverters) reports itself off
+    with zero torque, a keep_torque device (the clamping servo) keeps its torque and a
+    hold device (the primary servo) its motor angle, both still enabled: the belt stays
+    clamped; the delay is measured in the log's own clock (/can/rx of the sim -> /can/tx).
 (b) sim killed: the rig faults on stale frames within its staleness limit (counted in
     the rig loop's clock, from the last frame it received to the fault event, allowing
     for loop cycles the machine skipped), runs the safe stop and exits non-zero.
@@ -49,6 +52,7 @@ DEVICES = {"AMP_P": ("AMP_P_FB", "mp_status", "T_mp_act"),
            "AMP_S": ("AMP_S_FB", "ms_status", "T_ms_act"),
            "INV_D": ("INV_D_FB", "d_status", "T_d_act"),
            "INV_L": ("INV_L_FB", "l_status", "T_l_act")}
+ANGLE = {"AMP_P": "theta_mp", "AMP_S": "theta_ms", "INV_D": "theta_d", "INV_L": "theta_l"}
 
 pytestmark = [pytest.mark.netns, pytest.mark.slow]
 
@@ -61,10 +65,15 @@ def rig_config(out: Path) -> Path:
     return vm_rehearsal_config(out, SLOW_SIM_STALE_MS)
 
 
-def _switched_off(status) -> bool:
-    """The device reports its watchdog fired and it is no longer enabled (torque
-    reference zero; the actual torque then decays with the drive's torque-loop lag)."""
-    return bool(int(status) & STATUS_WATCHDOG) and not int(status) & STATUS_ENABLED
+def _reacted(status) -> bool:
+    """The device reports its watchdog fired (its lost-link reaction runs)."""
+    return bool(int(status) & STATUS_WATCHDOG)
+
+
+def _torque_off(dev: str) -> bool:
+    """The device's configured lost-link reaction drops its torque."""
+    from rig.rigconfig import load_rig_config
+    return load_rig_config().sim.lost_link[dev] == "torque_off"
 
 
 def _wait_for(path: Path, text: str, proc, timeout: float) -> bool:
@@ -123,8 +132,10 @@ def _attempt(victim: str, out: Path) -> dict:
                 cwd=ROOT, env=env, stdout=o, stderr=subprocess.STDOUT)
         t_running = t_kill = None
         last_rig = None
-        off = {}           # device -> kernel time of its first feedback frame reporting off
-        zero = {}          # device -> ... reporting zero actual torque as well
+        off = {}           # device -> kernel time of its first feedback frame reporting its
+                           # lost-link reaction
+        zero = {}          # device (torque_off) -> ... reporting zero actual torque as well
+        drops = {dev for dev in DEVICES if _torque_off(dev)}
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
             frames = mon.recv_all()
@@ -138,9 +149,9 @@ def _attempt(victim: str, out: Path) -> dict:
                     if t_kill is not None and last_rig is not None:
                         v = feedback.values
                         for dev, (_, st, tq) in DEVICES.items():
-                            if dev not in off and _switched_off(v[st]):
+                            if dev not in off and _reacted(v[st]):
                                 off[dev] = m.timestamp
-                            if dev in off and dev not in zero and v[tq] == 0:
+                            if dev in off and dev in drops and dev not in zero and v[tq] == 0:
                                 zero[dev] = m.timestamp
             if t_kill is None:
                 v = feedback.values
@@ -216,7 +227,7 @@ def _decoded(log: Path, topic: str):
             yield t_ns * 1e-9, codec.name, codec.decode(bytes.fromhex(m["data"])), m["timestamp"]
 
 
-def test_rig_killed_devices_torque_free_within_their_watchdog(tmp_path):
+def test_rig_killed_devices_react_within_their_watchdog(tmp_path):
     from rig.log import read_log
     from rig.rigconfig import load_rig_config
 
@@ -234,27 +245,42 @@ def test_rig_killed_devices_torque_free_within_their_watchdog(tmp_path):
             if text.startswith(f"watchdog: {dev} ") and t >= t_last:
                 wd.setdefault(dev, t)
     assert set(wd) == set(DEVICES), events[-8:]
-    off, zero, before = {}, {}, {}      # first frame reporting off / zero torque; last before
+    drops = {dev for dev in DEVICES if _torque_off(dev)}
+    assert drops == {"INV_D", "INV_L"}, drops           # the belt-safe defaults
+    off, zero, before = {}, {}, {}      # first frame reporting the reaction / zero torque
+    after = {dev: [] for dev in DEVICES}  # (status, torque, angle) of each frame after it
     for t, name, v, _ in _decoded(log, "/can/tx"):
         for dev, (frame, st, tq) in DEVICES.items():
             if name != frame:
                 continue
             if t <= t_last:
-                before[dev] = (int(v[st]), v[tq])
-            elif dev not in off and _switched_off(v[st]):
+                before[dev] = (int(v[st]), v[tq], v[ANGLE[dev]])
+            elif dev not in off and _reacted(v[st]):
                 off[dev] = t
-            if dev in off and dev not in zero and v[tq] == 0:
-                zero[dev] = t
-    assert all(st & STATUS_ENABLED for st, _ in before.values()), before   # killed mid-run
-    assert set(off) == set(DEVICES) and set(zero) == set(DEVICES), (off, zero)
+            if dev in off:
+                after[dev].append((int(v[st]), v[tq], v[ANGLE[dev]]))
+                if dev in drops and dev not in zero and v[tq] == 0:
+                    zero[dev] = t
+    assert all(st & STATUS_ENABLED for st, _, _ in before.values()), before   # killed mid-run
+    assert set(off) == set(DEVICES) and set(zero) == drops, (off, zero)
+    for dev in drops:                      # dropped: reported off from the first frame on
+        assert all(not st & STATUS_ENABLED for st, _, _ in after[dev]), (dev, after[dev][:3])
+    # the servos stay enabled and clamp / hold until the end of the log
+    T_last = before["AMP_S"][1]
+    assert T_last > 0.1, before["AMP_S"]      # killed while clamping
+    assert all(st & STATUS_ENABLED and abs(T - T_last) < 0.02 + 0.05 * T_last
+               for st, T, _ in after["AMP_S"]), after["AMP_S"][-3:]
+    theta_held = after["AMP_P"][0][2]
+    assert all(st & STATUS_ENABLED and abs(th - theta_held) < 1.0
+               for st, _, th in after["AMP_P"]), after["AMP_P"][-3:]
     ms = lambda t: round(1000 * (t - t_last), 3)  # noqa: E731
     event_ms = {dev: ms(t) for dev, t in wd.items()}    # torque reference 0 from this step
     frame_ms = {dev: ms(t) for dev, t in off.items()}   # its feedback frame says so
     zero_ms = {dev: ms(t) for dev, t in zero.items()}   # actual torque 0 (drive lag)
     limit = wd_ms + DT_MS + MARGIN_MS
-    print(f"\nrig SIGKILLed, after its last frame (sim log clock): devices off {event_ms} ms, "
+    print(f"\nrig SIGKILLed, after its last frame (sim log clock): devices react {event_ms} ms, "
           f"reported {frame_ms} ms, actual torque 0 {zero_ms} ms; limit {limit:g} ms; monitor "
-          f"(wall clock): reported off {_wall_delays(rep, 'torque_off')}, torque 0 "
+          f"(wall clock): reported {_wall_delays(rep, 'torque_off')}, torque 0 "
           f"{_wall_delays(rep, 'torque_zero')} ms; sim at {_sim_speed(rx):.2f} x real time")
     assert max(event_ms.values()) <= limit, event_ms
     # not before the device watchdog: the heartbeat (10 ms period) may have come up to one

@@ -32,6 +32,7 @@ regularised estimate is sensor noise over a vanishing speed.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from pathlib import Path
@@ -44,7 +45,6 @@ from rig.errors import UserError
 from rig.replay.logfile import Frame, ReplayLog, fmt_t as _t
 from rig.replay.progress import NoProgress
 from rig.replay.stats import Compare, Decimator
-from rig.sim.devices import SimConfig
 from rig.sim.node import SimNode
 
 __all__ = ["replay_plant", "CHANNELS", "initial_state"]
@@ -142,7 +142,7 @@ def replay_plant(log: ReplayLog | str, params=None, params_label: str | None = N
     p = params if params is not None else log.params
     r_g0, omega_p0, start_from = initial_state(log)
     feed = _Feed()
-    quiet = SimConfig(device_watchdog_s=rc.sim.device_watchdog_s, noise={}, seed=rc.sim.seed)
+    quiet = dataclasses.replace(rc.sim, noise={})     # the log's devices, without noise
     try:
         sim = SimNode(rc.can, quiet, p, feed, dt=dt, r_g0=r_g0)
         if omega_p0:
