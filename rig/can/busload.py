@@ -14,7 +14,8 @@ from dataclasses import dataclass
 from rig.can.config import CanConfig, frame_bits
 from rig.errors import UserError
 
-__all__ = ["LoadRow", "BusLoadReport", "bus_load", "check_bus_load", "bench"]
+__all__ = ["LoadRow", "BusLoadReport", "bus_load", "check_bus_load", "bench", "load_row",
+           "load_report"]
 
 
 @dataclass(frozen=True)
@@ -66,20 +67,32 @@ class BusLoadReport:
                            for r in self.rows]}
 
 
+def load_row(name: str, frame_id: int, sender: str, dlc: int, rate_hz: float,
+             bitrate: int) -> LoadRow:
+    """One frame's worst-case load: frame_bits(dlc) x rate_hz of ``bitrate``."""
+    bits = frame_bits(dlc)
+    bps = bits * rate_hz
+    return LoadRow(name, frame_id, sender, dlc, bits, rate_hz, bps, 100.0 * bps / bitrate)
+
+
+def load_report(rows, bitrate: int, max_load_pct: float, dt: float,
+                cycle_bits: list[int]) -> BusLoadReport:
+    """The report of ``rows`` (in ID order) with the bits of each loop cycle of one
+    hyperperiod (the busiest gives peak_cycle_pct)."""
+    rows = tuple(sorted(rows, key=lambda r: (r.frame_id, r.name)))
+    total = sum(r.load_pct for r in rows)
+    peak = 100.0 * max(cycle_bits) / (bitrate * dt) if cycle_bits else 0.0
+    return BusLoadReport(rows, bitrate, max_load_pct, total, peak, dt)
+
+
 def bus_load(cfg: CanConfig, dt: float = 1e-3) -> BusLoadReport:
     """The worst-case load table of ``cfg`` for a loop of step ``dt`` [s]."""
-    bitrate = cfg.bus.bitrate
     rows = []
-    for name, t in sorted(cfg.timing.items(), key=lambda kv: cfg.db.frame(kv[0]).frame_id):
+    for name, t in cfg.timing.items():
         fc = cfg.db.frame(name)
-        bits = frame_bits(fc.length)
-        bps = bits * t.rate_hz
-        rows.append(LoadRow(name, fc.frame_id, fc.sender, fc.length, bits, t.rate_hz, bps,
-                            100.0 * bps / bitrate))
-    total = sum(r.load_pct for r in rows)
-    load = cfg.cycle_bits(dt)
-    peak = 100.0 * max(load) / (bitrate * dt) if load else 0.0
-    return BusLoadReport(tuple(rows), bitrate, cfg.bus.max_load_pct, total, peak, dt)
+        rows.append(load_row(name, fc.frame_id, fc.sender, fc.length, t.rate_hz,
+                             cfg.bus.bitrate))
+    return load_report(rows, cfg.bus.bitrate, cfg.bus.max_load_pct, dt, cfg.cycle_bits(dt))
 
 
 def check_bus_load(cfg: CanConfig, dt: float = 1e-3) -> BusLoadReport:

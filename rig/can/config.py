@@ -4,13 +4,14 @@
 relative to the YAML file), options (per python-can interface: extra Bus() keyword
 arguments, e.g. ``options: {udp_multicast: {port: 43114}}``).
 
-``frames:`` maps a DBC frame name to ``{rate_hz, stale_ms, phase}``; every key optional:
+``frames:`` maps a DBC frame name to ``{rate_hz, stale_ms, phase, bus}``; every key optional:
 rate_hz defaults to the DBC's GenMsgCycleTime, stale_ms (how old the last accepted frame
 may be before it is stale; 0 = not checked, for IfActive frames only: a cyclic frame is
 always aged) to 4 periods for cyclic frames and 0 for IfActive frames (the e-stop), phase
 (the loop cycle, modulo the frame's period in cycles, on which the frame goes out) to a
 spread chosen by ``schedule`` so that slow frames do not pile up on one cycle. A frame is
-due on cycles where ``cycle % period == phase``.
+due on cycles where ``cycle % period == phase``. ``bus`` names the rig.yaml ``buses:``
+entry the frame travels on (rig.canopen.config checks it; "" where there is one bus).
 """
 from __future__ import annotations
 
@@ -89,6 +90,7 @@ class FrameTiming:
     stale_s: float            # 0: age not checked
     phase: int | None = None  # None: chosen by CanConfig.schedule
     where: str = ""           # "FILE:LINE" of its rig.yaml entry, for messages
+    bus: str = ""             # its `buses:` entry ("" : the only bus)
 
     @property
     def period_s(self) -> float:
@@ -203,8 +205,9 @@ def timings_from_section(sec: Section, db: Database) -> dict[str, FrameTiming]:
             raise entry.error("stale_ms", f"{stale_ms:g} ms is shorter than one period "
                               f"({1000 / rate:g} ms at {rate:g} Hz)")
         phase = entry.integer("phase", min=0, default=None)
+        bus = entry.string("bus", default="")
         entry.done()
         out[name] = FrameTiming(name, float(rate), stale_ms / 1000.0, phase,
-                                f"{sec.file}:{sec.line_of(name) or ''}")
+                                f"{sec.file}:{sec.line_of(name) or ''}", bus)
     sec.done()
     return out
