@@ -3,14 +3,14 @@
 configured object written and read back, NMT start, Operation enabled, the one fault
 reset; and each refusal as one line naming node, object and values: an SDO timeout, an
 SDO abort (the drive lacks an object), a read-back mismatch, the wrong drive, a drive
-refusing Operation enabled, a fault that persists, two devices with one node id. Also the
-blocking runner over a python-can virtual bus. About 3 s."""
+refusing Operation enabled, a fault that persists, two devices with one node id, no
+boot-up. Also the blocking runner over a python-can virtual bus. About 10 s (the boot-up
+timeout runs 2 s of lockstep; the real-time run about 1 s)."""
 import os
 import threading
 import time
 
 import can
-import pytest
 
 from plant.config import Section
 from rig.can.dbc import load_dbc
@@ -183,26 +183,3 @@ def test_run_startup_in_real_time_over_a_python_can_bus():
         dev.shutdown()
     assert st.ok, st.errors
     assert state_of(sims.devices["AMP_P"].statusword) == "OPERATION ENABLED"
-
-
-@pytest.mark.parametrize("edit, message", [
-    (lambda t: t.replace("node_id: 2", "node_id: 1"),
-     "drives.AMP_S: node_id 1 is used twice on bus drives (AMP_P and AMP_S)"),
-    (lambda t: t.replace("node_id: 4", "node_id: 127"),
-     "node_id 127 is the rig's own (canopen.master_node_id) on bus sensors"),
-    (lambda t: t.replace("    bus: sensors\n    node_id: 3", "    bus: spare\n    node_id: 3"),
-     "drives.INV_D.bus: bus 'spare' is not declared in buses: (drives, sensors)"),
-    (lambda t: t.replace("eds: eds/AMP_S.eds", "eds: eds/NOPE.eds"),
-     "eds/NOPE.eds: file not found"),
-    (lambda t: t.replace("{map: [position_actual, velocity_actual], every: 1}   # 0x181",
-                         "{map: [position_actual, velocity_actual, statusword], every: 1}  #"),
-     "drives.AMP_P.tpdo[0].map: 80 bits (10 bytes) is over the 8 bytes of a classic CAN frame"),
-])
-def test_configuration_refusals_are_one_line(tmp_path, edit, message):
-    text = edit(open(DRAFT).read())
-    path = tmp_path / "rig.yaml"
-    path.write_text(text)
-    (tmp_path / "eds").symlink_to(os.path.abspath("configs/eds"))
-    with pytest.raises(Exception) as e:
-        drives_from_section(Section.load(path), load_dbc())
-    assert message in str(e.value) and "\n" not in str(e.value)

@@ -102,6 +102,14 @@ def test_targets_take_effect_at_the_next_sync_and_values_are_sampled_at_sync(rig
     # the rig sends the new RPDO on the SYNC cycle: none before it, then applied at it
     assert torques[:4] == [pytest.approx(80.0, abs=0.14)] * 4
     assert torques[4] == pytest.approx(120.0, abs=0.14)
+    # an RPDO alone changes nothing until the SYNC
+    amp = rig.sims.devices["AMP_P"]
+    rpdo = can.Message(arbitration_id=0x201, data=struct.pack("<Hh", 0x0F, 200),
+                       is_extended_id=False)
+    rig.sims.receive([rpdo], rig.t)
+    assert amp.torque() == pytest.approx(0.5, abs=2e-3)
+    rig.sims.receive([can.Message(arbitration_id=0x080, is_extended_id=False)], rig.t)
+    assert amp.torque() == pytest.approx(200 * 3.5e-3)
     # a TPDO carries the value of its SYNC, not what the sensors say later
     sensors = dict(SENSORS, omega_d=200.0)
     rig.cycle(ON, sensors=sensors)            # SYNC of this cycle: sampled before it

@@ -60,7 +60,8 @@ import can
 
 from plant.config import ConfigError
 from rig.can.dbc import STATUS_ENABLED, STATUS_FAULT, STATUS_TRIPPED, STATUS_WATCHDOG
-from rig.canopen.config import CanopenConfig, DriveConfig, PdoConfig
+from rig.devices import _message     # can.Message field by field (the lockstep bus's cost)
+from rig.canopen.config import CanopenConfig, DriveConfig, PdoConfig, drives_from_section
 from rig.canopen.objects import (CW, EMCY_CLASS, NMT_STATE_CODES, SW_INTERNAL_LIMIT,
                                  SW_WARNING, SYNC_ID, emcy_text, state_of)
 
@@ -232,8 +233,9 @@ class _Drive:
 
 class _RxPdo:
     """One TPDO of a drive, decoded into the shared values."""
-    __slots__ = ("name", "cob_id", "length", "unpack", "fields", "drive", "values",
-                 "last", "acc", "limit", "time", "accepted", "rejected")
+    __slots__ = ("name", "cob_id", "length", "unpack", "fields", "scaled", "positions",
+                 "status", "mode", "drive", "values", "limit", "time", "accepted",
+                 "rejected")
 
     def __init__(self, drive: _Drive, pdo: PdoConfig, values: dict):
         d = drive.cfg
@@ -241,7 +243,7 @@ class _RxPdo:
         self.cob_id, self.length = pdo.cob_id, pdo.length
         self.unpack = pdo_struct(pdo).unpack
         sc, sig = d.scaling, d.signals
-        fields = []
+        fields = []                 # (index in the payload, kind, signal, scale, bits)
         for i, e in enumerate(pdo.entries):
             if e.role == "statusword":
                 fields.append((i, _STATUS, sig.status, 1.0, 0))
@@ -249,19 +251,24 @@ class _RxPdo:
                 fields.append((i, _MODE, "", 1.0, 0))
             elif e.role == "position":
                 fields.append((i, _POSITION, sig.theta, sc.rad_per_position_unit, e.bits))
-                values[sig.theta] = 0.0
             elif e.role == "velocity":
                 fields.append((i, _SCALED, sig.omega, sc.rad_s_per_velocity_unit, 0))
-                values[sig.omega] = 0.0
             elif e.role == "torque":
                 fields.append((i, _SCALED, sig.torque_act, sc.Nm_per_permille, 0))
-                values[sig.torque_act] = 0.0
             else:
                 raise ConfigError(f"{pdo.key}: {e.name} is not something a TPDO carries")
         self.fields = tuple(fields)
+        # the same rows by kind, for the receive path
+        self.scaled = tuple((i, key, k) for i, kind, key, k, _ in fields if kind == _SCALED)
+        # position rows: [index, signal, scale, half range, mask, last raw, unwrapped count]
+        self.positions = tuple([i, key, k, 1 << (bits - 1), (1 << bits) - 1, None, 0]
+                               for i, kind, key, k, bits in fields if kind == _POSITION)
+        self.status = next((i for i, kind, *_ in fields if kind == _STATUS), -1)
+        self.mode = next((i for i, kind, *_ in fields if kind == _MODE), -1)
+        for _, kind, key, _, _ in fields:
+            if kind in (_SCALED, _POSITION):
+                values[key] = 0.0
         self.drive, self.values = drive, values
-        self.last: dict[int, int] = {}          # position fields: last raw value
-        self.acc: dict[int, int] = {}           # ... and the unwrapped count
         self.limit = pdo.stale_s
         self.time = -_INF
         self.accepted = 0
@@ -272,23 +279,17 @@ class _RxPdo:
             return False
         raw = self.unpack(data)
         values = self.values
-        for i, kind, key, k, bits in self.fields:
-            r = raw[i]
-            if kind == _SCALED:
-                values[key] = r * k
-            elif kind == _POSITION:
-                last = self.last.get(i)
-                if last is None:
-                    acc = r
-                else:   # the counter wraps at its width: continue from the last value
-                    half = 1 << (bits - 1)
-                    acc = self.acc[i] + ((r - last + half) & ((1 << bits) - 1)) - half
-                self.last[i], self.acc[i] = r, acc
-                values[key] = acc * k
-            elif kind == _STATUS:
-                self.drive.on_statusword(r, now)
-            else:
-                self.drive.on_mode(r, now)
+        for i, key, k in self.scaled:
+            values[key] = raw[i] * k
+        for p in self.positions:    # the counter wraps at its width: continue from the last
+            r, last = raw[p[0]], p[5]
+            acc = r if last is None else p[6] + ((r - last + p[3]) & p[4]) - p[3]
+            p[5], p[6] = r, acc
+            values[p[1]] = acc * p[2]
+        if self.status >= 0:
+            self.drive.on_statusword(raw[self.status], now)
+        if self.mode >= 0:
+            self.drive.on_mode(raw[self.mode], now)
         self.time = now
         self.accepted += 1
         return True
@@ -296,21 +297,24 @@ class _RxPdo:
 
 class _TxPdo:
     """One RPDO of a drive, encoded from the commands."""
-    __slots__ = ("name", "cob_id", "pack", "fields", "drive", "period", "phase",
-                 "failing", "sent", "label")
+    __slots__ = ("name", "cob_id", "pack_into", "size", "fields", "enable", "drive",
+                 "period", "phase", "failing", "sent", "label")
 
     def __init__(self, drive: _Drive, pdo: PdoConfig, period: int):
         d = drive.cfg
         self.name = f"{d.name}_RPDO{pdo.number}"
         self.label = f"{d.label} RPDO{pdo.number} 0x{pdo.cob_id:03X}"
         self.cob_id = pdo.cob_id
-        self.pack = pdo_struct(pdo).pack
+        layout = pdo_struct(pdo)
+        self.pack_into, self.size = layout.pack_into, layout.size
         sc, sig = d.scaling, d.signals
-        fields = []
+        fields = []                 # (kind, command, raw per SI unit, raw min, raw max)
+        self.enable = ""
         for e in pdo.entries:
             lo, hi = _int_range(e.fmt)
             if e.role == "controlword":
                 fields.append((_CONTROL, sig.enable, 1.0, lo, hi))
+                self.enable = sig.enable
             elif e.role == "target_torque":
                 m = min(sc.max_torque_permille, hi)
                 fields.append((_TORQUE, sig.torque_cmd, 1.0 / sc.Nm_per_permille, max(-m, lo), m))
@@ -325,24 +329,25 @@ class _TxPdo:
         self.failing = False
         self.sent = 0
 
-    def encode(self, values: Mapping) -> bytes:
-        """The payload; KeyError / ValueError for a missing or non-finite command."""
-        drive = self.drive
-        cw = None
+    def encode(self, values: Mapping) -> bytearray:
+        """The payload; KeyError / ValueError / TypeError for a missing or non-finite
+        command (a target goes out only with enable operation, else 0)."""
+        cw = self.drive.command(bool(values[self.enable])) if self.enable else _ENABLE
         out = []
         for kind, key, k, lo, hi in self.fields:
             if kind == _CONTROL:
-                cw = drive.command(bool(values[key]))
                 out.append(cw)
-                continue
-            v = float(values[key])
-            if v != v or v in (_INF, -_INF):
-                raise ValueError(f"{key} = {v}")
-            r = round(v * k)
-            out.append(lo if r < lo else hi if r > hi else r)
-        if cw is not None and cw != _ENABLE:      # no target but under enable operation
-            out = [x if kind == _CONTROL else 0 for (kind, *_), x in zip(self.fields, out)]
-        return self.pack(*out)
+            elif cw != _ENABLE:
+                out.append(0)
+            else:
+                v = values[key] * k
+                if v != v or v == _INF or v == -_INF:
+                    raise ValueError(f"{key} = {values[key]}")
+                r = round(v)
+                out.append(lo if r < lo else hi if r > hi else r)
+        buf = bytearray(self.size)
+        self.pack_into(buf, 0, *out)
+        return buf
 
 
 def _int_range(fmt: str) -> tuple[int, int]:
@@ -511,12 +516,12 @@ class BusLink:
         self.cycle = cycle + 1
         out: list[can.Message] = []
         if cycle % self.hb_period == self.hb_phase:
-            out.append(_message(now, self.hb_id, b"\x05"))
+            out.append(_message(now, self.hb_id, bytearray(b"\x05")))
         for tx in self._tx:
             if cycle % tx.period == tx.phase:
                 self._send(tx, values, now, out)
         if self.sync_period and cycle % self.sync_period == 0:
-            out.append(_message(now, SYNC_ID, b""))
+            out.append(_message(now, SYNC_ID, bytearray()))
         self.stats["sent"] += len(out)
         return out
 
@@ -526,14 +531,14 @@ class BusLink:
         for tx in self._tx:
             self._send(tx, values, now, out)
         if self.sync_period:
-            out.append(_message(now, SYNC_ID, b""))
+            out.append(_message(now, SYNC_ID, bytearray()))
         self.stats["sent"] += len(out)
         return out
 
     def _send(self, tx: _TxPdo, values: Mapping, now: float, out: list) -> None:
         try:
             data = tx.encode(values)
-        except (KeyError, ValueError, TypeError, struct.error) as exc:
+        except (KeyError, ValueError, TypeError, OverflowError, struct.error) as exc:
             self.stats["encode_errors"] += 1
             if not tx.failing:
                 tx.failing = True
@@ -566,6 +571,54 @@ def _cycles(period_s: float, dt: float, key: str) -> int:
     return n
 
 
-def _message(now: float, cob_id: int, data: bytes) -> can.Message:
-    return can.Message(timestamp=now, arbitration_id=cob_id, is_extended_id=False,
-                       data=data, check=False)
+
+
+def bench() -> dict:
+    """`rig bench canopen-codec`: microseconds of the codec per call (medians), with the
+    drives of configs/rig-cia402-draft.yaml: the RPDOs of all four drives encoded (+ the
+    two SYNCs and the rig's heartbeat, can.Message included), their eight TPDOs decoded,
+    and a mean 1 ms cycle of both buses (the sensors bus's 200 Hz frames every 5th)."""
+    import statistics
+    import timeit
+    from pathlib import Path
+
+    from plant.config import Section
+    from rig.can.dbc import load_dbc
+
+    path = Path(__file__).resolve().parents[2] / "configs" / "rig-cia402-draft.yaml"
+    cfg = drives_from_section(Section.load(path), load_dbc())
+    links = [BusLink(cfg, bus, 1e-3) for bus in cfg.buses]
+    cmds = {"T_mp": 0.4, "en_mp": True, "T_ms": 0.3, "en_ms": True, "T_d": 80.0,
+            "en_d": True, "T_l": -60.0, "en_l": True}
+    tpdos = {link.bus: [can.Message(arbitration_id=p.cob_id, data=bytes(p.length),
+                                    is_extended_id=False)
+                        for d in link.drives.values() for p in d.tpdos] for link in links}
+    for link, frames in zip(links, tpdos.values()):
+        data = frames[1].data                   # a statusword in Operation enabled
+        frames[1].data = bytearray(struct.pack("<Hh", 0x1237, 0)) if len(data) == 4 else data
+
+    def median_us(fn, number=2000):
+        return statistics.median(timeit.repeat(fn, number=number, repeat=7)) / number * 1e6
+
+    def encode_all():
+        for link in links:
+            link.encode(cmds, 0, 0.0)
+
+    def decode_all():
+        for link in links:
+            link.ingest(tpdos[link.bus], 0.0)
+
+    k = [0]
+
+    def cycle():
+        c = k[0] = k[0] + 1
+        for link in links:
+            if c % link.sync_period == 1 % link.sync_period:
+                link.ingest(tpdos[link.bus], c * 1e-3)
+            link.encode(cmds, c, c * 1e-3)
+
+    n_rpdo = sum(len(d.rpdos) for link in links for d in link.drives.values())
+    n_tpdo = sum(len(v) for v in tpdos.values())
+    return {"canopen_encode_us": round(median_us(encode_all), 2), "canopen_rpdos": n_rpdo,
+            "canopen_decode_us": round(median_us(decode_all), 2), "canopen_tpdos": n_tpdo,
+            "canopen_cycle_us": round(median_us(cycle, number=5000), 2)}

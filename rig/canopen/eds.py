@@ -12,6 +12,7 @@ import configparser
 import functools
 import logging
 import os
+import warnings
 from pathlib import Path
 
 import canopen
@@ -73,7 +74,9 @@ def _import(path: str, node_id: int):
     level = logger.level
     logger.setLevel(logging.ERROR)          # its warnings would go to the operator's console
     try:
-        return canopen.import_od(path, node_id)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)   # (its logger.warn)
+            return canopen.import_od(path, node_id)
     except FileNotFoundError:
         raise ConfigError("file not found", path) from None
     except IsADirectoryError:

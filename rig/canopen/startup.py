@@ -40,7 +40,7 @@ import can
 
 from rig.canopen.config import CanopenConfig, DriveConfig
 from rig.canopen.eds import object_label
-from rig.canopen.objects import (CW, HEARTBEAT_BASE, NMT, NMT_ID, NMT_STATE_CODES,
+from rig.canopen.objects import (CW, NMT, NMT_ID, NMT_STATE_CODES,
                                  abort_text, emcy_text, state_of)
 
 __all__ = ["Startup", "StartupRefused", "run_startup"]

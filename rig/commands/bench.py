@@ -16,6 +16,7 @@ from rig.errors import UserError
 BENCHES: dict[str, str] = {
     "bus-load": "rig.can.busload:bench",
     "can-codec": "rig.can.bench:codec",
+    "canopen-codec": "rig.canopen.codec:bench",
     "log": "rig.log.bench:bench_log",
     "safety": "rig.safety.bench:supervisor_cycle",
     "sequence": "rig.sequence.bench:run",
