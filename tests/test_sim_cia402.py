@@ -8,6 +8,8 @@ import struct
 
 import can
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from plant.config import Section
 from rig.can.dbc import STATUS_ENABLED, STATUS_FAULT, STATUS_WATCHDOG, load_dbc
@@ -286,3 +288,30 @@ def test_pdo_of_the_wrong_length_is_not_processed(rig):
     assert any(m.arbitration_id == 0x081 and m.data[:2] == struct.pack("<H", EMCY_PDO_LENGTH)
                for m in out)
     assert amp.torque() == pytest.approx(0.5, abs=2e-3)
+
+
+_ROUND_TRIP = []
+
+
+@settings(deadline=None, max_examples=60, suppress_health_check=[HealthCheck.too_slow])
+@given(st.floats(-500, 500), st.floats(-525, 525), st.floats(-8, 8), st.floats(-267, 267))
+def test_values_reach_the_rig_within_the_drives_resolution(theta, omega, T_mp, T_d):
+    """SI at the simulated drive -> its units at SYNC -> SI at the rig: within half a step
+    (the drive's scaling from its dictionary, the rig's from its configuration)."""
+    if not _ROUND_TRIP:
+        rig = Rig()
+        rig.run(10, ON)
+        _ROUND_TRIP.append(rig)
+    rig = _ROUND_TRIP[0]
+    sensors = dict(SENSORS, theta_mp=theta, omega_mp=omega, T_mp_act=T_mp, theta_d=theta,
+                   omega_d=omega, T_d_act=T_d)
+    for _ in range(6):                       # one sensors-bus SYNC at least, TPDO2 too
+        rig.cycle(ON, sensors=sensors)
+    rig.cycle(ON, sensors=sensors)
+    v = rig.values()
+    for key, x, step in (("theta_mp", theta, 2 * math.pi / 16384),
+                         ("omega_mp", omega, 2 * math.pi / 16384),
+                         ("theta_d", theta, 2 * math.pi / 65536),
+                         ("omega_d", omega, 2 * math.pi / 65536),
+                         ("T_mp_act", T_mp, 3.5e-3), ("T_d_act", T_d, 0.267)):
+        assert abs(v[key] - x) <= step / 2 + 1e-9, (key, v[key], x)
