@@ -32,7 +32,7 @@ import can
 from rig.can.codec import CHECKSUM, COUNTER, LENGTH, RANGE, REASONS
 from rig.can.config import CanConfig
 
-__all__ = ["Endpoint", "REJECT_REASONS"]
+__all__ = ["Endpoint", "REJECT_REASONS", "new_message"]
 
 REJECT_REASONS = ("length", "checksum", "counter", "decode")
 _COUNTER = COUNTER
@@ -255,7 +255,7 @@ class Endpoint:
             tx.failing = False
             tx.counter = (tx.counter + 1) & 15
             tx.sent += 1
-            out.append(_message(now, tx.frame_id, data))
+            out.append(new_message(now, tx.frame_id, data))
         self.stats["sent"] += len(out)
         return out
 
@@ -299,7 +299,7 @@ class Endpoint:
                 continue
             tx.counter = (tx.counter + 1) & 15
             tx.sent += 1
-            out.append(_message(now, tx.frame_id, data))
+            out.append(new_message(now, tx.frame_id, data))
         self.stats["sent"] += len(out)
         return out
 
@@ -333,7 +333,7 @@ def _due_table(txs: tuple) -> tuple[int, tuple | None]:
                         for k in range(hyper))
 
 
-def _message(now: float, frame_id: int, data: bytearray) -> can.Message:
+def new_message(now: float, frame_id: int, data: bytearray) -> can.Message:
     """What ``can.Message(timestamp=now, arbitration_id=frame_id, is_extended_id=False,
     data=data, check=False)`` builds, field by field (the keyword constructor is most of
     the cost of sending a frame on the lockstep bus). ``data``: the fresh bytearray of a

@@ -16,6 +16,7 @@ from rig.errors import UserError
 BENCHES: dict[str, str] = {
     "bus-load": "bench.can:bus_load_figure",
     "can-codec": "bench.can:codec",
+    "canopen-codec": "bench.canopen:codec",
     "log": "bench.log:bench_log",
     "safety": "bench.safety:supervisor_cycle",
     "sequence": "bench.sequence:run",
