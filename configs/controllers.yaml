@@ -124,3 +124,28 @@ speed:                       # controllers/speed.py: PI omega_p -> T_d (paper 5.
 load:                        # controllers/speed.py: T_load -> load motor torque T_l
   T_load_rate: 200           # N m/s at the secondary shaft (20 -> 90 Nm in 0.35 s)
   T_l_max: 267               # N m, load motor maximum (paper section 2)
+
+driver:                      # controllers/road_load.py: the driver on the driving motor
+  # F = m a_ref + F_road(v_ref) + PI(v_ref - v) at the wheels (drive_mode driver). The
+  # emulated vehicle is an integrator of mass m (1290 kg for configs/vehicles/compact.yaml):
+  # kp/m = 1.9 rad/s of speed bandwidth, the integral zero at 0.6 rad/s below it; far below
+  # the driveline modes (6.9 Hz and up, paper 3.3) and the road load's 3 Hz filter.
+  kp: 2500                   # N s/m
+  ki: 1500                   # N/m: a 5 % transmission loss (100 N at 2 kN) is taken up
+                             # in about 1 s with 0.07 m/s of speed error
+  F_max: 10000               # N, either way: 1290 kg at 7.8 m/s^2
+  F_hold: 1500               # N, brake force of a standing vehicle (0.12 g)
+  eta_ff: 0.95               # -, transmission efficiency assumed by the feed-forward
+                             # (the maps measure 0.90-0.97): less left to the integral
+  T_d_rate: 3000             # N m/s, driving torque rate (a 100 N m step in 33 ms)
+
+road_load:                   # controllers/road_load.py: the load motor as the vehicle
+  # The virtual vehicle integrates the driveshaft torque; the load motor holds the shaft
+  # on it: T_load = LP(T_s) - J_L dw_v/dt + kp (w_l - w_v) + ki int(w_s - w_v).
+  kp: 10.0                   # N m s/rad on the load motor's speed (collocated, as the
+                             # driving motor's speed loop): J_L 0.25 kg m^2 -> 24 rad/s
+  ki: 20.0                   # N m/rad on the secondary shaft speed: zero at 2 rad/s
+  tau_ff: 0.005              # s, each of two low-passes on the fed-forward driveshaft
+                             # torque: 16 Hz, 0.1 of it left at the 48.9 Hz driveshaft mode
+  v_eps: 0.1                 # m/s, below this speed the driver's feed-forward of rolling
+                             # resistance fades linearly to zero

@@ -6,7 +6,8 @@ the operator did not mean. The YAML goes through plant/config.py (safe loading, 
 keys refused); ``Gains.source_text`` keeps the file as read so a log can embed it.
 
 One section per controller (the names are the keys of configs/controllers.yaml):
-ratio, clamping, slip, speed, load.
+ratio, clamping, slip, speed, load, and the vehicle emulation's driver and road_load
+(optional: a file without them, such as an older log's, gets the defaults below).
 """
 from __future__ import annotations
 
@@ -18,8 +19,8 @@ from plant.config import ConfigError, Section, load_yaml, loads_yaml
 
 from controllers.pid import PIDGains
 
-__all__ = ["Gains", "RatioGains", "ClampingGains", "SlipGains",
-           "SpeedGains", "LoadGains", "load_gains", "default_path", "ConfigError"]
+__all__ = ["Gains", "RatioGains", "ClampingGains", "SlipGains", "SpeedGains", "LoadGains",
+           "DriverGains", "RoadLoadGains", "load_gains", "default_path", "ConfigError"]
 
 INF = math.inf
 
@@ -243,6 +244,50 @@ class LoadGains:
 
 
 @dataclass(frozen=True)
+class DriverGains:
+    """controllers/road_load.py Driver: PI on vehicle speed -> force at the wheels -> T_d."""
+    kp: float = 2500.0       # N s/m
+    ki: float = 1500.0       # N/m
+    F_max: float = 10000.0   # N, largest demanded force either way (drive or brake)
+    F_hold: float = 1500.0   # N, brake force of a standing vehicle
+    eta_ff: float = 0.95     # -, transmission efficiency the feed-forward divides by
+    T_d_rate: float = 3000.0  # N m/s, rate of the driving torque
+
+    @classmethod
+    def from_section(cls, sec: Section) -> "DriverGains":
+        d = cls()
+        g = cls(kp=sec.number("kp", unit="N s/m", min=0.0, default=d.kp),
+                ki=sec.number("ki", unit="N/m", min=0.0, default=d.ki),
+                F_max=sec.number("F_max", unit="N", positive=True, max=1e5, default=d.F_max),
+                F_hold=sec.number("F_hold", unit="N", min=0.0, max=1e5, default=d.F_hold),
+                eta_ff=sec.number("eta_ff", unit="-", min=0.5, max=1.0, default=d.eta_ff),
+                T_d_rate=sec.number("T_d_rate", unit="N m/s", positive=True,
+                                    default=d.T_d_rate))
+        sec.done()
+        return g
+
+
+@dataclass(frozen=True)
+class RoadLoadGains:
+    """controllers/road_load.py RoadLoad: the load motor holds the shaft on the virtual
+    vehicle (speed loop at the secondary shaft) with the measured torque fed forward."""
+    kp: float = 6.0          # N m s/rad, on the load motor's speed (at the secondary shaft)
+    ki: float = 60.0         # N m/rad, on the secondary shaft speed
+    tau_ff: float = 0.01     # s, each of the two low-passes on the fed-forward torque
+    v_eps: float = 0.1       # m/s, the driver's road-load feed-forward at standstill
+
+    @classmethod
+    def from_section(cls, sec: Section) -> "RoadLoadGains":
+        d = cls()
+        g = cls(kp=sec.number("kp", unit="N m s/rad", min=0.0, default=d.kp),
+                ki=sec.number("ki", unit="N m/rad", min=0.0, default=d.ki),
+                tau_ff=sec.number("tau_ff", unit="s", min=0.0, max=1.0, default=d.tau_ff),
+                v_eps=sec.number("v_eps", unit="m/s", positive=True, max=2.0, default=d.v_eps))
+        sec.done()
+        return g
+
+
+@dataclass(frozen=True)
 class Gains:
     """All controller gains; ``source_text`` is the YAML as read (for the log)."""
     ratio: RatioGains
@@ -250,6 +295,8 @@ class Gains:
     slip: SlipGains
     speed: SpeedGains
     load: LoadGains
+    driver: DriverGains = DriverGains()
+    road_load: RoadLoadGains = RoadLoadGains()
     source_text: str = field(default="", repr=False, compare=False)
     path: str = ""
 
@@ -262,6 +309,9 @@ class Gains:
                 slip=SlipGains.from_section(root.section("slip")),
                 speed=SpeedGains.from_section(root.section("speed")),
                 load=LoadGains.from_section(root.section("load")),
+                driver=DriverGains.from_section(root.section("driver", default_empty=True)),
+                road_load=RoadLoadGains.from_section(root.section("road_load",
+                                                                  default_empty=True)),
                 source_text=text, path=path)
         root.done()
         return g

@@ -1,9 +1,13 @@
 """All of the rig's controllers in one step: Measurements + Setpoints -> Commands.
 
 ``RigControllers(gains, params, dt).update(meas, sp)`` runs, in this order: the estimates
-(controllers/estimate.py), the rate-limited ratio reference, ratio control (T_mp),
-clamping / slip control (T_ms), the load ramp (T_l) and primary speed control (T_d).
+(controllers/estimate.py), the rate-limited ratio reference, ratio control (T_mp), the
+driver (setpoint drive_mode "driver": controllers/road_load.py), the load (T_l: the
+T_load ramp, or with load_mode "road" the road-load emulation of the vehicle),
+clamping / slip control (T_ms) and primary speed control (T_d, drive_mode "speed").
 Keys are those of COMMON.md. The enable flags are the safety supervisor's business.
+A change of drive_mode or load_mode is bumpless: the loop taking over starts from the
+torque the one before it commanded.
 
 Deterministic (the same inputs give the same outputs bit for bit), no clock (dt fixed at
 construction), no I/O; plain floats so a step stays in the loop's budget (`rig bench
@@ -24,6 +28,7 @@ from controllers.clamping import ClampingController
 from controllers.estimate import Estimator
 from controllers.gains import Gains
 from controllers.ratio import RatioController, RatioReference, RatioTrim
+from controllers.road_load import Driver, RoadLoad
 from controllers.speed import LoadController, SpeedController
 
 __all__ = ["RigControllers", "COMMAND_KEYS", "INTERNAL_KEYS"]
@@ -44,6 +49,13 @@ class RigControllers:
         self.clamp = ClampingController(gains.clamping, gains.slip, kin, params, dt)
         self.speed = SpeedController(gains.speed, dt)
         self.load = LoadController(gains.load, params.driveline.load_ratio, dt)
+        # the rig's load side (load motor, fixed gear) at the secondary shaft
+        J_L = params.inertia.J_l * params.driveline.load_ratio ** 2
+        lr = params.driveline.load_ratio
+        self.road = RoadLoad(J_L, gains.road_load, gains.load.T_l_max * lr, dt)
+        self.driver = Driver(gains.driver, gains.speed.T_d_max, gains.road_load.v_eps, dt)
+        self._driving = self._road = False     # drive_mode driver, load_mode road active
+        self._T_d = 0.0                        # the last driving torque commanded
         self._started = False
 
     def reset(self, meas: dict) -> None:
@@ -56,6 +68,8 @@ class RigControllers:
         self.load.reset(meas["T_l_act"])
         self.speed.reset(meas["T_d_act"], meas["omega_p"], self.ref.r_g_ref, self.load.T_load,
                          meas["omega_d"])
+        self._driving = self._road = False
+        self._T_d = float(meas["T_d_act"])
         self._started = True
 
     def update(self, meas: dict, sp: dict, estimated: bool = False) -> tuple[dict, dict]:
@@ -78,23 +92,45 @@ class RigControllers:
         ratio = self.ratio
         T_mp = ratio.update(ref.theta_mp_ref + trim, ref.omega_mp_ref, meas["theta_mp"],
                             meas["omega_mp"])
+        driving = sp.get("drive_mode", "speed") == "driver"
+        F_brake = 0.0
+        if driving:
+            if not self._driving:
+                self.driver.reset(self._T_d, meas["omega_s"], est.r_g, sp)
+            T_d, F_brake = self.driver.update(meas["omega_s"], est.r_g, sp)
         load = self.load
-        T_load_sp = sp["T_load"]
-        T_l = load.update(T_load_sp)
+        if sp.get("load_mode", "torque") == "road":
+            if not self._road:
+                self.road.reset(meas["omega_s"], est.T_s, load.T_load, sp)
+                self._road = True
+            T_load_sp = self.road.update(meas["omega_s"], meas["omega_l"] / load.ratio, est.T_s,
+                                         sp, F_brake)
+            T_l = load.direct(T_load_sp)
+        else:
+            self._road = False
+            T_load_sp = sp["T_load"]
+            T_l = load.update(T_load_sp)
         T_load = load.ref.y
         clamp = self.clamp
         T_ms = clamp.update(sp["T_ms"], sp.get("clamp_mode", "open_loop"), sp.get("nu", 0.0),
                             ref.omega_ms_ref, meas["omega_ms"], est.nu, meas["omega_p"],
                             ref.r_g_ref, est.T_s,
                             T_load_sp if abs(T_load_sp) > abs(T_load) else T_load)
-        T_d = self.speed.update(sp["omega_p"], meas["omega_p"], ref.r_g_ref, T_load,
-                                meas["omega_d"])
+        if not driving:
+            if self._driving:
+                self.speed.reset(self._T_d, meas["omega_p"], ref.r_g_ref, T_load,
+                                 meas["omega_d"])
+            T_d = self.speed.update(sp["omega_p"], meas["omega_p"], ref.r_g_ref, T_load,
+                                    meas["omega_d"])
+        self._driving = driving
+        self._T_d = T_d
         return {"T_mp": T_mp, "T_ms": T_ms, "T_d": T_d, "T_l": T_l}
 
     def internal_values(self) -> tuple:
         """The loops' internals after the last step, in INTERNAL_KEYS order (for the log)."""
         est, ref, ratio, clamp, speed, load = (self.est, self.ref, self.ratio, self.clamp,
                                                self.speed, self.load)
+        drv, road = self.driver, self.road
         trim = self.trim.theta
         rp, sl, sp_pid = ratio.pid, clamp.slip, speed.pid
         slp = sl.pid
@@ -110,6 +146,8 @@ class RigControllers:
             speed.ref.y, sp_pid.e, sp_pid.p, sp_pid.i, speed.T_ff,
             1.0 if sp_pid.saturated else 0.0,
             load.ref.y, 1.0 if load.saturated else 0.0,
+            drv.v if self._driving else road.v, drv.F, drv.F_ff, drv.F_brake, drv.pid.i,
+            road.v, road.F_road, road.T_ff,
         )
 
 
@@ -120,4 +158,6 @@ INTERNAL_KEYS = ("r_g_est", "nu_est", "F_s_est", "T_s_est", "est_valid", "r_g_re
                  "clamp_fric", "clamp_sat", "nu_ref", "nu_f", "slip_e", "slip_p", "slip_i",
                  "slip_u", "slip_sat", "slip_T_ff", "slip_T_base", "slip_T_s", "slip_hold",
                  "omega_p_ref", "speed_e", "speed_p", "speed_i", "speed_ff", "speed_sat",
-                 "T_load_ref", "load_sat")
+                 "T_load_ref", "load_sat",
+                 "v_vehicle_meas", "drive_F", "drive_F_ff", "drive_F_brake", "drive_i",
+                 "road_v", "road_F", "road_T_ff")

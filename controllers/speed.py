@@ -89,6 +89,16 @@ class LoadController:
         """T_load setpoint [N m at the secondary shaft] -> T_l [N m at the load motor]."""
         if T_load_sp == T_load_sp:
             self.ref.update(T_load_sp)
+        return self._motor()
+
+    def direct(self, T_load: float) -> float:
+        """T_load [N m at the secondary shaft] without the ramp (the road-load emulation
+        computes it every cycle) -> T_l; the ramp continues from it afterwards."""
+        if T_load == T_load:
+            self.ref.reset(T_load)
+        return self._motor()
+
+    def _motor(self) -> float:
         T = -self.ref.y / self.ratio
         m = self.g.T_l_max
         self.T_l = T_out = m if T > m else (-m if T < -m else T)

@@ -11,6 +11,7 @@ from plant.config import Section
 from plant.params import load_params
 from rig.safety.limits import Limits
 from rig.sequence import SequenceRunner, parse_sequence
+from rig.sequence.setpoints import SETPOINTS
 
 ROOT = Path(__file__).resolve().parents[1]
 LIMITS = Limits.from_section(Section.load(ROOT / "configs" / "rig.yaml").section("limits"))
@@ -58,7 +59,7 @@ def test_ramp_by_duration_of_two_setpoints_after_a_hold():
 def test_set_is_immediate_and_all_setpoints_are_always_given():
     run = runner("  - {hold: 0.5}\n  - {name: s, set: {clamp_mode: slip, nu: 0.03}}\n  - {hold: 1}\n")
     sp, events, _ = run_until(run, 1)
-    assert set(sp[0.0]) == {"r_g", "shift_rate", "omega_p", "T_load", "T_ms", "clamp_mode", "nu"}
+    assert set(sp[0.0]) == set(SETPOINTS)
     assert sp[0.499]["clamp_mode"] == "open_loop"
     assert sp[0.5]["clamp_mode"] == "slip" and sp[0.5]["nu"] == 0.03
     assert "0.500 step 2/3 's' started" in events and "0.500 step 2/3 's' completed after 0.000 s" in events

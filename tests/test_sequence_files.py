@@ -155,10 +155,11 @@ steps:
      "a sequence has name, description, initial, abort, steps"),
     (HEAD + "steps:\n  - name: s\n    rampp: {T_load: 1, rate: 1}\n",
      "x.yaml:5: steps[0] 's': unknown step kind 'rampp' (did you mean 'ramp'?); "
-     "kinds: set, ramp, hold, wait, shift, repeat"),
+     "kinds: set, ramp, hold, wait, shift, steady, record, profile, drive_cycle, repeat"),
     (HEAD + "steps:\n  - name: s\n    ramp: {T_lod: 1, rate: 1}\n",
      "x.yaml:5: steps[0] 's': unknown setpoint 'T_lod' in ramp (did you mean 'T_load'?); "
-     "setpoints: r_g, shift_rate, omega_p, T_load, T_ms, clamp_mode, nu"),
+     "setpoints: r_g, shift_rate, omega_p, T_load, T_ms, clamp_mode, nu, load_mode, "
+     "drive_mode, v_vehicle, a_vehicle, grade, m_vehicle, f0, f1, f2, r_wheel, i_final"),
     (HEAD + "steps:\n  - name: s\n    ramp: {T_load: 1}\n    rate: 1\n",
      "x.yaml:6: steps[0] 's': unknown key 'rate' (a step has 'name' and one kind); "
      "'rate' belongs inside 'ramp: {...}'"),
@@ -189,11 +190,11 @@ steps:
     (HEAD + "steps:\n  - name: r\n    repeat:\n      count: 2\n      steps:\n        - {hold: 1}\n"
             "        - {name: in, sett: {T_ms: 1}}\n",
      "x.yaml:9: steps[0].repeat.steps[1] 'in': unknown step kind 'sett' (did you mean 'set'?); "
-     "kinds: set, ramp, hold, wait, shift, repeat"),
+     "kinds: set, ramp, hold, wait, shift, steady, record, profile, drive_cycle, repeat"),
     (HEAD + "steps: []\n", "x.yaml:3: steps: a sequence needs at least one step"),
     ("description: x\nsteps: [{hold: 1}]\n", "x.yaml:1: missing key 'name'"),
     (HEAD + "steps:\n  - 5\n", "x.yaml:4: steps[0]: a step is a mapping: a name and one of "
-                               "set, ramp, hold, wait, shift, repeat"),
+                               "set, ramp, hold, wait, shift, steady, record, profile, drive_cycle, repeat"),
     (HEAD + "abort:\n  - {when: 'nu > 0.05'}\nsteps: [{hold: 1}]\n",
      "x.yaml:4: abort[0]: missing key 'abort[0].reason'"),
 ])
@@ -208,7 +209,8 @@ def test_refused_with_message(text, message):
     ("(nu > 1", "expected ')' at the end of '(nu > 1'"),
     ("omga_p > 148", "unknown signal 'omga_p' in 'omga_p > 148' (did you mean 'omega_p'?)"),
     ("set.omega_s > 1", "unknown setpoint 'omega_s' in 'set.omega_s > 1' (numeric setpoints: "
-                        "r_g, shift_rate, omega_p, T_load, T_ms, nu)"),
+                        "r_g, shift_rate, omega_p, T_load, T_ms, nu, v_vehicle, a_vehicle, "
+                        "grade, m_vehicle, f0, f1, f2, r_wheel, i_final)"),
     ("clamp_mode == 1", "setpoint 'clamp_mode' is text, not a number, and cannot be "
                         "compared in 'clamp_mode == 1'"),
 ])

@@ -4,17 +4,26 @@ Why no clock: the rig's loop owns time (simulated in lockstep, monotonic on the 
 rig) and passes it in; the same t and signals always give the same setpoints, so two
 lockstep runs log the same messages and tests need no sleeping.
 
-Time-bound steps (set, ramp, hold) end exactly at start + duration and the next step
-starts there, even inside a cycle, so the schedule does not drift with dt. Condition-
-bound steps (wait, shift) end at the cycle that sees the condition. Abort rules are
+Time-bound steps (set, ramp, hold, record, profile) end exactly at start + duration and
+the next step starts there, even inside a cycle, so the schedule does not drift with dt.
+Condition-bound steps (wait, shift, steady) end at the cycle that sees the condition.
+
+`steady` keeps, per signal, the maximum and the minimum over the sliding window of its
+last ``for`` seconds in two monotonic deques (each sample enters and leaves each deque
+once: O(1) per cycle and signal, amortised); the window counts only from the step's
+start and from the last cycle the signal was missing or not a number. `record` writes
+its window's start and end as events (rig.sequence.model.record_event); `profile`
+interpolates its samples linearly, walking an index forward (O(1) per cycle). Abort rules are
 evaluated at every cycle before the steps advance. After the end (done or aborted) the
 setpoints stay where they were: stopping the rig is the safety supervisor's job.
 """
 from __future__ import annotations
 
+import math
+from collections import deque
 from typing import NamedTuple
 
-from rig.sequence.model import Sequence, Step
+from rig.sequence.model import Sequence, Step, record_event
 
 __all__ = ["SequenceRunner", "Status"]
 
@@ -74,6 +83,10 @@ class SequenceRunner:
         self._start = 0.0            # absolute start time of the current step
         self._started = False        # current step's start actions done
         self._ramp: tuple = ()       # (key, start, target, lo, hi) of the current ramp
+        self._win: list = []         # steady: per signal [name, tol, maxq, minq, bad_t]
+        self._steady: bool | None = None  # the last steady step: found steady (None: none)
+        self._rec: dict | None = None     # the open record window's payload
+        self._k = 0                  # profile: index of the segment's first sample
         self._done = False
         self._t_end = 0.0            # when it completed or aborted
         self._reason: str | None = None
@@ -122,16 +135,35 @@ class SequenceRunner:
         self._started = True
         events.append(f"{self._label(step)} started")
         sp = self._sp
-        if step.kind in ("set", "shift"):
+        kind = step.kind
+        if kind in ("set", "shift"):
             sp.update(step.targets)
-        elif step.kind == "ramp":
+        elif kind == "ramp":
             self._ramp = tuple((k, float(step.start[k]), float(v),
                                 min(step.start[k], v), max(step.start[k], v))
                                for k, v in step.targets.items())
+        elif kind == "steady":
+            self._win = [[name, tol, deque(), deque(), self._start]
+                         for name, tol in step.steady]
+        elif kind == "record":
+            self._rec = {"name": step.record, "start": round(self._start - self._t0, 6),
+                         "steady": self._steady}
+            self._steady = None
+            events.append(record_event("start", self._rec))
+        elif kind == "profile":
+            self._k = 0
+            sp.update(step.series.row(0))
 
     def _finish(self, step: Step, end: float, events: list[str], note: str = "") -> None:
-        if step.kind == "ramp":
+        if step.kind in ("ramp", "profile"):
             self._sp.update(step.targets)          # exactly the target
+        elif step.kind == "steady":
+            self._steady = not note
+            self._win = []
+        elif step.kind == "record":
+            rec, self._rec = self._rec, None
+            rec.update(end=round(end - self._t0, 6), duration=round(end - self._start, 6))
+            events.append(record_event("end", rec))
         if note:
             events.append(f"{self._label(step)} {note}")
         else:
@@ -145,6 +177,11 @@ class SequenceRunner:
             events.append(f"sequence '{self.seq.name}' completed in {end - self._t0:.3f} s")
 
     def _abort(self, events: list[str], reason: str) -> None:
+        if self._rec is not None:                  # a window cut short: its end, so marked
+            rec, self._rec = self._rec, None
+            rec.update(end=round(self._t - self._t0, 6),
+                       duration=round(self._t - self._start, 6), cut="aborted: " + reason)
+            events.append(record_event("end", rec))
         self._done = True
         self._t_end = self._t
         self._reason = reason
@@ -161,7 +198,7 @@ class SequenceRunner:
         if kind == "set":
             self._finish(step, self._start, events)
             return True
-        if kind in ("ramp", "hold"):
+        if kind in ("ramp", "hold", "record", "profile"):
             if elapsed + self._eps >= step.duration:
                 self._finish(step, self._start + step.duration, events)
                 return True
@@ -171,7 +208,11 @@ class SequenceRunner:
                 for key, a, b, lo, hi in self._ramp:
                     v = a + (b - a) * frac
                     sp[key] = lo if v < lo else hi if v > hi else v
+            elif kind == "profile":
+                self._profile(step.series, elapsed)
             return False
+        if kind == "steady":
+            return self._steady_step(step, t, elapsed, signals, events)
         # wait, shift: a condition with a timeout
         try:
             ok = step.until.test(signals, self._sp)
@@ -188,6 +229,64 @@ class SequenceRunner:
                 return True
             self._abort(events, f"{self._label(step)} timed out after {step.timeout:g} s {what}")
             return False
+        return False
+
+    def _profile(self, series, elapsed: float) -> None:
+        times = series.times
+        k = self._k
+        last = len(times) - 2
+        while k < last and times[k + 1] <= elapsed:
+            k += 1
+        self._k = k
+        t0, t1 = times[k], times[k + 1]
+        f = (elapsed - t0) / (t1 - t0)
+        f = 0.0 if f < 0.0 else (1.0 if f > 1.0 else f)
+        sp = self._sp
+        for key, v in series.columns.items():
+            a = v[k]
+            sp[key] = a + (v[k + 1] - a) * f
+
+    def _steady_step(self, step: Step, t: float, elapsed: float, signals: dict,
+                     events: list[str]) -> bool:
+        """One cycle of a steady step: True when every signal's spread over the last
+        ``for`` seconds is within its tolerance."""
+        window = step.duration
+        edge = t - window - self._eps           # samples before this left the window
+        ok = True
+        for w in self._win:
+            name, tol, hi, lo = w[0], w[1], w[2], w[3]
+            v = signals.get(name)
+            if v is None or not isinstance(v, (int, float)) or not math.isfinite(v):
+                hi.clear()
+                lo.clear()
+                w[4] = t                         # a gap: the window starts again
+                ok = False
+                continue
+            while hi and hi[-1][1] <= v:
+                hi.pop()
+            hi.append((t, v))
+            while lo and lo[-1][1] >= v:
+                lo.pop()
+            lo.append((t, v))
+            while hi[0][0] < edge:
+                hi.popleft()
+            while lo[0][0] < edge:
+                lo.popleft()
+            if hi[0][1] - lo[0][1] > tol:
+                ok = False
+            if t - w[4] + self._eps < window:
+                ok = False
+        if ok:
+            self._finish(step, t, events)
+            return True
+        if elapsed + self._eps >= step.timeout:
+            what = "; ".join(f"{w[0]} spread {w[2][0][1] - w[3][0][1]:.4g} within {w[1]:g}"
+                             if w[2] else f"{w[0]} missing" for w in self._win)
+            text = f"timed out after {step.timeout:g} s waiting for steady ({what})"
+            if step.on_timeout == "continue":
+                self._finish(step, t, events, f"{text}; continuing")
+                return True
+            self._abort(events, f"{self._label(step)} {text}")
         return False
 
     def _make_status(self, t: float) -> Status:

@@ -20,7 +20,8 @@ from plant.config import ConfigError, Section, loads_yaml
 from rig.sequence.bounds import Bounds
 from rig.sequence.conditions import arrived, compile_condition
 from rig.sequence.model import KINDS, AbortRule, Sequence, Step
-from rig.sequence.setpoints import SETPOINTS, defaults
+from rig.sequence.profile import TIME, Series, read_csv
+from rig.sequence.setpoints import SETPOINTS, SIGNALS, defaults
 
 __all__ = ["load_sequence", "parse_sequence", "MAX_STEPS", "MAX_TIME",
            "SHIFT_TOLERANCE", "shift_timeout"]
@@ -40,7 +41,12 @@ _TOP = ("name", "description", "initial", "abort", "steps")
 _PARAMS = {"set": (), "ramp": ("rate", "duration"), "hold": ("duration",),
            "wait": ("until", "timeout", "on_timeout"),
            "shift": ("r_g", "rate", "tolerance", "timeout", "on_timeout"),
+           "steady": ("until", "for", "timeout", "on_timeout"),
+           "record": ("name", "duration"),
+           "profile": ("file", "columns", "scale"),
+           "drive_cycle": ("cycle", "vehicle", "strategy", "grade", "shift_rate", "dt"),
            "repeat": ("count", "steps")}
+RECORD_NAME_MAX = 200      # characters of a measurement window's name
 
 
 def load_sequence(path: str | Path, limits, params=None, text: str | None = None,
@@ -124,12 +130,18 @@ class _Spec:
         self.tolerance = SHIFT_TOLERANCE
         self.count = 0
         self.children: list[_Spec] = []
+        self.steady: tuple = ()          # steady: ((signal, tolerance), ...)
+        self.record = ""                 # record: window name
+        self.series: Series | None = None  # profile / drive_cycle: the samples
+        self.before: dict = {}           # drive_cycle: setpoints set before its profile
+        self.drive = None                # drive_cycle: rig.procedures.drive.DriveCycle
 
 
 class _Reader:
     def __init__(self, file: str, bounds: Bounds, kin):
         self.file, self.bounds, self.kin = file, bounds, kin
         self.written = 0        # steps read as written: YAML aliases can repeat a subtree
+        self.records: dict[str, str] = {}   # window name -> the step that records it
 
     def err(self, line: int | None, label: str | None, msg: str) -> ConfigError:
         return ConfigError(msg, self.file, line, label)
@@ -225,7 +237,9 @@ class _Reader:
             return f"{spec.kind} {', '.join(spec.targets)}"
         if spec.kind == "shift":
             return f"shift to {spec.targets['r_g'][0]:g}"
-        return spec.kind
+        if spec.kind == "record":
+            return f"record {spec.record}"
+        return spec.kind.replace("_", " ")
 
     def body(self, spec: _Spec, body: Any, line: int, form: str) -> Section:
         if not isinstance(body, dict):
@@ -328,6 +342,130 @@ class _Reader:
         with _within(spec.label):
             sec.done()
 
+    def only(self, spec: _Spec, sec: Section, allowed: tuple, required: tuple = ()) -> None:
+        """Unknown keys of a step's body refused with the closest known one; required
+        ones named."""
+        for key in sec.keys():
+            if key not in allowed:
+                raise self.err(sec.line_of(key), spec.label,
+                               f"unknown key '{key}' in {spec.kind}{_hint(key, allowed)}; "
+                               f"{spec.kind} takes {', '.join(allowed)}")
+        for key in required:
+            if not sec.has(key):
+                raise self.err(sec.line, spec.label, f"{spec.kind} needs '{key}'")
+
+    def read_steady(self, spec: _Spec, body: Any, line: int) -> None:
+        sec = self.body(spec, body, line, "{until: {SIGNAL: SPREAD, ...}, for: S, timeout: S}")
+        self.only(spec, sec, _PARAMS["steady"], ("until", "for", "timeout"))
+        until = sec.raw("until")
+        uline = sec.line_of("until")
+        if not isinstance(until, dict) or not until:
+            raise self.err(uline, spec.label, "steady.until is a mapping {SIGNAL: SPREAD, ...}: "
+                                              "the largest max - min of each signal over the "
+                                              "window, e.g. {omega_p: 1.0, T_in: 2.0}")
+        u = Section(until, self.file, "steady.until", uline)
+        out = []
+        for key in u.keys():
+            if key not in SIGNALS:
+                raise self.err(u.line_of(key), spec.label,
+                               f"unknown signal '{key}' in steady.until{_hint(key, SIGNALS)}; "
+                               f"signals: {', '.join(sorted(SIGNALS))}")
+            with _within(spec.label):
+                out.append((key, u.number(key, positive=True)))
+        spec.steady = tuple(out)
+        with _within(spec.label):
+            spec.duration = sec.number("for", unit="s", positive=True, max=MAX_TIME)
+        self.read_timeout(spec, sec, required=True)
+        if spec.timeout < spec.duration:
+            raise self.err(sec.line_of("timeout"), spec.label,
+                           f"timeout {spec.timeout:g} s is shorter than the window 'for: "
+                           f"{spec.duration:g}' (the rig could never be found steady)")
+        with _within(spec.label):
+            sec.done()
+
+    def read_record(self, spec: _Spec, body: Any, line: int) -> None:
+        sec = self.body(spec, body, line, "{name: WINDOW, duration: S}")
+        self.only(spec, sec, _PARAMS["record"], ("name", "duration"))
+        name = sec.raw("name")
+        if not isinstance(name, str) or not name.strip():
+            raise self.err(sec.line_of("name"), spec.label, "record.name must be non-empty text")
+        if len(name) > RECORD_NAME_MAX or any(c < " " for c in name):
+            raise self.err(sec.line_of("name"), spec.label, f"record.name is one line of at most "
+                                                            f"{RECORD_NAME_MAX} characters")
+        spec.record = name.strip()
+        with _within(spec.label):
+            spec.duration = sec.number("duration", unit="s", positive=True, max=MAX_TIME)
+            sec.done()
+
+    def path_of(self, name: str) -> Path:
+        """A file a step names: relative to the sequence file's folder."""
+        p = Path(name)
+        return p if p.is_absolute() else Path(self.file).parent / p
+
+    def read_profile(self, spec: _Spec, body: Any, line: int) -> None:
+        sec = self.body(spec, body, line, "{file: CSV, columns: {t: COLUMN, SETPOINT: COLUMN, "
+                                          "...}, scale: {SETPOINT: FACTOR}}")
+        self.only(spec, sec, _PARAMS["profile"], ("file", "columns"))
+        with _within(spec.label):
+            file = sec.string("file")
+        columns, scale = self.columns(spec, sec, "profile", allowed=None)
+        spec.series = read_csv(self.path_of(file), columns, scale,
+                               f" (profile of {spec.label} in {self.file})")
+
+    def columns(self, spec: _Spec, sec: Section, what: str, allowed) -> tuple[dict, dict]:
+        """``columns:`` and ``scale:`` of a profile (or a cycle file): setpoints a profile
+        may carry (``allowed``: their names, None for every one a profile may ramp)."""
+        cl = sec.line_of("columns")
+        cols = sec.raw("columns")
+        if not isinstance(cols, dict) or not cols:
+            raise self.err(cl, spec.label, f"{what}.columns is a mapping {{t: COLUMN, "
+                                           "SETPOINT: COLUMN, ...}")
+        c = Section(cols, self.file, f"{what}.columns", cl)
+        known = (TIME,) + (tuple(allowed) if allowed is not None else tuple(
+            k for k, row in SETPOINTS.items() if row.numeric and (row.rampable or k == "r_g")))
+        out = {}
+        for key in c.keys():
+            if key not in known:
+                extra = ""
+                if key in SETPOINTS:
+                    extra = f" ('{key}' is not set by a profile)"
+                raise self.err(c.line_of(key), spec.label,
+                               f"unknown key '{key}' in {what}.columns{_hint(key, known)}{extra}; "
+                               f"columns: {', '.join(known)}")
+            with _within(spec.label):
+                out[key] = c.string(key)
+        if TIME not in out:
+            raise self.err(cl, spec.label, f"{what}.columns needs '{TIME}: COLUMN' (the time "
+                                           "column, in s)")
+        if len(out) < 2:
+            raise self.err(cl, spec.label, f"{what}.columns names no setpoint besides '{TIME}'")
+        scale = {}
+        if sec.has("scale"):
+            sl = sec.line_of("scale")
+            raw = sec.raw("scale")
+            if not isinstance(raw, dict):
+                raise self.err(sl, spec.label, f"{what}.scale is a mapping {{SETPOINT: FACTOR}}")
+            sc = Section(raw, self.file, f"{what}.scale", sl)
+            for key in sc.keys():
+                if key not in out:
+                    raise self.err(sc.line_of(key), spec.label,
+                                   f"{what}.scale.{key}: not a column of {what}.columns"
+                                   f"{_hint(key, out)}")
+                with _within(spec.label):
+                    f = sc.number(key)
+                if f == 0:
+                    raise self.err(sc.line_of(key), spec.label, f"{what}.scale.{key} must not "
+                                                                "be 0")
+                scale[key] = f
+        return out, scale
+
+    def read_drive_cycle(self, spec: _Spec, body: Any, line: int) -> None:
+        from rig.procedures.drive import read_drive_cycle
+        sec = self.body(spec, body, line, "{cycle: NEDC | {file: CSV, columns: {...}}, "
+                                          "vehicle: NAME, strategy: NAME}")
+        self.only(spec, sec, _PARAMS["drive_cycle"], ("cycle", "vehicle", "strategy"))
+        read_drive_cycle(self, spec, sec)
+
     def read_repeat(self, spec: _Spec, body: Any, line: int) -> None:
         sec = self.body(spec, body, line, "{count: N, steps: [...]}")
         with _within(spec.label):
@@ -349,14 +487,43 @@ class _Reader:
             if len(out) >= MAX_STEPS:
                 raise self.err(spec.line, spec.label, f"more than {MAX_STEPS} steps after "
                                                       "unrolling repeat")
+            if spec.kind == "drive_cycle":
+                out.append(self.flat(spec, state, len(out), f"{prefix}{spec.name}: vehicle",
+                                     kind="set"))
             out.append(self.flat(spec, state, len(out), prefix + spec.name))
 
-    def flat(self, spec: _Spec, state: dict, index: int, name: str) -> Step:
+    def flat(self, spec: _Spec, state: dict, index: int, name: str,
+             kind: str | None = None) -> Step:
         start = dict(state)
-        targets = {k: v for k, (v, _) in spec.targets.items()}
-        lines = {k: l for k, (_, l) in spec.targets.items()}
+        kind = kind or spec.kind
+        if spec.kind == "drive_cycle" and kind == "set":
+            targets = {k: v for k, (v, _) in spec.before.items()}
+            lines = {k: l for k, (_, l) in spec.before.items()}
+        else:
+            targets = {k: v for k, (v, _) in spec.targets.items()}
+            lines = {k: l for k, (_, l) in spec.targets.items()}
         kw: dict = {}
-        if spec.kind == "ramp":
+        if kind in ("profile", "drive_cycle"):
+            kind = "profile"
+            if spec.kind == "drive_cycle":
+                from rig.procedures.drive import schedule
+                spec.series = schedule(spec.drive, start, self.kin)
+            series = spec.series
+            targets = series.row(len(series.times) - 1)
+            kw.update(duration=series.duration, series=series)
+            self.check_profile(spec, start, series, name)
+        elif kind == "steady":
+            kw.update(duration=spec.duration, timeout=spec.timeout, on_timeout=spec.on_timeout,
+                      steady=spec.steady)
+        elif kind == "record":
+            window = (name[:-len(spec.name)] if name.endswith(spec.name) else "") + spec.record
+            if window in self.records:
+                raise self.err(spec.line, spec.label, f"record name '{window}' is used twice "
+                                                      f"(first by {self.records[window]}): a "
+                                                      "window must be told apart")
+            self.records[window] = spec.label
+            kw.update(duration=spec.duration, record=window)
+        elif kind == "ramp":
             if spec.duration is not None:
                 kw["duration"] = spec.duration
             else:
@@ -380,7 +547,7 @@ class _Reader:
                       tolerance=spec.tolerance,
                       timeout=spec.timeout if spec.timeout is not None else shift_timeout(expected),
                       on_timeout=spec.on_timeout)
-        step = Step(index, name, spec.kind, spec.label, spec.line, start, targets, **kw)
+        step = Step(index, name, kind, spec.label, spec.line, start, targets, **kw)
         state.update(targets)
         self.check_step(spec, step, lines)
         return step
@@ -414,6 +581,69 @@ class _Reader:
         x_from = self.kin.sheaves_for_ratio(r_from)[0]
         x_to = self.kin.sheaves_for_ratio(targets["r_g"])[0]
         return abs(x_to - x_from) / rate
+
+    def check_profile(self, spec: _Spec, start: dict, series: Series, name: str) -> None:
+        """Every sample of a profile (and, where it moves several setpoints, the middle of
+        every segment) against the limits; every segment no faster than the controllers
+        follow (bounds.rate_limit) and r_g no faster than shift_rate moves the sheaves.
+        A problem names the sample's file and line."""
+        cols = series.columns
+        n = len(series.times)
+        where = f" (profile of {spec.label} in {self.file})"
+        if name != spec.name and " " in name:
+            where = f" (profile of {spec.label} '{name}' in {self.file})"
+
+        def fail(i: int, text: str):
+            file, line = series.where(i)
+            if file == self.file or not file:
+                return self.err(line if line is not None else spec.line, spec.label,
+                                f"{text} at t = {series.times[i]:g} s of the profile")
+            return ConfigError(text + where, file, line)
+
+        state = dict(start)
+        several = len(cols) > 1
+        prev = None
+        for i in range(n):
+            row = {k: v[i] for k, v in cols.items()}
+            if several and prev is not None:
+                mid = dict(state)
+                mid.update({k: 0.5 * (prev[k] + row[k]) for k in cols})
+                problems = self.bounds.problems(mid)
+                if problems:
+                    raise fail(i, problems[0].text + " (between this sample and the one before)")
+            state.update(row)
+            problems = self.bounds.problems(state)
+            if problems:
+                raise fail(i, problems[0].text)
+            prev = row
+        times = series.times
+        rate = start["shift_rate"]
+        for key, v in cols.items():
+            if key == "r_g":
+                x = [self.kin.sheaves_for_ratio(r)[0] for r in v]
+                for i in range(1, n):
+                    speed = abs(x[i] - x[i - 1]) / (times[i] - times[i - 1])
+                    if speed > rate * (1 + 1e-6):
+                        raise fail(i, f"r_g from {v[i - 1]:g} to {v[i]:g} in "
+                                      f"{times[i] - times[i - 1]:g} s moves the primary sheave "
+                                      f"at {speed * 1e3:.4g} mm/s, faster than shift_rate "
+                                      f"{rate * 1e3:g} mm/s")
+                continue
+            for rising in (True, False):
+                lim = self.bounds.rate_limit(key, rising)
+                if lim is None:
+                    continue
+                unit = SETPOINTS[key].rate_unit
+                for i in range(1, n):
+                    dv = v[i] - v[i - 1]
+                    if (dv > 0) != rising or dv == 0:
+                        continue
+                    r = abs(dv) / (times[i] - times[i - 1])
+                    if r > lim[1] * (1 + 1e-9):
+                        raise fail(i, f"{key} from {v[i - 1]:g} to {v[i]:g} in "
+                                      f"{times[i] - times[i - 1]:g} s ({r:.6g} {unit}) is faster "
+                                      f"than {lim[0]} = {lim[1]:g} {unit} in controllers.yaml "
+                                      "(the rig would lag)")
 
     # -- limits ------------------------------------------------------------------------
     def check_state(self, sp: dict, lines: dict, label: str, line: int, suffix: str = "") -> None:

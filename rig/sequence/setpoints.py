@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 __all__ = ["Setpoint", "SETPOINTS", "MEASUREMENTS", "ESTIMATES", "SIGNALS",
-           "numeric_setpoints", "defaults"]
+           "VEHICLE", "numeric_setpoints", "defaults"]
 
 @dataclass(frozen=True)
 class Setpoint:
@@ -65,8 +65,42 @@ _ROWS = (
              choices=("open_loop", "slip"), rampable=False),
     Setpoint("nu", "-", 0.02, "0 <= nu <= limits.nu.soft and slip.nu_ref_max (controllers.yaml)",
              "slip reference of the slip controller (clamp_mode: slip)"),
+    # the vehicle the rig emulates (controllers/road_load.py; docs/procedures.md)
+    Setpoint("load_mode", "", "torque", "one of torque, road; road needs the vehicle "
+             "(m_vehicle, r_wheel, i_final > 0)",
+             "load motor: the torque setpoint T_load, or road-load emulation of the vehicle "
+             "(road, grade and inertia from the measured secondary speed and torque)",
+             choices=("torque", "road"), rampable=False),
+    Setpoint("drive_mode", "", "speed", "one of speed, driver; driver needs the vehicle",
+             "driving motor: the primary speed loop to omega_p, or the driver model (PI on "
+             "vehicle speed to v_vehicle with feed-forward of a_vehicle)",
+             choices=("speed", "driver"), rampable=False),
+    Setpoint("v_vehicle", "m/s", 0.0, "0 <= v_vehicle; the shaft speeds it implies "
+             "(omega_s = i_final v_vehicle / r_wheel, omega_p = omega_s / r_g) within the speed "
+             "limits", "vehicle speed reference of the driver model (drive_mode: driver)"),
+    Setpoint("a_vehicle", "m/s^2", 0.0, "the torque it implies (with the road load) within "
+             "the torque and power limits", "reference acceleration d v_vehicle/dt: the "
+             "driver's feed-forward"),
+    Setpoint("grade", "rad", 0.0, "|grade| <= 0.35 rad (35 %, steeper than public roads)",
+             "road grade alpha (uphill positive): m g sin(alpha) on the vehicle"),
+    Setpoint("m_vehicle", "kg", 0.0, "0 <= m_vehicle <= 5000 kg (> 0 in road or driver mode)",
+             "vehicle test mass, rotating parts' equivalent mass included (inertia m dv/dt)",
+             rampable=False),
+    Setpoint("f0", "N", 0.0, "f0 >= 0", "coast-down road-load coefficient (constant part)",
+             rampable=False),
+    Setpoint("f1", "N s/m", 0.0, "f1 >= 0", "coast-down road-load coefficient (linear in v)",
+             rampable=False),
+    Setpoint("f2", "N s^2/m^2", 0.0, "f2 >= 0", "coast-down road-load coefficient (square "
+             "of v)", rampable=False),
+    Setpoint("r_wheel", "m", 0.0, "0 <= r_wheel <= 1 m (> 0 in road or driver mode)",
+             "dynamic rolling radius of the driven wheels", rampable=False),
+    Setpoint("i_final", "-", 0.0, "0 <= i_final <= 20 (> 0 in road or driver mode)",
+             "the emulated vehicle's final drive: omega_s = i_final x wheel speed",
+             rampable=False),
 )
 SETPOINTS: dict[str, Setpoint] = {row.name: row for row in _ROWS}
+# the setpoints a vehicle file (rig/procedures/vehicle.py) gives
+VEHICLE = ("m_vehicle", "f0", "f1", "f2", "r_wheel", "i_final")
 
 # Names a condition may read from the signals the rig passes (COMMON vocabulary).
 MEASUREMENTS = (
