@@ -41,6 +41,8 @@ COMMAND_MODULES = [
     "rig.commands.plant",
     "rig.commands.replay",
     "rig.commands.export",
+    "rig.commands.map",
+    "rig.commands.analyze",
 ]
 
 

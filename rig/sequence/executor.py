@@ -147,7 +147,7 @@ class SequenceRunner:
                          for name, tol in step.steady]
         elif kind == "record":
             self._rec = {"name": step.record, "start": round(self._start - self._t0, 6),
-                         "steady": self._steady}
+                         "planned": step.duration, "steady": self._steady}
             self._steady = None
             events.append(record_event("start", self._rec))
         elif kind == "profile":

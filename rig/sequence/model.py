@@ -9,8 +9,10 @@ the `set` of its vehicle and modes and the `profile` of its schedule (rig/proced
 
 Measurement windows (`record`) are marked on /rig/events by two events whose text is
 ``record start {JSON}`` and ``record end {JSON}`` (record_event / parse_record_event, the
-one format the executor writes and `rig analyze` reads): the window's name, its start and
-end in sequence time [s], and whether the `steady` step before it found the rig steady.
+one format the executor writes and `rig analyze` reads): the window's name, its start,
+planned duration and end in sequence time [s], whether the `steady` step before it found
+the rig steady (null: no steady step since the last window), and ``cut`` (why) when the
+sequence ended inside the window.
 """
 from __future__ import annotations
 

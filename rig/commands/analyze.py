@@ -1,0 +1,65 @@
+"""`rig analyze LOG [--map] [-o DIR] [--json]`: a run's measurement windows (and drive
+cycle) reduced to tables (CSV and Parquet) and plots (rig/procedures/analysis.py).
+
+Exit 0 when the tables are written; 1 when a window is flagged (not steady, cut short,
+faulted: it stays in the table, marked, never averaged silently); 2 refused (no log, not
+MCAP, no windows with --map).
+"""
+from __future__ import annotations
+
+import math
+
+
+def register(sub) -> None:
+    p = sub.add_parser("analyze", help="reduce a log's recorded windows (and drive cycle) to "
+                                       "tables and plots")
+    p.add_argument("log", help="MCAP log of rig run or rig map")
+    p.add_argument("--map", action="store_true",
+                   help="a map's log: every window is a map point; draw the contour plots of "
+                        "efficiency and actuation power over ratio and torque, per speed")
+    p.add_argument("-o", "--output", metavar="DIR",
+                   help="folder for the tables and plots (default LOG without .mcap + "
+                        "'-analysis')")
+    p.add_argument("--no-plots", action="store_true", help="tables only")
+    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from rig.procedures.analysis import analyze
+    res = analyze(args.log, args.output, map_mode=args.map, plots=not args.no_plots)
+    rows, cyc = res["windows"], res["cycle"]
+    flagged = [r for r in rows if not r["valid"]]
+    if args.json:
+        import json
+
+        def clean(x):
+            if isinstance(x, float) and not math.isfinite(x):
+                return None
+            if isinstance(x, dict):
+                return {k: clean(v) for k, v in x.items()}
+            if isinstance(x, list):
+                return [clean(v) for v in x]
+            return x
+        print(json.dumps(clean({"windows": rows, "cycle": cyc, "files": res["files"],
+                                "notes": res["notes"], "flagged": len(flagged)})))
+        return 1 if flagged else 0
+    for note in res["notes"]:
+        print(f"rig analyze: {note}")
+    if rows:
+        print(f"{len(rows)} windows ({len(flagged)} flagged); final drive "
+              f"{res['final_drive']:g}")
+        print(f"  {'name':<40} {'r_g':>6} {'w_p':>7} {'T_in':>7} {'P_in W':>8} "
+              f"{'eta':>6} {'P_act W':>8}  flags")
+        for r in rows:
+            print(f"  {r['name'][:40]:<40} {r['r_g']:6.3f} {r['omega_p']:7.2f} "
+                  f"{r['T_in']:7.2f} {r['P_in']:8.1f} {r['efficiency']:6.4f} "
+                  f"{r['P_act_abs']:8.4f}  {r['flags']}")
+    if cyc:
+        print("drive cycle:")
+        for row in cyc:
+            v = row["value"]
+            print(f"  {row['quantity']:<22} {v:12.5g} {row['unit']}")
+    for f in res["files"]:
+        print(f"  wrote {f}")
+    return 1 if flagged else 0
