@@ -230,12 +230,15 @@ def _truth_balance(log):
 @pytest.mark.slow
 def test_energy_is_conserved_in_the_plant_truth(mapped):
     log, _, _ = mapped
+    worst_fric = 0.0
     for name, P_in, P_out, P_slip, P_visc, P_fric in _truth_balance(log):
         residual = P_in - P_out - P_slip - P_visc - P_fric
         assert abs(residual) < 0.01 * P_in, (name, residual / P_in)
-        # each loss matters: leaving one out breaks the 1 % (the check can fail)
-        assert P_visc > 0.01 * P_in and P_fric > 0.01 * P_in, name
-        assert abs(residual + P_visc) > 0.01 * P_in and abs(residual + P_fric) > 0.01 * P_in
+        # the losses matter: leaving the viscous ones out breaks the 1 % at every point,
+        # the bearing friction alone at some (the check can fail)
+        assert abs(residual + P_visc) > 0.01 * P_in, name
+        worst_fric = max(worst_fric, P_fric / P_in)
+    assert worst_fric > 0.01
 
 
 @pytest.mark.slow

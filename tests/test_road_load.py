@@ -302,3 +302,13 @@ def test_the_full_nedc_with_road_load_on_the_simulated_rig(tmp_path):
     assert cyc["duration"] == pytest.approx(1180.0, abs=0.01)
     assert cyc["tracking_rms"] < 1.0
     assert cyc["distance"] == pytest.approx(11.0, abs=0.1)
+
+
+def test_the_shipped_nedc_sequence_loads_within_the_limits():
+    seq = load_sequence(ROOT / "configs" / "sequences" / "nedc_compact.yaml", LIMITS, PARAMS,
+                        gains=GAINS)
+    prof = seq.steps[-1]
+    assert prof.kind == "profile" and prof.duration == 1180.0
+    assert seq.steps[-2].targets["i_final"] == 3.6 and seq.steps[-2].targets["f2"] == 0.37
+    w_s = max(prof.series.columns["v_vehicle"]) * 3.6 / 0.307
+    assert w_s == pytest.approx(390.9, abs=0.1) and w_s < LIMITS.bands["omega_s"].soft

@@ -25,27 +25,32 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+def _clean(x):
+    """NaN and infinities as JSON null."""
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_clean(v) for v in x]
+    return x
+
+
 def run(args) -> int:
+    from rig.commands.replay import emit
     from rig.procedures.analysis import analyze
     res = analyze(args.log, args.output, map_mode=args.map, plots=not args.no_plots)
+    flagged = [r for r in res["windows"] if not r["valid"]]
+    report = _clean({"windows": res["windows"], "cycle": res["cycle"], "files": res["files"],
+                     "notes": res["notes"], "flagged": len(flagged),
+                     "final_drive": res["final_drive"]})
+    emit("analyze", report, args.json, lambda rep: _print(res))
+    return 1 if flagged else 0
+
+
+def _print(res: dict) -> None:
     rows, cyc = res["windows"], res["cycle"]
     flagged = [r for r in rows if not r["valid"]]
-    if args.json:
-        import json
-
-        def clean(x):
-            if isinstance(x, float) and not math.isfinite(x):
-                return None
-            if isinstance(x, dict):
-                return {k: clean(v) for k, v in x.items()}
-            if isinstance(x, list):
-                return [clean(v) for v in x]
-            return x
-        print(json.dumps(clean({"windows": rows, "cycle": cyc, "files": res["files"],
-                                "notes": res["notes"], "flagged": len(flagged)})))
-        return 1 if flagged else 0
-    for note in res["notes"]:
-        print(f"rig analyze: {note}")
     if rows:
         print(f"{len(rows)} windows ({len(flagged)} flagged); final drive "
               f"{res['final_drive']:g}")

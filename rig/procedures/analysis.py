@@ -57,17 +57,21 @@ WINDOW_COLUMNS = (
 NU_OMEGA_MIN = 10.0   # rad/s: slip statistics while omega_p is at least this
 
 
-def read_columns(path, topics) -> dict:
+def read_columns(path, topics, fields: dict | None = None) -> dict:
     """{topic: {"t_ns": int64 array, field: array}} (numbers as float, None -> NaN; text
-    as object arrays) of the topics asked for; the log's problems are one line each."""
+    as object arrays) of the topics asked for, only ``fields[topic]`` where given; the
+    log's problems are one line each in ``["_problems"]``."""
     from rig.log import read_log
     rows: dict = {t: {"t_ns": []} for t in topics}
+    keep = {t: (set(fields[t]) if fields and t in fields else None) for t in topics}
     problems: list = []
     for topic, t_ns, msg in read_log(path, topics=topics, problems=problems):
         d = rows[topic]
         d["t_ns"].append(t_ns)
+        k_only = keep[topic]
         for k, v in msg.items():
-            d.setdefault(k, []).append(v)
+            if k_only is None or k in k_only:
+                d.setdefault(k, []).append(v)
     out = {}
     for topic, d in rows.items():
         cols = {"t_ns": np.asarray(d.pop("t_ns"), dtype=np.int64)}
@@ -75,9 +79,9 @@ def read_columns(path, topics) -> dict:
         for k, v in d.items():
             if len(v) != n:
                 continue                      # a field some messages lack: not a column
-            if all(isinstance(x, (int, float)) or x is None for x in v):
-                cols[k] = np.array([np.nan if x is None else float(x) for x in v])
-            else:
+            try:
+                cols[k] = np.array(v, dtype=float)      # None -> NaN
+            except (TypeError, ValueError):
                 cols[k] = np.array(v, dtype=object)
         out[topic] = cols
     out["_problems"] = [str(p) for p in problems]
@@ -411,7 +415,11 @@ def analyze(log: str | Path, out_dir: str | Path | None = None, map_mode: bool =
     i_fd = rl.params.driveline.final_drive_ratio
     dt = rl.dt
     cols = read_columns(log, ("/rig/sensors", "/rig/setpoints", "/rig/commands",
-                              "/rig/events"))
+                              "/rig/events"),
+                        {"/rig/sensors": SENSORS + ("I_mp", "U_mp", "I_ms", "U_ms"),
+                         "/rig/setpoints": ("r_g", "omega_p", "T_load", "T_ms", "drive_mode",
+                                            "v_vehicle", "a_vehicle", "r_wheel", "i_final"),
+                         "/rig/commands": ("state",)})
     if not len(cols["/rig/sensors"]["t_ns"]):
         raise UserError(f"{log}: /rig/sensors has no message: nothing to analyze")
     notes = list(rl.notes) + cols["_problems"]
