@@ -11,6 +11,8 @@ from pathlib import Path
 import cantools
 import numpy as np
 import pytest
+import yaml
+from hypothesis import HealthCheck, given, settings, strategies as st
 
 from controllers.gains import load_gains
 from plant import traction
@@ -117,6 +119,36 @@ def test_a_bad_map_is_one_line_and_exit_2_before_any_frame(tmp_path, capsys, tex
     assert err.replace(str(tmp_path) + "/", "").startswith("rig map: " + message), err
     assert "\n" not in err and not log.exists()
     assert not (tmp_path / "run.sequence.yaml").exists()
+
+
+KEYS = ["name", "ratios", "speeds", "T_load", "T_in", "T_ms", "margin", "settle", "record",
+        "steady", "timeout", "shift_rate", "speed_rate", "load_rate", "safety_factor", "min",
+        "omega_p", "T_in", "x"]
+LEAF = st.one_of(st.none(), st.booleans(), st.integers(-5, 400), st.floats(-10, 400),
+                 st.sampled_from(["m", "", "0.3", "nan"]))
+DOC = st.recursive(LEAF, lambda inner: st.one_of(
+    st.lists(inner, max_size=4), st.dictionaries(st.sampled_from(KEYS), inner, max_size=6)),
+    max_leaves=30)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+                                                                  HealthCheck.function_scoped_fixture])
+@given(st.one_of(DOC, st.fixed_dictionaries(
+    {"name": st.just("m"), "ratios": st.lists(st.floats(0.3, 2.5), min_size=1, max_size=3),
+     "speeds": st.lists(st.floats(1, 600), min_size=1, max_size=3),
+     "T_load": st.lists(st.floats(1, 300), min_size=1, max_size=3)},
+    optional={"T_ms": st.one_of(st.floats(0.01, 1.0), st.fixed_dictionaries(
+        {"safety_factor": st.floats(1, 3)})), "margin": st.floats(0.5, 3)})))
+def test_random_map_documents_give_a_loadable_sequence_or_one_line(tmp_path, doc):
+    f = tmp_path / "r.yaml"
+    f.write_text(yaml.safe_dump(doc, sort_keys=False))
+    try:
+        text, points = generate(load_map(f, GAINS), LIMITS, PARAMS, GAINS)
+    except ConfigError as e:
+        assert str(e).startswith(str(f)) and "\n" not in str(e)
+    else:
+        seq = parse_sequence(text, "g.yaml", LIMITS, PARAMS, gains=GAINS)
+        assert sum(s.kind == "record" for s in seq.steps) == len(points) > 0
 
 
 def test_rig_map_print_writes_the_sequence_only(tmp_path, capsys):

@@ -240,7 +240,7 @@ def test_the_driver_feeds_forward_the_cycle_and_brakes_at_the_wheels():
 
 # -- closed loop on the simulated rig -------------------------------------------------------
 SHORT_OPS = ((2, 0),) + ECE15[1:5] + ((3, 0),) + ECE15[6:12] + ((3, 0),) + ECE15[13:24] \
-    + ((2, 0),) + EUDC[1:9] + ((8, 50), (10, 0), (2, 0))
+    + ((2, 0),) + EUDC[1:8] + ((10, 70), (8, 50), (10, 0), (2, 0))
 
 
 def _cycle_csv(path: Path, ops) -> None:
