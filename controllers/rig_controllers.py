@@ -101,7 +101,8 @@ class RigControllers:
         load = self.load
         if sp.get("load_mode", "torque") == "road":
             if not self._road:
-                self.road.reset(meas["omega_s"], est.T_s, load.T_load, sp)
+                self.road.reset(meas["omega_s"], meas["omega_l"] / load.ratio, est.T_s,
+                                load.T_load, sp)
                 self._road = True
             T_load_sp = self.road.update(meas["omega_s"], meas["omega_l"] / load.ratio, est.T_s,
                                          sp, F_brake)

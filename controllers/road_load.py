@@ -98,16 +98,18 @@ class RoadLoad:
         self.v = self.a = self.F_road = self.T_ff = self.T_load = 0.0
         self.stopped = False
 
-    def reset(self, omega_s: float, T_s: float, T_load_now: float, sp: dict) -> None:
+    def reset(self, omega_s: float, omega_l: float, T_s: float, T_load_now: float,
+              sp: dict) -> None:
         """Bumpless start: the virtual vehicle at the measured speed, the output from the
-        load torque applied now."""
+        load torque applied now (omega_l: the load motor's speed at the secondary shaft)."""
         self.v = omega_s * sp["r_wheel"] / sp["i_final"]
         self.a = 0.0
         self.stopped = self.v == 0.0
         self.lp1.reset(T_s)
         self.lp2.reset(T_s)
         self.T_ff = T_s
-        self.pid.reset(u0=T_load_now, y=omega_s, r=omega_s, ff=T_s)
+        self.pid.reset(u0=T_load_now, y=omega_s, r=omega_s,
+                       ff=T_s + self.kp * (omega_l - omega_s))
         self.T_load = T_load_now
 
     def _vehicle(self, T_s: float, sp: dict, F_brake: float) -> float:

@@ -23,7 +23,7 @@ from rig.errors import ConfigError, UserError, describe
 EXIT_STATUS = ("exit status: 0 success; 1 the run or check failed (rig run: aborted, fault, "
                "e-stop, incomplete log; rig replay --controllers: not identical; rig replay --bus: "
                "frames refused; rig faults "
-               "--suite: a fault not handled); 2 refused (bad argument, file, sequence, log, "
+               "--suite: a fault not handled; rig analyze: a window flagged); 2 refused (bad argument, file, sequence, log, "
                "bus); 3 internal error (a bug: one line, RIG_TRACEBACK=1 prints the "
                "traceback); 130 Ctrl-C outside a rig's run (rig run before its loop "
                "starts, replay, export, ...)")

@@ -170,7 +170,7 @@ def test_the_emulated_inertia_is_the_vehicles_without_differentiating_speed():
     road = RoadLoad(J_L, GAINS.road_load, 250.0, dt)
     sp = dict(VEH, f0=0.0, f2=0.0)                     # inertia alone
     side = LoadSide(dt)
-    road.reset(0.0, 0.0, 0.0, dict(VEH))
+    road.reset(0.0, 0.0, 0.0, 0.0, dict(VEH))
     T_s = 100.0
     for k in range(3000):
         T = road.update(side.w, side.w, side.T_seen, sp)
@@ -189,7 +189,7 @@ def test_the_virtual_vehicle_coasts_down_and_sticks_at_standstill():
     road = RoadLoad(J_L, GAINS.road_load, 250.0, dt)
     sp = dict(VEH)
     w0 = 20.0 * sp["i_final"] / sp["r_wheel"]             # 20 m/s
-    road.reset(w0, 0.0, 0.0, sp)
+    road.reset(w0, w0, 0.0, 0.0, sp)
     v, t = 20.0, 0.0
     for _ in range(200000):                                # coast-down, no drive torque
         road.update(road.v * sp["i_final"] / sp["r_wheel"], road.v * sp["i_final"] /
@@ -312,3 +312,27 @@ def test_the_shipped_nedc_sequence_loads_within_the_limits():
     assert seq.steps[-2].targets["i_final"] == 3.6 and seq.steps[-2].targets["f2"] == 0.37
     w_s = max(prof.series.columns["v_vehicle"]) * 3.6 / 0.307
     assert w_s == pytest.approx(390.9, abs=0.1) and w_s < LIMITS.bands["omega_s"].soft
+
+
+def test_mode_changes_are_bumpless_in_the_composite():
+    """speed -> driver and torque -> road and back: each loop taking over starts from the
+    torque the one before it commanded (controllers/rig_controllers.py)."""
+    from controllers.rig_controllers import RigControllers
+    from test_controllers_support import setpoints, still_meas
+    rc = RigControllers(GAINS, PARAMS, 1e-3)
+    m = still_meas(r_g=0.5, omega_p=100.0, T_ms=0.3, T_d_act=30.0, T_l_act=-40.0,
+                   omega_l=47.0, T_ds=4 * 38.0)   # the load motor 3 rad/s behind the shaft
+    rc.reset(m)
+    sp = setpoints(r_g=rc.est.r_g, omega_p=100.0, T_load=40.0, T_ms=0.3, **VEH)
+    sp.update(load_mode="torque", drive_mode="speed",
+              v_vehicle=m["omega_s"] * VEH["r_wheel"] / VEH["i_final"])
+    last = rc.step(m, sp)
+    for modes in ({"drive_mode": "driver"}, {"load_mode": "road"},
+                  {"drive_mode": "speed"}, {"load_mode": "torque"}):
+        sp.update(modes)
+        cmd = rc.step(m, sp)
+        assert cmd["T_d"] == pytest.approx(last["T_d"], abs=GAINS.speed.T_d_rate * 1e-3 + 1e-6)
+        # (entering road mode the virtual vehicle starts to accelerate under the 38 N m:
+        # J_L domega_v/dt = 0.7 N m of it in the first cycle)
+        assert cmd["T_l"] == pytest.approx(last["T_l"], abs=1.0), modes
+        last = cmd

@@ -38,7 +38,6 @@ GRADE_MAX = 0.35          # rad: 35 %, steeper than public roads
 M_VEHICLE_MAX = 5000.0    # kg
 R_WHEEL_MAX = 1.0         # m
 I_FINAL_MAX = 20.0        # -
-V_EPS = 0.1               # m/s, road-load regularisation at standstill (as controllers.yaml)
 
 
 @dataclass(frozen=True)
@@ -53,7 +52,7 @@ class Bounds:
     controller gains (controllers.gains.Gains)."""
 
     def __init__(self, limits, load_ratio: float, clamp_gain: float, gains):
-        self.v_eps = getattr(getattr(gains, "road_load", None), "v_eps", V_EPS)
+        self.v_eps = gains.road_load.v_eps
         self.limits = limits
         self.load_ratio = float(load_ratio)
         self.clamp_gain = float(clamp_gain)
