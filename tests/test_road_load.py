@@ -336,3 +336,34 @@ def test_mode_changes_are_bumpless_in_the_composite():
         # J_L domega_v/dt = 0.7 N m of it in the first cycle)
         assert cmd["T_l"] == pytest.approx(last["T_l"], abs=1.0), modes
         last = cmd
+
+
+def test_the_ratio_of_best_efficiency_from_a_map_table(tmp_path):
+    """A map's windows.csv as the strategy: the ratio whose measured efficiency at the
+    demand (omega_p = omega_s / r_g, T_in = P / omega_p) is highest; flagged rows unused."""
+    from rig.procedures.strategy import load_best_efficiency
+    rows = ["name,r_g_set,omega_p_set,T_in,efficiency,valid"]
+    for r, base in ((0.6, 0.90), (1.2, 0.93)):
+        for w in (100, 200):
+            for T in (10, 50):
+                eta = base + (0.05 if (r == 0.6 and T == 50) else 0.0)
+                rows.append(f"p,{r},{w},{T},{eta},True")
+    rows.append("q,1.2,150,30,0.99,False")                 # flagged: not used
+    f = tmp_path / "windows.csv"
+    f.write_text("\n".join(rows) + "\n")
+    best = load_best_efficiency(f, 0.45, 2.3)
+    assert best.ratios == (0.6, 1.2)
+    # omega_s 90: at 0.6 -> omega_p 150, at 1.2 -> 75 (outside the 1.2 points: 0.6 wins)
+    assert best.ratio(10.0, 150 * 45.0, 90.0) == 0.6
+    # omega_s 180: 0.6 -> 300 rad/s (outside), 1.2 -> 150 rad/s inside: 1.2
+    assert best.ratio(10.0, 150 * 20.0, 180.0) == 1.2
+    # both inside (omega_s 120: 200 and 100 rad/s): 0.6 at high torque is the better one
+    assert best.ratio(10.0, 200 * 48.0, 120.0) == 0.6
+    assert best.ratio(10.0, 100 * 12.0, 120.0) == 1.2
+    assert best.ratio(0.0, 0.0, 0.0) in (0.6, 1.2)          # standstill: the nearest point
+    f.write_text("name,r_g_set,omega_p_set,T_in,efficiency,valid\np,0.6,100,10,0.9,False\n")
+    with pytest.raises(ConfigError, match="windows.csv: no valid map point"):
+        load_best_efficiency(f, 0.45, 2.3)
+    f.write_text("name,r_g,omega_p\n")
+    with pytest.raises(ConfigError, match="windows.csv:1: not a map table: no column 'r_g_set'"):
+        load_best_efficiency(f, 0.45, 2.3)

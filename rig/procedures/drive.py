@@ -7,7 +7,8 @@ the setpoints of a road-load test.
                                           # {file: wltc.csv, columns: {t: time_s,
                                           #  v_vehicle: speed_kmh}, scale: {v_vehicle: 0.27778}}
         vehicle: compact                  # configs/vehicles/compact.yaml (or a path)
-        strategy: economy                 # configs/strategies/economy.yaml (or a path)
+        strategy: economy                 # configs/strategies/economy.yaml (or a path),
+                                          # or {best_efficiency: MAP/windows.csv}
         grade: 0.0                        # rad, optional (else the vehicle file's, else 0)
         shift_rate: 0.005                 # m/s, optional (else the current setpoint)
         dt: 0.1                           # s, schedule step, optional
@@ -36,7 +37,7 @@ from pathlib import Path
 from controllers.road_load import road_force
 from plant.config import ConfigError, Section
 from rig.procedures.cycles import BUILT_IN, built_in
-from rig.procedures.strategy import STRATEGY_DIR, load_strategy
+from rig.procedures.strategy import STRATEGY_DIR, load_best_efficiency, load_strategy
 from rig.procedures.vehicle import VEHICLE_DIR, load_vehicle, resolve
 from rig.sequence.profile import Series, read_csv
 
@@ -90,7 +91,20 @@ def read_drive_cycle(reader, spec, sec: Section) -> None:
                                        "{t: COLUMN, v_vehicle: COLUMN}, scale: {...}}")
     with _within(label):
         vname = sec.string("vehicle")
-        sname = sec.string("strategy")
+    sraw = sec.raw("strategy")
+    sline = sec.line_of("strategy")
+    best = None
+    if isinstance(sraw, dict):
+        ssec = Section(sraw, file, "drive_cycle.strategy", sline)
+        reader.only(spec, ssec, ("best_efficiency",), ("best_efficiency",))
+        with _within(label):
+            best = ssec.string("best_efficiency")
+        sname = best
+    elif isinstance(sraw, str) and sraw:
+        sname = sraw
+    else:
+        raise reader.err(sline, label, "drive_cycle.strategy is a strategy file's name (or "
+                                       "path), or {best_efficiency: MAP/windows.csv}")
     vpath = resolve(vname, base, VEHICLE_DIR)
     try:
         _, vehicle = load_vehicle(vpath)
@@ -100,9 +114,12 @@ def read_drive_cycle(reader, spec, sec: Section) -> None:
                                                             "found") from None
         raise
     lim = reader.bounds.limits
-    spath = resolve(sname, base, STRATEGY_DIR)
+    spath = resolve(sname, base, STRATEGY_DIR) if best is None else reader.path_of(best)
     try:
-        strategy = load_strategy(spath, lim.r_g_min, lim.r_g_max)
+        if best is None:
+            strategy = load_strategy(spath, lim.r_g_min, lim.r_g_max)
+        else:
+            strategy = load_best_efficiency(spath, lim.r_g_min, lim.r_g_max)
     except ConfigError as exc:
         if exc.message == "file not found":
             raise reader.err(sec.line_of("strategy"), label, f"strategy '{sname}': {spath} "
@@ -168,7 +185,7 @@ def schedule(drive: DriveCycle, start: dict, kin) -> Series:
             h = t - times[len(vs) - 1]
             if v >= V_HOLD:
                 P = (m * a + road_force(v, f0, f1, f2, m, grade, drive.v_eps)) * v
-                target = drive.strategy.ratio(v, P)
+                target = drive.strategy.ratio(v, P, v * sp["i_final"] / sp["r_wheel"])
                 r = _toward(kin, r, target, SHIFT_MARGIN * rate * h)
         vs.append(v)
         acc.append(a)
