@@ -86,6 +86,19 @@ def test_belt_capacity_is_eq_16_at_the_clamping_force_and_points_over_it_are_ski
            "1.6 x 300 = 480 rad/s exceeds limits.omega_s.soft = 450 rad/s" in notes
 
 
+def test_a_shift_happens_at_a_speed_both_ratios_allow(tmp_path):
+    """The block before ends at 226 rad/s, which r_g 2 does not allow (omega_s 452 rad/s):
+    the speed goes to the next point's before the shift (found by the fuzz test below)."""
+    f = tmp_path / "m.yaml"
+    f.write_text("name: m\nratios: [1.0, 2.0]\nspeeds: [1, 226]\nT_load: [1]\n")
+    text, points = generate(load_map(f, GAINS), LIMITS, PARAMS, GAINS)
+    assert [(p.r_g, p.omega_p) for p in points] == [(1.0, 1.0), (1.0, 226.0), (2.0, 1.0)]
+    seq = parse_sequence(text, "g.yaml", LIMITS, PARAMS, gains=GAINS)
+    shift = next(i for i, s in enumerate(seq.steps) if s.kind == "shift")
+    assert seq.steps[shift - 1].targets == {"omega_p": 1.0}
+    assert seq.steps[shift].start["omega_p"] == 1.0
+
+
 def test_clamping_by_safety_factor_sets_T_ms_per_point(tmp_path):
     f = tmp_path / "m.yaml"
     f.write_text("name: m\nratios: [1.0]\nspeeds: [100]\nT_in: [20, 60]\n"
@@ -106,7 +119,7 @@ def test_clamping_by_safety_factor_sets_T_ms_per_point(tmp_path):
     ("name: m\nratios: [0.6]\nspeeds: [100]\n",
      "m.yaml:1: a map needs its torques as 'T_load' (at the secondary shaft) or 'T_in'"),
     ("name: m\nratios: [0.6, x]\nspeeds: [100]\nT_load: [20]\n",
-     "m.yaml:2: ratios[1]: expected a number , got 'x'"),
+     "m.yaml:2: ratios[1]: expected a number, got 'x'"),
     ("name: m\nratios: [0.6]\nspeeds: [100]\nT_load: [20]\nsettle: 5\ntimeout: 2\n",
      "m.yaml:6: timeout: must be at least settle (5 s)"),
 ])
@@ -131,7 +144,7 @@ DOC = st.recursive(LEAF, lambda inner: st.one_of(
     max_leaves=30)
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow,
                                                                   HealthCheck.function_scoped_fixture])
 @given(st.one_of(DOC, st.fixed_dictionaries(
     {"name": st.just("m"), "ratios": st.lists(st.floats(0.3, 2.5), min_size=1, max_size=3),

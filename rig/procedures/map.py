@@ -92,14 +92,15 @@ def _hint(word, known) -> str:
 
 def _numbers(sec: Section, key: str, unit: str, positive: bool = True) -> tuple:
     items = sec.items(key)
+    u = f" {unit}" if unit else ""
     if not items:
-        raise sec.error(key, f"needs at least one value [{unit}]")
+        raise sec.error(key, f"needs at least one value{u}")
     out = []
     for i, v, line in items:
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise ConfigError(f"{key}[{i}]: expected a number {unit}, got {v!r}", sec.file, line)
+            raise ConfigError(f"{key}[{i}]: expected a number{u}, got {v!r}", sec.file, line)
         if positive and not v > 0:
-            raise ConfigError(f"{key}[{i}]: must be > 0 {unit}, got {v:g}", sec.file, line)
+            raise ConfigError(f"{key}[{i}]: must be > 0{u}, got {v:g}", sec.file, line)
         if float(v) in out:
             raise ConfigError(f"{key}[{i}] = {v:g} is listed twice", sec.file, line)
         out.append(float(v))
@@ -260,6 +261,12 @@ def generate(spec: MapSpec, limits, params, gains) -> tuple[str, list[Point]]:
     state = {"r_g": r0, "omega_p": 0.0, "T_load": 0.0, "T_ms": first.T_ms}
     low = min(p.T_load for p in points)
     until = ", ".join(f"{k}: {v!r}" for k, v in spec.steady)
+    def ok(r: float, w: float, T: float, T_ms: float) -> bool:
+        sp = defaults()
+        sp.update(r_g=r, omega_p=w, T_load=T, T_ms=T_ms, shift_rate=spec.shift_rate)
+        return (abs(T) <= capacity(r, T_ms, kin, params) / spec.margin
+                and not bounds.problems(sp))
+
     for p in points:
         if p.r_g != state["r_g"]:
             # to a load both ratios carry, then shift (the load stays within capacity)
@@ -267,6 +274,19 @@ def generate(spec: MapSpec, limits, params, gains) -> tuple[str, list[Point]]:
             if carry != state["T_load"]:
                 steps.append(("before the shift", _ramp("T_load", carry, spec.load_rate)))
                 state["T_load"] = carry
+            # and at a speed both ratios allow (omega_s = r_g omega_p grows with r_g)
+            T_ms = state["T_ms"]
+            if not ok(p.r_g, state["omega_p"], carry, T_ms):
+                w = next((w for w in (p.omega_p,) + tuple(sorted(spec.speeds))
+                          if ok(state["r_g"], w, carry, T_ms) and ok(p.r_g, w, carry, T_ms)),
+                         None)
+                if w is None:
+                    raise ConfigError(f"no speed of the grid at which both r_g "
+                                      f"{state['r_g']:g} and {p.r_g:g} are within the limits "
+                                      f"at T_load {carry:g} N m: the shift between them "
+                                      "cannot be made", spec.file, None, "speeds")
+                steps.append(("before the shift", _ramp("omega_p", w, spec.speed_rate)))
+                state["omega_p"] = w
             steps.append((f"shift to {p.r_g:g}", f"shift: {{r_g: {p.r_g!r}, rate: "
                                                  f"{spec.shift_rate!r}}}"))
             state["r_g"] = p.r_g
