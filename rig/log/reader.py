@@ -94,8 +94,9 @@ class Attachment:
 
 class LogReader:
     """One pass over a log file. ``messages()`` yields (topic, log_time_ns, dict);
-    ``attachments``, ``metadata``, ``channels`` (topic -> field names) and
-    ``problems`` are filled as the pass goes (complete once it has ended)."""
+    ``attachments``, ``metadata``, ``channels`` (topic -> field names),
+    ``topic_schemas`` (topic -> schema record) and ``problems`` are filled as the pass
+    goes (complete once it has ended)."""
 
     def __init__(self, path, checks: dict | None = None):
         self.path = str(path)
@@ -109,6 +110,7 @@ class LogReader:
         self.metadata: dict[str, dict] = {}
         self.channels: dict[str, list[str]] = {}
         self.schemas: dict[int, Schema] = {}
+        self.topic_schemas: dict[str, Schema] = {}   # topic -> its channel's schema record
         self.problems: list[LogProblem] = []
         self.complete = False            # a footer was read: the writer closed the file
         self.messages_read = 0
@@ -372,6 +374,7 @@ class LogReader:
         names: list[str] = []
         schema = self.schemas.get(ch.schema_id)
         if schema is not None:
+            self.topic_schemas[ch.topic] = schema
             try:
                 props = json.loads(schema.data).get("properties", {})
                 names = list(props) if isinstance(props, dict) else []

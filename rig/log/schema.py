@@ -25,8 +25,8 @@ from dataclasses import dataclass
 from json.encoder import encode_basestring as _json_str
 from json.encoder import encode_basestring_ascii as _json_ascii
 
-__all__ = ["Field", "parse_fields", "json_schema", "make_formatter", "CAN_FIELDS",
-           "CAN_SCHEMA_NAME", "FIELD_TYPES"]
+__all__ = ["Field", "parse_fields", "json_schema", "make_formatter", "formatter",
+           "fields_of_schema", "CAN_FIELDS", "CAN_SCHEMA_NAME", "FIELD_TYPES"]
 
 FIELD_TYPES = ("number", "integer", "boolean", "string", "hex")
 _JSON_TYPE = {"number": "number", "integer": "integer", "boolean": "boolean",
@@ -197,3 +197,32 @@ def make_formatter(fields: tuple[Field, ...], digits: int = 14):
         return ("{" + ",".join(out) + "}").encode(), bad
 
     return fast, safe
+
+
+def formatter(fields: tuple[Field, ...], digits: int = 14):
+    """``fmt(values) -> bytes``: make_formatter's fast path, its safe path where that
+    declines (the same bytes the log writer writes for the values)."""
+    fast, safe = make_formatter(fields, digits)
+
+    def fmt(v):
+        try:
+            d = fast(v)
+        except Exception:              # noqa: BLE001 - any odd value: the safe path
+            d = None
+        return d if d is not None else safe(v)[0]
+    return fmt
+
+
+def fields_of_schema(data: bytes) -> tuple[Field, ...] | None:
+    """The fields of a channel's JSON schema as json_schema wrote it (its properties in
+    order; hex fields come back as strings, which they are in JSON); None when the
+    schema is not such an object schema."""
+    try:
+        props = json.loads(data).get("properties")
+        back = {"number": "number", "integer": "integer", "boolean": "boolean",
+                "string": "string"}
+        fields = tuple(Field(str(k), back.get(p.get("type"), "string"), p.get("description", ""))
+                       for k, p in props.items())
+        return fields or None
+    except (ValueError, AttributeError, TypeError, RecursionError):
+        return None

@@ -29,29 +29,34 @@ spawn would. If the rig dies, the writer sees the pipe
 close and still finishes its file; a normal exit, Ctrl-C or close() loses nothing
 that was put. Start the tap before apply_realtime (the writer drops SCHED_FIFO and
 the pinning it would inherit anyway).
+
+``live=LiveOptions(...)`` (rig/log/live.py) serves the run to Foxglove as well: the
+writer starts the live view's process and forwards it what it receives, never waiting
+for it. ``path=None`` with ``live``: the live view alone, no file. The one request the
+live view can make of the rig, a stop, the cycle reads with ``stop_requested()``:
+
+    why = tap.stop_requested()                 # once per cycle: None, or the origin text
+    if why:
+        rig.request(estop=why)                 # the same safe stop as Ctrl-C
 """
 from __future__ import annotations
 
 import atexit
-import fcntl
 import json
 import os
 import pickle
 import select
 import struct
 import subprocess
-import sys
-import time
-from multiprocessing.connection import Connection
 from pathlib import Path
 
 from rig import __version__
 from rig.errors import UserError
+from rig.log.live import LiveOptions, StopFlag, spawn, started, wait_reply
 from rig.log.schema import CAN_FIELDS, CAN_SCHEMA_NAME, parse_fields
 
 __all__ = ["LogTap", "LogChannel"]
 
-F_SETPIPE_SZ = 1031
 _HDR = struct.Struct("!i")        # multiprocessing.Connection's frame header
 
 
@@ -76,9 +81,12 @@ class LogTap:
     def __init__(self, path, *, batch_cycles: int = 50, max_batch: int = 20_000,
                  blocking: bool = True, chunk_s: float = 0.5, chunk_bytes: int = 1 << 20,
                  zstd_level: int = 1, digits: int = 14, avoid_cpu: int = -1,
-                 max_pending_bytes: int = 256 << 20, start_timeout: float = 60.0):
-        self.path = Path(path)
-        if not self.path.parent.is_dir():
+                 max_pending_bytes: int = 256 << 20, start_timeout: float = 60.0,
+                 live: LiveOptions | None = None):
+        if path is None and live is None:
+            raise ValueError("LogTap needs a path, or live options for a live view alone")
+        self.path = Path(path) if path is not None else None
+        if self.path is not None and not self.path.parent.is_dir():
             try:
                 self.path.parent.mkdir(parents=True, exist_ok=True)
             except OSError as exc:
@@ -104,35 +112,28 @@ class LogTap:
         opts = {"chunk_s": float(chunk_s), "chunk_bytes": int(chunk_bytes),
                 "zstd_level": int(zstd_level), "avoid_cpu": int(avoid_cpu),
                 "library": f"empact-rig {__version__}"}
-        r, w = os.pipe()
-        rr, rw = os.pipe()
-        env = dict(os.environ)
-        src = str(Path(__file__).resolve().parents[2])      # the tree holding rig/
-        env["PYTHONPATH"] = src + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-        try:
-            self._proc = subprocess.Popen(
-                [sys.executable, "-m", "rig.log.writer", str(r), str(rw), str(self.path),
-                 json.dumps(opts)],
-                pass_fds=(r, rw), env=env, stdin=subprocess.DEVNULL, start_new_session=True)
-        finally:
-            os.close(r)
-            os.close(rw)
-        self._fd = w
-        self._replies = Connection(rr, writable=False)
-        try:
-            fcntl.fcntl(self._fd, F_SETPIPE_SZ, 1 << 20)
-        except OSError:
-            pass
+        self._stop = StopFlag.create() if live is not None else None
+        self._stop_map = self._stop.map if self._stop is not None else None
+        fds = ()
+        if live is not None:
+            opts.update(live=live.to_json(), stop_fd=self._stop.fd)
+            fds = (self._stop.fd,)
+            start_timeout += live.wait_s
+        self._proc, self._fd, self._replies = spawn(
+            "rig.log.writer", ["" if self.path is None else str(self.path), json.dumps(opts)], fds)
         os.set_blocking(self._fd, self.blocking)
         reply = self._wait_reply(("ready", "error"), start_timeout)
-        if reply is None or reply[0] != "ready":
-            self._closed = True
-            os.close(w)
-            self._join(5)
-            why = reply[1] if reply else (f"cannot write log {self.path}: the writer process "
-                                          f"did not start (exit code {self._proc.poll()})")
-            raise UserError(why)
+        self._closed = reply is None or reply[0] != "ready"
+        try:
+            started(reply, self._fd, self._join, lambda: (
+                f"cannot write log {self.path}: the writer process did not start (exit code "
+                f"{self._proc.poll()})"))
+        except UserError:
+            if self._stop is not None:
+                self._stop.close()
+            raise
         self.writer_pid = reply[1]
+        self.live_url = reply[2]["url"] if reply[2] else None    # ws://HOST:PORT
         atexit.register(self.close)
 
     # -- declarations ---------------------------------------------------------------
@@ -202,6 +203,15 @@ class LogTap:
         self._buf.clear()
         self._queue(frame)
 
+    def stop_requested(self) -> str | None:
+        """A stop the live view asked for: None (one shared byte read, ~0.1 us: call it
+        once per cycle), or where it came from, one line ("live view: stop requested by
+        127.0.0.1:50312 (service /rig/stop)"), for ``rig.request(estop=...)``."""
+        m = self._stop_map
+        if m is None or not m[0]:
+            return None
+        return self._stop.get()
+
     def lost(self) -> str | None:
         """Why the record is losing data now (the writer died, the disk is full, or it fell
         so far behind that batches were dropped), or None (cheap: read every cycle)."""
@@ -239,21 +249,10 @@ class LogTap:
                 return
 
     def _wait_reply(self, kinds, timeout):
-        end = time.monotonic() + timeout
-        while True:
-            left = end - time.monotonic()
-            if left <= 0 or not self._replies.poll(left):
-                return None
-            try:
-                msg = self._replies.recv()
-            except (EOFError, OSError):
-                return None
-            if msg[0] == "error":
+        def seen(msg):
+            if msg[0] == "error":                # the writer's one line, whatever was awaited
                 self.problem = msg[1]
-                if "error" in kinds:
-                    return msg
-            elif msg[0] in kinds:
-                return msg
+        return wait_reply(self._replies, kinds, timeout, seen)
 
     def _writer_failed(self) -> None:
         if self.problem:
@@ -302,6 +301,9 @@ class LogTap:
         elif not self.problem:
             self.problem = f"log {self.path}: the writer did not finish within {timeout:g} s"
         self._replies.close()
+        if self._stop is not None:
+            self._stop_map = None
+            self._stop.close()
         return self.summary
 
     def _join(self, timeout: float) -> None:

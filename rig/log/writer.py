@@ -14,6 +14,13 @@ Frames on the pipe are multiprocessing's length-prefixed bytes, each a pickled t
     ("d", name, {key: text})                                   metadata record
     ("s", token)                                               sync: chunk closed, flushed, reply
 
+With a live view (OPTIONS_JSON "live", "stop_fd"), the live view's process is started
+first (rig/log/liveserver.py; a refusal, such as its address in use, is the writer's
+error before any file exists) and every channel declaration and message batch is
+forwarded to it as the very bytes that came, without waiting (rig/log/live.py,
+LiveProcess.forward). Its summary joins the writer's as "live". An empty PATH (with a
+live view only) writes no file.
+
 A chunk is closed when it holds ``chunk_bytes``, spans ``chunk_s`` of log time, or
 has been open ``chunk_s`` of wall time, so a SIGKILL of this process loses at most
 about that much. End of file on the pipe (the rig closed it, or died) finishes the
@@ -102,28 +109,77 @@ class _Session:
         return f.chunk_t0 is not None and time.monotonic() - f.chunk_wall0 >= self.chunk_s
 
 
+class _NoFile:
+    """The McapFile calls of a writer that serves a live view only (no PATH)."""
+    chunk_t0 = None
+    chunk_wall0 = 0.0
+    chunk_size = 0
+    chunk_bytes = 1 << 20
+
+    def add_schema(self, *a, **k) -> int:
+        return 0
+
+    def add_formatted(self, batch, fast, safe) -> tuple[int, int]:
+        return 0, 0
+
+    def add_channel(self, *a, **k) -> None:
+        pass
+
+    add_attachment = add_metadata = close_chunk = abort = add_channel
+
+    def finish(self) -> dict:
+        return {"messages": 0, "chunks": 0, "channels": 0, "attachments": 0, "metadata": 0,
+                "bytes": 0, "file": None}
+
+
+def _start_live(opts: dict, reply):
+    """The live view's process when asked for (None when not); False after a refusal
+    (sent as the writer's error)."""
+    if not opts.get("live"):
+        return None
+    from rig.errors import UserError
+    from rig.log.live import LiveOptions, LiveProcess, StopFlag
+    try:
+        return LiveProcess(LiveOptions.from_json(opts["live"]), StopFlag.attach(opts["stop_fd"]))
+    except UserError as exc:
+        reply.send(("error", str(exc)))
+        return False
+
+
 def writer_main(conn, reply, path: str, opts: dict) -> None:
     """The writer's work: ``conn`` and ``reply`` are multiprocessing Connections."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     stop = []
     signal.signal(signal.SIGTERM, lambda *a: stop.append(1))
     _leave_realtime(int(opts.get("avoid_cpu", -1)))
+    live = _start_live(opts, reply)
+    if live is False:
+        return
     try:
         f = McapFile(path, chunk_bytes=opts["chunk_bytes"], zstd_level=opts["zstd_level"],
-                     profile=opts.get("profile", ""), library=opts.get("library", "empact-rig"))
+                     profile=opts.get("profile", ""),
+                     library=opts.get("library", "empact-rig")) if path else _NoFile()
     except OSError as exc:
         reply.send(("error", f"cannot write log {path}: {exc.strerror or exc}"))
+        if live is not None:
+            live.close(1.0)
         return
-    reply.send(("ready", os.getpid()))
+    reply.send(("ready", os.getpid(), live.info if live is not None else None))
     s = _Session(f, opts)
     cpu0 = time.process_time()
     truncated = False
+
+    def take(data: bytes) -> None:
+        msg = pickle.loads(data)
+        s.handle(msg, reply)
+        if live is not None and msg[0] in ("m", "c"):
+            live.forward(data, len(msg[1]) if msg[0] == "m" else 0, droppable=msg[0] == "m")
     try:
         while True:
             if stop:                               # SIGTERM: take what is there, finish
                 while conn.poll(0):
                     try:
-                        s.handle(pickle.loads(conn.recv_bytes()), reply)
+                        take(conn.recv_bytes())
                     except (EOFError, pickle.UnpicklingError):
                         break
                 break
@@ -131,9 +187,13 @@ def writer_main(conn, reply, path: str, opts: dict) -> None:
                 timeout = max(0.0, f.chunk_wall0 + s.chunk_s - time.monotonic())
             else:
                 timeout = 1.0
+            if live is not None and live.pending:
+                timeout = min(timeout, 0.02)       # the live view's bytes go when they can
             if not conn.poll(timeout):
                 if s.due():
                     f.close_chunk()
+                if live is not None:
+                    live.pump()
                 continue
             try:
                 data = conn.recv_bytes()
@@ -143,7 +203,7 @@ def writer_main(conn, reply, path: str, opts: dict) -> None:
                 truncated = True
                 break
             try:
-                s.handle(pickle.loads(data), reply)
+                take(data)
             except OSError:
                 raise
             except Exception:                      # noqa: BLE001 - a damaged frame or
@@ -159,6 +219,8 @@ def writer_main(conn, reply, path: str, opts: dict) -> None:
         os._exit(1)
     summary.update(bad_values=s.bad_values, dropped=s.dropped, bad_frames=s.bad_frames,
                    last_frame_incomplete=truncated, writer_cpu_s=time.process_time() - cpu0)
+    if live is not None:                           # after the file is whole
+        summary["live"] = live.close()
     try:
         reply.send(("done", summary))
     except OSError:                                # nobody listens: the rig is gone
