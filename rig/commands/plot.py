@@ -25,15 +25,18 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def load_series(path: str, topics=TOPICS, fields: dict | None = None) -> dict:
-    """{topic: {"log_t": [s], field: [values]}} of the topics asked for, streamed."""
+def load_series(path: str, topics=TOPICS, fields: dict | None = None,
+                problems: list | None = None, text: bool = False) -> dict:
+    """{topic: {"log_t": [s], field: [values]}} of the topics asked for, streamed: number
+    columns as arrays (null as NaN); with ``text`` the other columns too, as lists.
+    The log's problems go to ``problems``, or else one line each to stderr."""
     import numpy as np
     from rig.log import read_log
 
     cols: dict = {}
     t0 = None
-    problems: list = []
-    for topic, t_ns, msg in read_log(path, problems=problems):
+    found: list = []
+    for topic, t_ns, msg in read_log(path, topics=topics, problems=found):
         if topic not in topics:
             continue
         if t0 is None:
@@ -45,11 +48,19 @@ def load_series(path: str, topics=TOPICS, fields: dict | None = None) -> dict:
             if keep is not None and k not in keep:
                 continue
             d.setdefault(k, []).append(np.nan if v is None else v)
-    for p in problems:            # one line each (a warning would print two, with a path)
+    if problems is not None:
+        problems.extend(found)
+    for p in found if problems is None else ():   # one line each (not a two-line warning)
         print(f"rig: {p}", file=sys.stderr)
-    return {tp: {k: np.asarray(v, dtype=float) for k, v in d.items()
-                 if all(isinstance(x, (int, float)) for x in v[:1])}
-            for tp, d in cols.items()}
+
+    def column(v):
+        if all(isinstance(x, (int, float)) for x in v[:1]):
+            return np.asarray(v, dtype=float)
+        return v if text else None
+    out = {}
+    for tp, d in cols.items():
+        out[tp] = {k: c for k, c in ((k, column(v)) for k, v in d.items()) if c is not None}
+    return out
 
 
 def save_png(plt, fig, out, dpi: int = 110) -> None:

@@ -6,10 +6,20 @@
     rep = replay_bus("logs/run.mcap", "socketcan:can0", speed=1.0)
     rep = export("logs/run.mcap", "blf", "run.blf")
 """
-from rig.replay.bus import replay_bus
-from rig.replay.controllers import replay_controllers
+from importlib import import_module
+
 from rig.replay.export import export
 from rig.replay.logfile import ReplayLog
-from rig.replay.plant import replay_plant
 
 __all__ = ["ReplayLog", "replay_controllers", "replay_plant", "replay_bus", "export"]
+
+# imported on first use: a log's configuration alone (rig report) does not load the
+# controllers, the plant model and the buses
+_WHERE = {"replay_controllers": "rig.replay.controllers", "replay_plant": "rig.replay.plant",
+          "replay_bus": "rig.replay.bus"}
+
+
+def __getattr__(name: str):
+    if name in _WHERE:
+        return getattr(import_module(_WHERE[name]), name)
+    raise AttributeError(f"module 'rig.replay' has no attribute {name!r}")
