@@ -184,6 +184,8 @@ class RigCycle:
         req["done"] = self._seq_done
         req["abort"] = self._seq_abort
         req["fault"] = self._ctl_error or (self.tap.lost() if self.tap is not None else None)
+        if self.tap is not None and not req.get("estop"):   # live view's stop (issue 15)
+            req["estop"] = self.tap.stop_requested()
         if self.time_limit_s is not None and t >= self.time_limit_s and not req.get("estop"):
             req["estop"] = f"rig time limit of {self.time_limit_s:g} s reached"
         d = self.sup.update(t, meas, est_d, ages, health, req)

@@ -58,6 +58,7 @@ class RunResult:
     rig: RigCycle | None = None
     sim: SimNode | None = None
     log_problem: str | None = None                # one line when the log is incomplete
+    live: dict | None = None                      # live view (issue 15): its summary
 
 
 def default_log_path(name: str) -> Path:
@@ -103,7 +104,7 @@ class Session:
                  log: str | Path | None = None, config: str | None = None,
                  gains: str | None = None, params: str | None = None,
                  inject: list[str] | tuple = (), no_log: bool = False, progress=None,
-                 max_sim_s: float | None = None):
+                 max_sim_s: float | None = None, live=None):
         self.rc = load_rig_config(config)
         self.params = load_params(params)
         self.gains = load_gains(gains)
@@ -121,13 +122,15 @@ class Session:
         self.log_path = None if no_log else Path(log) if log else default_log_path(self.seq.name)
         self.progress = progress
         self.max_sim_s = max_sim_s if max_sim_s is not None else 2.0 * self.seq.longest + 60.0
+        self.live = live                  # live view (issue 15): rig.log.live.LiveOptions
 
     # -- building ---------------------------------------------------------------------
     def _open_tap(self, lockstep: bool):
         if self.log_path is None:
             return None
         tap = LogTap(self.log_path, blocking=lockstep,
-                     avoid_cpu=self.rc.loop.cpu if not lockstep else -1)
+                     avoid_cpu=self.rc.loop.cpu if not lockstep else -1,
+                     live=self.live)                        # live view (issue 15)
         tap.metadata("run", {"software": "empact-rig", "version": __version__,
                              "sequence": self.seq.name, "bus": self.spec.text,
                              "lockstep": str(lockstep), "fast": str(self.fast),
@@ -176,6 +179,7 @@ class Session:
         res.wall_time = time.perf_counter() - t_wall
         res.log = str(self.log_path) if self.log_path else None
         res.log_problem = log_problem(tap) if tap is not None else None
+        res.live = (tap.summary or {}).get("live") if tap is not None else None  # issue 15
         return res
 
     def _signals(self, rig: RigCycle) -> None:

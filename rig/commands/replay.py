@@ -15,6 +15,8 @@ from __future__ import annotations
 import json
 import sys
 
+from rig.log.live import add_live_arguments, live_from_args, live_line
+
 
 def register(sub) -> None:
     p = sub.add_parser("replay", help="replay a log: controllers, plant model, or frames on a bus")
@@ -41,6 +43,7 @@ def register(sub) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress display on stderr")
     p.add_argument("--one-process", action="store_true",
                    help="--controllers: read the log in this process, not a second one")
+    add_live_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -72,9 +75,11 @@ def run(args) -> int:
     used = [o for o, v in (("--gains", args.gains and not args.controllers),
                            ("--params", args.params and args.bus),
                            ("--plot", args.plot and not args.plant),
-                           ("--all", args.all and not args.bus)) if v]
+                           ("--all", args.all and not args.bus),
+                           ("--live", args.live and not args.bus)) if v]
     if used:
         raise UserError(f"{used[0]} does not apply to this mode (see rig replay --help)")
+    args.live_options = live_from_args(args)
     log = ReplayLog(args.log)
     if args.controllers:
         return _controllers(args, log)
@@ -145,9 +150,9 @@ def _bus(args, log) -> int:
     from rig.replay.bus import replay_bus
 
     rep = replay_bus(log, args.bus, speed=args.speed, all_frames=args.all,
-                     progress=progress_for(log, "replay", args.quiet))
+                     progress=progress_for(log, "replay", args.quiet), live=args.live_options)
     emit("replay", rep, args.json, _bus_text)
-    return 1 if rep["failed"] else 0          # frames the bus refused: not a full replay
+    return 1 if rep["failed"] or rep["stopped"] else 0   # refused frames, a stop: not whole
 
 
 def _bus_text(rep: dict) -> None:
@@ -157,6 +162,10 @@ def _bus_text(rep: dict) -> None:
           f"frames over 1 ms late (at most {rep['late_max_ms']:.2f} ms)")
     for text in rep["bus_events"]:
         print(f"  bus: {text}")
+    if live_line(rep["live"]):
+        print(f"  {live_line(rep['live'])}")
+    if rep["stopped"]:
+        print(f"  stopped: {rep['stopped']}")
 
 
 def _g(x, digits: int = 4) -> str:

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import sys
 
+from rig.commands.report import after_run, beside, refuse_existing
+from rig.log.live import add_live_arguments, live_from_args, live_line
 from rig.progress import Progress
 
 EPILOG = ("exit status: 0 the sequence completed, the rig is SAFE and the log is complete; "
@@ -37,6 +39,9 @@ def register(sub) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress display")
     p.add_argument("--json", action="store_true",
                    help="print the summary as one JSON object (ok, reason, times, loop timing)")
+    p.add_argument("--report", action="store_true",
+                   help="write the run's HTML report beside the log (LOG.html; rig report)")
+    add_live_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -47,6 +52,9 @@ def run(args) -> int:
     if args.fast and args.bus != "sim":
         raise UserError("--fast is for the simulated rig (--bus sim) only: a real rig runs in real time")
     refuse_existing_log(args.log)
+    live = live_from_args(args)
+    if args.report and args.log:
+        refuse_existing(beside(args.log))
     if args.bus == "sim":
         from plant import jit, stepkernel
         if not jit.cached(stepkernel.step_kernel):
@@ -54,8 +62,10 @@ def run(args) -> int:
                   "about 20 s)", file=sys.stderr)
     session = Session(args.sequence, bus=args.bus, fast=args.fast, log=args.log,
                       config=args.config, gains=args.gains, params=args.params,
-                      inject=args.inject, progress=None if args.quiet else Progress())
+                      inject=args.inject, progress=None if args.quiet else Progress(),
+                      live=live)
     res = session.run()
+    report = after_run(res.log) if args.report else None
     t = res.timing
     if args.json:
         import json
@@ -63,7 +73,7 @@ def run(args) -> int:
                           "rig_time_s": res.sim_time, "wall_time_s": res.wall_time,
                           "cycles": res.cycles, "faults": res.faults, "log": res.log,
                           "log_problem": res.log_problem,
-                          "timing": t,
+                          "timing": t, "live": res.live, "report": report,
                           "frames": dict(res.rig.ep.stats) if res.rig is not None else {}}))
         return 0 if res.ok and not res.log_problem else 1
     print(f"rig run {session.seq.name}: {'completed' if res.ok else 'FAILED'}: {res.reason}")
@@ -74,6 +84,9 @@ def run(args) -> int:
         print(f"  log: {res.log}")
     for text in res.faults[1:4]:
         print(f"  also: {text}")
+    for line in (live_line(res.live), report and f"report: {report}"):
+        if line:
+            print(f"  {line}")
     if res.log_problem:
         print(f"rig run {session.seq.name}: log INCOMPLETE: {res.log_problem}")
         return 1

@@ -10,6 +10,8 @@ import math
 import signal
 import sys
 
+from rig.log.live import add_live_arguments, live_from_args, live_line
+
 
 def register(sub) -> None:
     p = sub.add_parser("sim", help="run the plant simulator as a CAN node (its own process)")
@@ -31,6 +33,7 @@ def register(sub) -> None:
     p.add_argument("--cpu", type=int, default=None,
                    help="CPU for the simulator's loop (default: another than the rig's "
                         "loop.cpu, so two SCHED_FIFO loops never share one CPU)")
+    add_live_arguments(p)            # live view (issue 15); its stop ends rig sim as Ctrl-C does
     p.set_defaults(func=run)
 
 
@@ -61,6 +64,7 @@ def run(args) -> int:
         raise UserError(f"--ratio {args.ratio:g} is outside the plant's end stops "
                         f"r_g {lo:g}..{hi:g}")
     refuse_existing_log(args.log)
+    live = live_from_args(args)
     if args.report:
         try:                            # refused now, not after the run
             open(args.report, "a", encoding="utf-8").close()
@@ -82,8 +86,8 @@ def run(args) -> int:
     try:
         if args.report:
             bus.record_echoes()
-        if args.log:
-            tap = LogTap(args.log, blocking=False, avoid_cpu=cpu)
+        if args.log or live:
+            tap = LogTap(args.log, blocking=False, avoid_cpu=cpu, live=live)
             tap.metadata("sim", {"software": "empact-rig", "bus": spec.text, "dt": repr(dt)})
             tap.attach("rig.yaml", rc.text, "application/yaml")
             tap.attach("plant.yaml", params.source_text, "application/yaml")
@@ -111,7 +115,8 @@ def run(args) -> int:
     status = 0
     try:
         bus.discard_pending()           # the start-up backlog: staler than any watchdog
-        stats = loop.run(node.cycle, max_cycles=max_cycles)
+        stats = loop.run(_stoppable(node.cycle, tap, loop) if live else node.cycle,
+                         max_cycles=max_cycles)
     finally:
         if rt is not None:
             rt.restore()
@@ -126,7 +131,9 @@ def run(args) -> int:
             bus.close()
             if tap is not None:
                 tap.close()
-                problem = log_problem(tap)
+                problem = log_problem(tap) if args.log else None
+                if live_line((tap.summary or {}).get("live")):
+                    print(f"rig sim: {live_line(tap.summary['live'])}", file=sys.stderr)
                 if problem:
                     print(f"rig sim: log INCOMPLETE: {problem}", file=sys.stderr)
                     status = 1
@@ -161,3 +168,12 @@ def _report(path: str, stats: dict, node, bus, db) -> None:
            "device_rx_by_frame": node.ep.frame_stats(), "events": node.events[-20:]}
     with open(path, "w", encoding="utf-8") as f:
         json.dump(rep, f)
+
+
+def _stoppable(cycle, tap, loop):
+    """The node's cycle, and a stop asked from the live view ends the loop (as Ctrl-C)."""
+    def run(info):
+        if tap.stop_requested():
+            loop.stop()
+        return cycle(info)
+    return run

@@ -11,6 +11,11 @@ the bus takes them.
 
 A reader thread decodes ahead into a bounded queue (memory stays bounded on any log),
 so decompressing a chunk does not hold back a frame.
+
+``live`` (rig.log.live.LiveOptions): the live view serves the log to Foxglove as it is
+replayed, from a process of its own that reads the log and serves each message when the
+frames of its log time are due (rig/log/liveserver.py); a stop requested from it ends
+the replay (``stopped`` in the report says who asked).
 """
 from __future__ import annotations
 
@@ -30,7 +35,7 @@ _LATE_NS = 1_000_000          # a frame more than 1 ms after its deadline counts
 
 
 def replay_bus(log: ReplayLog | str, bus, speed: float = 1.0, all_frames: bool = False,
-               progress=None, lead_s: float = 0.01) -> dict:
+               progress=None, lead_s: float = 0.01, live=None) -> dict:
     """Send the frames; ``bus``: a --bus SPEC text or a rig.can.bus.BusSpec. Returns
     {"frames", "log_seconds", "wall_seconds", "late_frames", "late_max_ms", "start_ns",
     "speed", "problems", ...} (README "Replay and export")."""
@@ -42,14 +47,26 @@ def replay_bus(log: ReplayLog | str, bus, speed: float = 1.0, all_frames: bool =
     progress = progress or NoProgress()
     topics = ("/can/rx", "/can/tx") if all_frames else ("/can/tx",)
     log.require(topics, "put its frames on a bus")
-    cbus = open_bus(spec, log.rig.can.bus)
+    view = stop = None
+    if live is not None:                 # refused (a port in use, ...) before any frame
+        from rig.log.live import LiveProcess, StopFlag
+        stop = StopFlag.create()
+        view = LiveProcess(live, stop, replay=log.path)
+    try:
+        cbus = open_bus(spec, log.rig.can.bus)
+    except BaseException:
+        if view is not None:
+            view.close(1.0)
+        raise
+    stop_map = stop.map if stop is not None else None
+    stopped = None
     reader = log.reader()
     q: queue.Queue = queue.Queue(maxsize=64)
-    stop = threading.Event()
+    halt = threading.Event()
     failure: list = []
 
     def put(item) -> bool:
-        while not stop.is_set():
+        while not halt.is_set():
             try:
                 q.put(item, timeout=0.1)
                 return True
@@ -90,6 +107,11 @@ def replay_bus(log: ReplayLog | str, bus, speed: float = 1.0, all_frames: bool =
                 if t_first is None:
                     t_first = t_ns
                     start = time.monotonic_ns() + round(lead_s * 1e9)
+                    if view is not None:
+                        view.send(("start", start, t_first, speed))
+                if stop_map is not None and stop_map[0]:
+                    stopped = stop.get()
+                    break
                 deadline = start + round((t_ns - t_first) * inv)
                 if deadline > time.monotonic_ns():
                     sleep_until_ns(deadline)
@@ -105,11 +127,16 @@ def replay_bus(log: ReplayLog | str, bus, speed: float = 1.0, all_frames: bool =
                 last_t = t_ns
                 if not (sent + failed) & 255:
                     progress.update((t_ns - t_first) * 1e-9)
+            if stopped:
+                break
     finally:
-        stop.set()
+        halt.set()
         cbus.close()
         thread.join(timeout=2.0)
         progress.close()
+        live_summary = view.close() if view is not None else None
+        if stop is not None:
+            stop.close()
     if failure:
         raise failure[0]
     log.take_problems(reader)
@@ -127,4 +154,6 @@ def replay_bus(log: ReplayLog | str, bus, speed: float = 1.0, all_frames: bool =
         "bus_events": cbus.events(),
         "problems": list(log.problems),
         "notes": list(log.notes),
+        "live": live_summary,
+        "stopped": stopped,
     }
