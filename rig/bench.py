@@ -1,4 +1,5 @@
-"""Whole-rig benchmarks: `rig bench lockstep` and `rig bench loop` (figures, not tests).
+"""Whole-rig benchmarks: `rig bench lockstep`, `rig bench loop` and `rig bench live`
+(figures, not tests).
 
 lockstep: the smoke sequence on the simulated rig in lockstep, --fast, with logging:
     lockstep_rt_factor = rig seconds per wall second (median of 3 runs).
@@ -10,6 +11,8 @@ loop: 60 s at 1 kHz against the simulator as a second process over udp_multicast
     timing limits are raised for it (rig.netns.vm_rehearsal_config, VM_NOTE): a stall
     of either process on these VMs must not end the minute being measured;
     loop_shipped_limits_exceeded says how often the shipped limits would have.
+live: both of the above with and without the live view (--live and a client subscribed
+    to every topic), alternating, medians (live()).
 """
 from __future__ import annotations
 
@@ -22,6 +25,7 @@ from collections import defaultdict
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
+LIVE_ADDRESS = "127.0.0.1:8765"        # the live view in the bench's namespace (loopback only)
 
 
 def lockstep(repeats: int = 3) -> dict:
@@ -54,6 +58,12 @@ def loop(seconds: float = 60.0, sequence: str = "configs/sequences/steady_60s.ya
                                 timeout=seconds + 120)
     if "error" in run:
         return {"loop_error": run["error"]}
+    return loop_figures(run)
+
+
+def loop_figures(run: dict) -> dict:
+    """The loop bench's figures of one run_two_processes run."""
+    from rig import netns
     res, t, audit = run["rig"], run["rig"]["timing"], run["audit"]
     sim = run["sim"]
     out = {"loop_ok": res["ok"], "loop_reason": res["reason"],
@@ -90,12 +100,15 @@ def loop(seconds: float = 60.0, sequence: str = "configs/sequences/steady_60s.ya
 
 
 def run_two_processes(out: Path, sequence: Path, sim_s: float, cyclictest_loops: int = 0,
-                      timeout: float = 180.0, stall_ms: float | None = None) -> dict:
+                      timeout: float = 180.0, stall_ms: float | None = None,
+                      live: bool = False) -> dict:
     """`rig sim` and `rig run SEQUENCE` as two processes over udp_multicast in a private
     network namespace, with the VM rehearsal config (rig.netns); returns the rig's JSON
     result, the simulator's report, the frame audit (rig.frame_audit), the kernel's UDP
     receive-buffer drops in the namespace, the shipped limits' exceedances and
-    cyclictest's figures when asked. Refused (UserError) where no namespace can be made."""
+    cyclictest's figures when asked. ``live``: the rig serves its live view (--live
+    LIVE_ADDRESS) to a client process subscribed to every topic (rig.log.liveclient;
+    its counts in "client"). Refused (UserError) where no namespace can be made."""
     import shutil
     from rig import netns
     from rig.errors import UserError
@@ -113,10 +126,14 @@ def run_two_processes(out: Path, sequence: Path, sim_s: float, cyclictest_loops:
               f"{exe} -m rig.cli sim --bus {netns.BUS} --duration {sim_s:.0f} --config {cfg} "
               f"--log {out}/sim.mcap --report {out}/sim.json > {out}/sim.out 2>&1 & SIM=$!; "
               f"sleep 2; {ct}"
-              f"{exe} -m rig.cli run {sequence} --bus {netns.BUS} --quiet --json --config {cfg} "
-              f"--log {out}/rig.mcap > {out}/rig.json 2> {out}/rig.err; "
+              + (f"{exe} -m rig.log.liveclient {LIVE_ADDRESS} --wait 60 --json > "
+                 f"{out}/client.json 2> {out}/client.err & CL=$!; " if live else "")
+              + f"{exe} -m rig.cli run {sequence} --bus {netns.BUS} --quiet --json --config {cfg} "
+              f"--log {out}/rig.mcap "
+              + (f"--live={LIVE_ADDRESS} --live-wait 30 " if live else "")
+              + f"> {out}/rig.json 2> {out}/rig.err; "
               f"cat /proc/net/snmp > {out}/snmp1; kill -TERM $SIM; wait $SIM; "
-              + ("wait $CT; " if ct else "") + "true")
+              + ("wait $CT; " if ct else "") + ("wait $CL; " if live else "") + "true")
     t0 = time.monotonic()
     p = netns.run(script, timeout=timeout, cwd=str(REPO))
     wall = time.monotonic() - t0
@@ -130,6 +147,12 @@ def run_two_processes(out: Path, sequence: Path, sim_s: float, cyclictest_loops:
     run = {"rig": res, "sim": sim, "wall_s": round(wall, 1), "dir": str(out),
            "rcvbuf_errors": _udp_rcvbuf_errors(out / "snmp0", out / "snmp1")}
     run["audit"], run["shipped"] = _audit(out, Path(cfg))
+    if live:
+        try:
+            run["client"] = json.loads((out / "client.json").read_text())
+        except (OSError, ValueError):
+            run["client"] = {"error": (out / "client.err").read_text()[-300:]
+                             if (out / "client.err").exists() else "no report"}
     if ct:
         run["cyclictest"] = _cyclictest((out / "cyclictest.txt").read_text())
     return run
@@ -213,3 +236,91 @@ def _cyclictest(text: str) -> dict:
     return {"cyclictest_us_p50": pct(0.5), "cyclictest_us_p99": pct(0.99),
             "cyclictest_us_max": int(mx.group(1)) if mx else None,
             "cyclictest_samples": total, "cyclictest_over_2ms": over}
+
+
+def live(pairs: int = 3, loop_pairs: int = 2, loop_seconds: float = 20.0) -> dict:
+    """`rig bench live`: the rig with and without its live view and a connected client,
+    alternating on the same machine, medians. Lockstep: the smoke sequence, --fast, the
+    client a process of its own subscribed to every topic. Loop: the cross-process run of
+    `rig bench loop` (``loop_seconds`` of steady running), the client in the namespace.
+    The load average before and after says how contended the machine was."""
+    import os
+    import subprocess
+    from rig.log.live import LiveOptions
+    from rig.session import Session
+    load0 = os.getloadavg()
+    on, off, got, dropped = [], [], [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(2 * pairs):
+            with_live = i % 2 == 1
+            opts = client = None
+            if with_live:
+                port = _free_port()
+                opts = LiveOptions(port=port, wait_s=20.0)
+                client = subprocess.Popen(
+                    [sys.executable, "-m", "rig.log.liveclient", f"127.0.0.1:{port}",
+                     "--wait", "30", "--json"], stdout=subprocess.PIPE, text=True, cwd=REPO)
+            res = Session(str(REPO / "configs/sequences/smoke.yaml"), fast=True,
+                          log=Path(tmp) / f"l{i}.mcap", live=opts).run()
+            if not res.ok:
+                raise RuntimeError(f"live bench run failed: {res.reason}")
+            (on if with_live else off).append(res.sim_time / res.wall_time)
+            if client is not None:
+                rep = json.loads(client.communicate(timeout=60)[0])
+                got.append(sum(t["messages"] for t in rep["topics"].values()))
+                dropped.append(sum(c["dropped"] for c in res.live["clients"]))
+    out = {"live_lockstep_rt_factor_off": round(statistics.median(off), 2),
+           "live_lockstep_rt_factor_on": round(statistics.median(on), 2),
+           "live_lockstep_rt_factors": {"off": [round(x, 2) for x in off],
+                                        "on": [round(x, 2) for x in on]},
+           "live_lockstep_client_messages": statistics.median(got),
+           "live_lockstep_client_dropped": max(dropped)}
+    from rig import netns
+    ok, why = netns.available()
+    if not ok:
+        out["live_loop_skipped"] = why
+    else:
+        runs: dict = {"off": [], "on": []}
+        with tempfile.TemporaryDirectory() as tmp:
+            seq = Path(tmp) / "steady.yaml"
+            text = (REPO / "configs/sequences/steady_60s.yaml").read_text(encoding="utf-8")
+            seq.write_text(text.replace("hold: 60", f"hold: {loop_seconds:g}"), encoding="utf-8")
+            for i in range(2 * loop_pairs):
+                key = "on" if i % 2 else "off"
+                d = Path(tmp) / f"run{i}"
+                d.mkdir()
+                run = run_two_processes(d, seq, sim_s=loop_seconds + 30, live=key == "on",
+                                        timeout=loop_seconds + 150)
+                if "error" in run:
+                    out["live_loop_error"] = run["error"]
+                    break
+                fig = loop_figures(run)
+                if key == "on":
+                    c = run.get("client", {})
+                    fig["client_messages"] = sum(t["messages"] for t in c.get("topics", {}).values())
+                    fig["client_dropped"] = sum(x["dropped"] for x in
+                                                (run["rig"].get("live") or {}).get("clients", []))
+                runs[key].append(fig)
+        for key, figs in runs.items():
+            if not figs:
+                continue
+            for name in ("loop_lateness_us_p50", "loop_lateness_us_p99", "loop_lateness_us_max",
+                         "overruns", "cpu_us_per_cycle", "loop_frames_lost"):
+                short = name[5:] if name.startswith("loop_") else name
+                out[f"live_loop_{short}_{key}"] = statistics.median(f[name] for f in figs)
+            out[f"live_loop_{key}_runs"] = [{k: f[k] for k in ("loop_lateness_us_p99",
+                                                               "loop_lateness_us_max", "overruns",
+                                                               "loop_ok")} for f in figs]
+        if runs["on"]:
+            out["live_loop_client_messages"] = statistics.median(
+                f["client_messages"] for f in runs["on"])
+            out["live_loop_client_dropped"] = max(f["client_dropped"] for f in runs["on"])
+    out["live_load_average"] = [round(x, 2) for x in (load0[0], os.getloadavg()[0])]
+    return out
+
+
+def _free_port() -> int:
+    import socket
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]

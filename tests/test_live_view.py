@@ -263,3 +263,38 @@ def test_sim_serves_its_plant_live_without_a_log():
     n, t0, t1 = c.counts["/plant/truth"]
     assert p.returncode == 0 and n >= 0.9 * (t1 - t0) / WINDOW_NS
     assert "live view" in "".join(lines) and "1 client" in "".join(lines)
+
+
+def test_the_foxglove_layout_draws_fields_the_channels_have(runs):
+    """configs/foxglove/empact.json: every panel placed and configured; every message path
+    names a topic the run serves (the log's, or a live /minmax) and a field of its schema;
+    the stop button calls the view's stop service."""
+    layout = json.loads((REPO / "configs/foxglove/empact.json").read_text())
+    placed = []
+
+    def walk(node):
+        if isinstance(node, str):
+            placed.append(node)
+        else:
+            walk(node["first"])
+            walk(node["second"])
+    walk(layout["layout"])
+    assert sorted(placed) == sorted(layout["configById"])
+    adv = {ch["topic"]: json.loads(ch["schema"]) for ch in runs["reader"].channels.values()}
+    paths = []
+    for pid, cfg in layout["configById"].items():
+        paths += [p["value"] for p in cfg.get("paths", [])]
+        if "topicPath" in cfg:
+            assert cfg["topicPath"] in adv, pid
+        if pid.startswith("CallService!"):
+            assert cfg["serviceName"] in runs["reader"].services
+    kinds = {pid.split("!")[0] for pid in placed}
+    assert {"Plot", "StateTransitions", "RawMessages", "CallService"} <= kinds
+    assert len([p for p in placed if p.startswith("Plot!")]) == 6           # Figure 8 (a)-(f)
+    for path in paths:
+        m = re.fullmatch(r"(/[\w/]+)(\{(\w+)==\"\w+\"\})?\.(\w+)", path)
+        assert m, path
+        topic, _, filt, field = m.groups()
+        assert topic in adv, path
+        assert field in adv[topic]["properties"], path
+        assert filt is None or filt in adv[topic]["properties"], path

@@ -24,6 +24,7 @@ BENCHES: dict[str, str] = {
     "plant": "plant.bench:run",
     "lockstep": "rig.bench:lockstep",
     "loop": "rig.bench:loop",
+    "live": "rig.bench:live",
     "replay": "rig.replay.bench:run",
     "controllers": "controllers.bench:run",
 }
