@@ -253,16 +253,26 @@ def test_replay_on_a_bus_serves_the_log_live(runs):
     assert rep["live"]["clients"][0]["dropped"] == 0
 
 
-def test_sim_serves_its_plant_live_without_a_log():
+def test_sim_serves_its_plant_live_without_a_log_and_warns_off_loopback():
+    """rig sim with --live on every address: one warning line says who can connect."""
     p, url, lines = start(["sim", "--bus", "virtual:live-sim-test", "--duration", "1.5",
-                           "--no-rt", "--live=127.0.0.1:0", "--live-wait", "30"])
+                           "--no-rt", "--live=0.0.0.0:0", "--live-wait", "30"])
     assert url, "".join(lines)
-    c = LiveClient(url, topics=["/plant/truth"])
+    c = LiveClient(url.replace("0.0.0.0", "127.0.0.1"), topics=["/plant/truth"])
     c.run()
     p.wait(60)
     n, t0, t1 = c.counts["/plant/truth"]
     assert p.returncode == 0 and n >= 0.9 * (t1 - t0) / WINDOW_NS
-    assert "live view" in "".join(lines) and "1 client" in "".join(lines)
+    warn = [ln for ln in lines if "warning" in ln]
+    assert len(warn) == 1 and "anyone who can reach it on TCP port" in warn[0]
+    assert "1 client" in "".join(lines)
+
+
+def test_loopback_is_the_default_and_gives_no_warning(runs):
+    assert "ws://127.0.0.1:" in runs["stderr"] and "warning" not in runs["stderr"]
+    from rig.log.live import DEFAULT_ADDRESS, is_loopback, parse_address
+    host, port = parse_address(DEFAULT_ADDRESS)
+    assert is_loopback(host) and port == 8765 and not is_loopback("0.0.0.0")
 
 
 def test_the_foxglove_layout_draws_fields_the_channels_have(runs):

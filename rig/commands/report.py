@@ -50,7 +50,7 @@ def after_run(log) -> str | None:
 
 
 def run(args) -> int:
-    from rig.report import write_report
+    from rig.report import outcome_word, write_report
     out = args.output or beside(args.log)
     if Path(out).resolve() == Path(args.log).resolve():
         raise UserError(f"-o {out}: that is the log itself")
@@ -59,5 +59,5 @@ def run(args) -> int:
     for p in summary["problems"]:
         print(f"rig report: warning: {p}", file=sys.stderr)
     o = summary["outcome"]
-    print(f"rig report: wrote {out} ({'completed' if o['ok'] else 'FAILED'}: {o['reason']})")
+    print(f"rig report: wrote {out} ({outcome_word(o)}: {o['reason']})")
     return 0

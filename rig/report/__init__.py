@@ -20,7 +20,7 @@ from rig import __version__
 from rig.errors import UserError
 from rig.report.figures import run_summary
 
-__all__ = ["build_report", "write_report", "run_summary"]
+__all__ = ["build_report", "write_report", "run_summary", "outcome_word"]
 
 _CSS = """
 body{font:14px/1.45 system-ui,-apple-system,'Segoe UI',sans-serif;margin:24px auto;max-width:1180px;
@@ -36,6 +36,10 @@ details{margin:4px 0}summary{cursor:pointer}
 _ONLOAD = """addEventListener('load',function(){for(var i of document.images){
 i.setAttribute('data-rendered',i.naturalWidth+'x'+i.naturalHeight)}
 document.body.setAttribute('data-loaded','1')});"""
+
+
+def outcome_word(outcome: dict) -> str:
+    return {True: "completed", False: "FAILED", None: "no run"}[outcome["ok"]]
 
 
 def _e(x) -> str:
@@ -134,10 +138,10 @@ def build_report(path: str) -> tuple[str, dict]:
              f"<h1>Run report: {_e(name)}</h1>",
              f"<p class='dim'>{_e(summary['log'])}</p>",
              "<h2 id='summary'>Summary</h2>"]
-    cls = "ok" if out["ok"] else "bad"
+    cls = "ok" if out["ok"] else "bad" if out["ok"] is False else "dim"
     parts.append(_table([
         ["sequence", _e(run.get("sequence", "?"))],
-        ["outcome", f"<span class='{cls}'>{'completed' if out['ok'] else 'FAILED'}</span>"],
+        ["outcome", f"<span class='{cls}'>{outcome_word(out)}</span>"],
         ["reason", _e(out["reason"])],
         ["final state", _e(out["final_state"] or "?")],
         ["faults, warnings", f"{out['faults']}, {out['warnings']}"],

@@ -72,7 +72,8 @@ def run_summary(path: str) -> tuple[dict, dict]:
     out["steps"] = _steps(ev, _end_time(series))
     out["events"] = [{"t": _f(t), "level": lv, "text": tx} for t, lv, tx in ev
                      if lv in ("fault", "warning", "inject")]
-    out["outcome"] = _outcome(ev, series.get("/rig/commands", {}).get("state", []))
+    out["outcome"] = _outcome(ev, series.get("/rig/commands", {}).get("state", []),
+                              "/rig/commands" in scan.channels)
     out["figures"] = _figures(series, cfg)
     frames, frame_problems = _frames(path, cfg)
     out["figures"]["frames"] = frames
@@ -142,10 +143,14 @@ def _event_end(events, t_end: float) -> float:
     return max(ts + [t_end]) if ts else t_end
 
 
-def _outcome(events, states) -> dict:
+def _outcome(events, states, rig_log: bool = True) -> dict:
     """As the rig's summary judges a run: the sequence completed, the rig ended SAFE, no
-    fault; else the first abort reason or fault."""
+    fault; else the first abort reason or fault. ``ok`` None: not a run's log."""
     final = states[-1] if states else None
+    if not rig_log:
+        return {"ok": None, "reason": "no /rig/commands: not the log of a rig run (rig sim's "
+                "own log?): no outcome", "final_state": None, "faults": 0,
+                "warnings": sum(1 for _, lv, _ in events if lv == "warning")}
     completed = any(lv == "sequence" and _SEQ_DONE.match(tx or "") for _, lv, tx in events)
     abort = next((m.group(1) for _, lv, tx in events if lv == "sequence"
                   for m in [_SEQ_ABORT.match(tx or "")] if m), None)
