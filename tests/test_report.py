@@ -173,28 +173,32 @@ def test_the_report_renders_in_a_browser_without_network(run, tmp_path):
     assert len(colours) > 100 and inked > 0.05                          # plots and text drawn
 
 
-def test_a_cut_short_log_gives_the_report_of_what_was_read(run, tmp_path):
+def test_a_cut_short_log_gives_the_report_of_what_was_read(run, tmp_path, capsys):
+    from rig.cli import main
     data = run["log"].read_bytes()
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(data[: len(data) * 6 // 10])
-    p = rig("report", str(cut))
-    assert p.returncode == 0, p.stderr
+    assert main(["report", str(cut)]) == 0
+    err = capsys.readouterr().err
     html = (tmp_path / "cut.html").read_text()
     rep = report_data(html)
-    assert any("truncated" in x for x in rep["problems"]) and "truncated" in p.stderr
+    assert any("truncated" in x for x in rep["problems"]) and "truncated" in err
     assert "<h2 id='problems'>Problems reading the log</h2>\n<ul><li>" in html
     assert not rep["outcome"]["ok"] and "is not in the log" in rep["outcome"]["reason"]
     assert rep["steps"] and "Figure 8" in html and "data:image/png;base64," in html
     assert rep["complete"] is False
 
 
-def test_an_existing_report_is_not_overwritten_without_force(run, tmp_path):
+def test_an_existing_report_is_not_overwritten_without_force(run, tmp_path, capsys):
+    from rig.cli import main
     out = tmp_path / "r.html"
     out.write_text("an earlier report")
-    p = rig("report", str(run["log"]), "-o", str(out))
-    assert p.returncode == 2 and "exists" in p.stderr and len(p.stderr.splitlines()) == 1
+    assert main(["report", str(run["log"]), "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "exists" in err and len(err.splitlines()) == 1
     assert out.read_text() == "an earlier report"
-    p = rig("report", str(run["log"]), "-o", str(out), "--force")
-    assert p.returncode == 0 and "<h1>Run report: smoke</h1>" in out.read_text()
-    p = rig("report", str(tmp_path / "none.mcap"))
-    assert p.returncode == 2 and len(p.stderr.splitlines()) == 1
+    assert main(["report", str(run["log"]), "-o", str(out), "--force"]) == 0
+    assert "<h1>Run report: smoke</h1>" in out.read_text()
+    capsys.readouterr()
+    assert main(["report", str(tmp_path / "none.mcap")]) == 2
+    assert len(capsys.readouterr().err.splitlines()) == 1

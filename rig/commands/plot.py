@@ -27,35 +27,37 @@ def register(sub) -> None:
 
 def load_series(path: str, topics=TOPICS, fields: dict | None = None,
                 problems: list | None = None, text: bool = False) -> dict:
-    """{topic: {"log_t": [s], field: [values]}} of the topics asked for, streamed: number
-    columns as arrays (null as NaN); with ``text`` the other columns too, as lists.
-    The log's problems go to ``problems``, or else one line each to stderr."""
+    """{topic: {"log_t": [s], field: [values]}} of the topics asked for, streamed a chunk at
+    a time: number columns as arrays (null as NaN); with ``text`` the other columns too,
+    as lists. ``fields``: {topic: names to keep}. Log time [s] from the first message of
+    those topics. The log's problems go to ``problems``, or else one line each to stderr."""
     import numpy as np
-    from rig.log import read_log
+    from rig.log import LogReader
 
     cols: dict = {}
     t0 = None
-    found: list = []
-    for topic, t_ns, msg in read_log(path, topics=topics, problems=found):
-        if topic not in topics:
-            continue
-        if t0 is None:
-            t0 = t_ns
-        d = cols.setdefault(topic, {"log_t": []})
-        d["log_t"].append((t_ns - t0) * 1e-9)
-        keep = fields.get(topic) if fields else None
-        for k, v in msg.items():
-            if keep is not None and k not in keep:
+    reader = LogReader(path)
+    for b in reader.batches(topics):
+        if t0 is None and b.topics:
+            t0 = min(times[0] for _, times, _ in b.topics.values() if times)
+        for topic, (_, times, msgs) in b.topics.items():
+            if not msgs:
                 continue
-            d.setdefault(k, []).append(np.nan if v is None else v)
+            d = cols.setdefault(topic, {"log_t": []})
+            d["log_t"].extend((t - t0) * 1e-9 for t in times)
+            keep = fields.get(topic) if fields else None
+            names = [k for k in msgs[0] if keep is None or k in keep]
+            for k in names:
+                d.setdefault(k, []).extend([m.get(k) for m in msgs])
     if problems is not None:
-        problems.extend(found)
-    for p in found if problems is None else ():   # one line each (not a two-line warning)
+        problems.extend(reader.problems)
+    for p in reader.problems if problems is None else ():   # one line each
         print(f"rig: {p}", file=sys.stderr)
 
     def column(v):
-        if all(isinstance(x, (int, float)) for x in v[:1]):
-            return np.asarray(v, dtype=float)
+        first = next((x for x in v if x is not None), 0.0)
+        if isinstance(first, (int, float)):
+            return np.asarray(v, dtype=float)               # None (null) -> NaN
         return v if text else None
     out = {}
     for tp, d in cols.items():

@@ -152,9 +152,6 @@ class LiveServer:
         """A batch of (channel id, log time ns, values) in log order."""
         outs = self.outs
         lists = self._lists
-        for out in lists:
-            if out is not None:
-                out.clear()
         n = len(lists)
         for item in batch:
             cid = item[0]
@@ -166,6 +163,7 @@ class LiveServer:
             if rows:
                 out = outs[cid]
                 out.serve(out.dec.add(rows))
+                rows.clear()
 
     def flush(self) -> None:
         for out in self.by_topic.values():
