@@ -26,6 +26,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 LIVE_ADDRESS = "127.0.0.1:8765"        # the live view in the bench's namespace (loopback only)
+CLIENT_NICE = 10    # the bench's viewer stands for Foxglove, on a rig another machine's work
 
 
 def lockstep(repeats: int = 3) -> dict:
@@ -126,8 +127,8 @@ def run_two_processes(out: Path, sequence: Path, sim_s: float, cyclictest_loops:
               f"{exe} -m rig.cli sim --bus {netns.BUS} --duration {sim_s:.0f} --config {cfg} "
               f"--log {out}/sim.mcap --report {out}/sim.json > {out}/sim.out 2>&1 & SIM=$!; "
               f"sleep 2; {ct}"
-              + (f"{exe} -m rig.log.liveclient {LIVE_ADDRESS} --wait 60 --json > "
-                 f"{out}/client.json 2> {out}/client.err & CL=$!; " if live else "")
+              + (f"nice -n {CLIENT_NICE} {exe} -m rig.log.liveclient {LIVE_ADDRESS} --wait 60 "
+                 f"--json > {out}/client.json 2> {out}/client.err & CL=$!; " if live else "")
               + f"{exe} -m rig.cli run {sequence} --bus {netns.BUS} --quiet --json --config {cfg} "
               f"--log {out}/rig.mcap "
               + (f"--live={LIVE_ADDRESS} --live-wait 30 " if live else "")
@@ -243,13 +244,14 @@ def live(pairs: int = 3, loop_pairs: int = 2, loop_seconds: float = 20.0) -> dic
     alternating on the same machine, medians. Lockstep: the smoke sequence, --fast, the
     client a process of its own subscribed to every topic. Loop: the cross-process run of
     `rig bench loop` (``loop_seconds`` of steady running), the client in the namespace.
-    The load average before and after says how contended the machine was."""
+    The client runs at nice CLIENT_NICE. The load average before and after says how
+    contended the machine was."""
     import os
     import subprocess
     from rig.log.live import LiveOptions
     from rig.session import Session
     load0 = os.getloadavg()
-    on, off, got, dropped = [], [], [], []
+    on, off, got, dropped, cpu = [], [], [], [], []
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(2 * pairs):
             with_live = i % 2 == 1
@@ -258,8 +260,9 @@ def live(pairs: int = 3, loop_pairs: int = 2, loop_seconds: float = 20.0) -> dic
                 port = _free_port()
                 opts = LiveOptions(port=port, wait_s=20.0)
                 client = subprocess.Popen(
-                    [sys.executable, "-m", "rig.log.liveclient", f"127.0.0.1:{port}",
-                     "--wait", "30", "--json"], stdout=subprocess.PIPE, text=True, cwd=REPO)
+                    ["nice", "-n", str(CLIENT_NICE), sys.executable, "-m", "rig.log.liveclient",
+                     f"127.0.0.1:{port}", "--wait", "30", "--json"],
+                    stdout=subprocess.PIPE, text=True, cwd=REPO)
             res = Session(str(REPO / "configs/sequences/smoke.yaml"), fast=True,
                           log=Path(tmp) / f"l{i}.mcap", live=opts).run()
             if not res.ok:
@@ -269,12 +272,15 @@ def live(pairs: int = 3, loop_pairs: int = 2, loop_seconds: float = 20.0) -> dic
                 rep = json.loads(client.communicate(timeout=60)[0])
                 got.append(sum(t["messages"] for t in rep["topics"].values()))
                 dropped.append(sum(c["dropped"] for c in res.live["clients"]))
+                cpu.append(res.live["cpu_s"] / res.wall_time)
     out = {"live_lockstep_rt_factor_off": round(statistics.median(off), 2),
            "live_lockstep_rt_factor_on": round(statistics.median(on), 2),
            "live_lockstep_rt_factors": {"off": [round(x, 2) for x in off],
                                         "on": [round(x, 2) for x in on]},
            "live_lockstep_client_messages": statistics.median(got),
-           "live_lockstep_client_dropped": max(dropped)}
+           "live_lockstep_client_dropped": max(dropped),
+           # the live process's CPU seconds per wall second of the run (its start included)
+           "live_lockstep_server_cpu_share": round(statistics.median(cpu), 3)}
     from rig import netns
     ok, why = netns.available()
     if not ok:
@@ -300,6 +306,7 @@ def live(pairs: int = 3, loop_pairs: int = 2, loop_seconds: float = 20.0) -> dic
                     fig["client_messages"] = sum(t["messages"] for t in c.get("topics", {}).values())
                     fig["client_dropped"] = sum(x["dropped"] for x in
                                                 (run["rig"].get("live") or {}).get("clients", []))
+                    fig["server_cpu_s"] = (run["rig"].get("live") or {}).get("cpu_s")
                 runs[key].append(fig)
         for key, figs in runs.items():
             if not figs:
@@ -315,6 +322,8 @@ def live(pairs: int = 3, loop_pairs: int = 2, loop_seconds: float = 20.0) -> dic
             out["live_loop_client_messages"] = statistics.median(
                 f["client_messages"] for f in runs["on"])
             out["live_loop_client_dropped"] = max(f["client_dropped"] for f in runs["on"])
+            out["live_loop_server_cpu_s"] = statistics.median(f["server_cpu_s"] or 0.0
+                                                              for f in runs["on"])
     out["live_load_average"] = [round(x, 2) for x in (load0[0], os.getloadavg()[0])]
     return out
 

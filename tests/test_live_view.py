@@ -308,3 +308,19 @@ def test_the_foxglove_layout_draws_fields_the_channels_have(runs):
         assert topic in adv, path
         assert field in adv[topic]["properties"], path
         assert filt is None or filt in adv[topic]["properties"], path
+
+
+def test_without_a_viewer_the_live_process_skips_the_batches_unread():
+    """The live view alone (no file), nobody connected: nothing decimated or served,
+    every batch skipped; the stop flag reads None until asked."""
+    from rig.log import LogTap
+    from rig.log.live import LiveOptions
+    tap = LogTap(None, live=LiveOptions(port=0))
+    ch = tap.channel("/rig/sensors", ("a", "b"))
+    for k in range(2000):
+        ch.put(k * 1_000_000, (1.0, float(k)))
+        tap.tick()
+        assert tap.stop_requested() is None
+    live = tap.close()["live"]
+    assert live["served"] == {"/rig/sensors": 0} and live["batches_unwatched"] == 40
+    assert live["clients"] == [] and live["dropped_before_server"] == 0

@@ -273,14 +273,17 @@ class LiveProcess:
         self.info = reply[1]                     # {"url", "port", "host"}
 
     def forward(self, frame: bytes, messages: int = 0, droppable: bool = True) -> None:
-        """One frame (a pickled message of the writer's protocol) for the live view."""
+        """One frame (a pickled message of the writer's protocol) for the live view, after
+        one byte that says whether it is a message batch (b"m": the live process skips it
+        unread while nobody watches) or anything else (b"c")."""
         if self._closed:
             return
         if droppable and len(self._pending) > self.max_pending:
             self.dropped_batches += 1
             self.dropped_messages += messages
             return
-        self._pending += _HDR.pack(len(frame))
+        self._pending += _HDR.pack(len(frame) + 1)
+        self._pending += b"m" if droppable else b"c"
         self._pending += frame
         self.pump()
 

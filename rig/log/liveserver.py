@@ -116,6 +116,7 @@ class LiveServer:
         self.outs: dict[int, _Out | None] = {}
         self.by_topic: dict[str, _Out] = {}
         self._lists: list = []                       # by channel id: a served channel's rows
+        self.unwatched = 0                           # batches skipped: no client connected
 
     # -- channels and messages --------------------------------------------------------
     def declare(self, cid: int, topic: str, fields: tuple[Field, ...], schema_name: str,
@@ -165,6 +166,11 @@ class LiveServer:
                 out.serve(out.dec.add(rows))
                 rows.clear()
 
+    def watched(self) -> bool:
+        """Is a client connected (else batches are skipped: the live view costs nothing
+        while nobody watches; a client that connects gets the run from then on)."""
+        return any(c.t1 is None for c in self.proxy.clients)
+
     def flush(self) -> None:
         for out in self.by_topic.values():
             out.serve(out.dec.flush())
@@ -196,7 +202,8 @@ class LiveServer:
     def summary(self) -> dict:
         return {"url": self.url, "clients": self.proxy.summary(), "stop": self.stop_text,
                 "served": {t: o.count for t, o in self.by_topic.items()},
-                "rate_hz": self.opts.rate_hz}
+                "rate_hz": self.opts.rate_hz, "batches_unwatched": self.unwatched,
+                "cpu_s": round(time.process_time(), 3)}     # this process's CPU time
 
     def close(self) -> None:
         """Stop the SDK's server (its close frames go to the clients after all it sent),
@@ -226,8 +233,11 @@ def _feed_writer(feed, server: LiveServer) -> None:
             data = feed.recv_bytes()
         except (EOFError, OSError):
             break
+        if data[:1] == b"m" and not server.watched():
+            server.unwatched += 1                    # nobody to serve: not even unpickled
+            continue
         try:
-            msg = pickle.loads(data)
+            msg = pickle.loads(memoryview(data)[1:])
         except Exception:  # noqa: BLE001 - a damaged frame: the next one
             continue
         if msg[0] == "m":
@@ -269,7 +279,7 @@ def _feed_replay(feed, server: LiveServer, path: str, topics: dict) -> None:
     stopped) ends this too."""
     from rig.log.reader import LogReader
     try:
-        start = pickle.loads(feed.recv_bytes())
+        start = pickle.loads(memoryview(feed.recv_bytes())[1:])
     except (EOFError, OSError):
         return                                      # the replay ended before its first frame
     _, start_ns, t_first, speed = start
@@ -334,10 +344,20 @@ def main(argv=None) -> int:
         print(f"rig: live view: warning: listening on {options.address}, not only this "
               f"machine: anyone who can reach it on TCP port {server.proxy.port} can watch "
               f"the run and request its stop", file=sys.stderr, flush=True)
-    if options.wait_s > 0 and not server.proxy.connected.wait(options.wait_s):
+    end = time.monotonic() + options.wait_s
+    while not server.proxy.connected.is_set() and time.monotonic() < end:
+        if feed.poll(0.1):                           # nothing comes before "ready": the
+            server.close()                           # feeder has gone (Ctrl-C in the wait)
+            return 0
+    if options.wait_s > 0 and not server.proxy.connected.is_set():
         print(f"rig: live view: no client within {options.wait_s:g} s; starting",
               file=sys.stderr, flush=True)
-    reply.send(("ready", {"url": server.url, "host": options.host, "port": server.proxy.port}))
+    try:
+        reply.send(("ready", {"url": server.url, "host": options.host,
+                              "port": server.proxy.port}))
+    except OSError:                                  # the feeder has gone
+        server.close()
+        return 0
     try:
         if replay is None:
             _feed_writer(feed, server)

@@ -122,7 +122,12 @@ class LogTap:
         self._proc, self._fd, self._replies = spawn(
             "rig.log.writer", ["" if self.path is None else str(self.path), json.dumps(opts)], fds)
         os.set_blocking(self._fd, self.blocking)
-        reply = self._wait_reply(("ready", "error"), start_timeout)
+        try:
+            reply = self._wait_reply(("ready", "error"), start_timeout)
+        except BaseException:               # Ctrl-C before the writer was ready (--live-wait):
+            self._proc.kill()               # no run, so no file
+            self._proc.wait()
+            raise
         self._closed = reply is None or reply[0] != "ready"
         try:
             started(reply, self._fd, self._join, lambda: (
