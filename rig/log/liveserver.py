@@ -5,7 +5,8 @@ Started (rig/log/live.py, LiveProcess) as
     python -m rig.log.liveserver FEED_FD REPLY_FD STOP_FD OPTIONS_JSON [--replay LOG]
 
 by the log writer, which forwards it the frames of its own pipe protocol (channel
-declarations and message batches, rig/log/writer.py), or by ``rig replay --bus``, which
+declarations and message batches, rig/log/writer.py; each after one byte, b"m" for a
+message batch, skipped unread while no client is connected), or by ``rig replay --bus``, which
 sends ("start", start_ns, first_log_time_ns, speed) when its first frame goes and this
 process then reads LOG itself, each message due at the same deadline as the replay's
 frames. It serves:
