@@ -44,6 +44,7 @@ COMMAND_MODULES = [
     "rig.commands.export",
     "rig.commands.map",
     "rig.commands.analyze",
+    "rig.commands.report",
 ]
 
 

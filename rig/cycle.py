@@ -259,6 +259,8 @@ class RigCycle:
             req["start"] = self._start_sent = True
         lost = self.tap.lost() if self.tap is not None else None
         req["fault"] = lost
+        if self.tap is not None and not req.get("estop"):   # a stop from the live view
+            req["estop"] = self.tap.stop_requested()
         if self.time_limit_s is not None and t >= self.time_limit_s and not req.get("estop"):
             req["estop"] = f"rig time limit of {self.time_limit_s:g} s reached"
 

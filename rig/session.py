@@ -65,6 +65,7 @@ class RunResult:
     rig: RigCycle | None = None
     sim: SimNode | None = None
     log_problem: str | None = None                # one line when the log is incomplete
+    live: dict | None = None                      # the live view's summary (--live)
 
 
 def log_dir(directory: str | Path | None = None) -> Path:
@@ -93,7 +94,8 @@ class Session:
                  log: str | Path | None = None, config: str | None = None,
                  gains: str | None = None, params: str | None = None,
                  inject: list[str] | tuple = (), no_log: bool = False, progress=None,
-                 max_sim_s: float | None = None, log_dir: str | Path | None = None):
+                 max_sim_s: float | None = None, log_dir: str | Path | None = None,
+                 live=None):
         self.files = files = load_run_files(sequence, config=config, gains=gains,
                                             params=params)
         self.rc, self.params, self.gains, self.seq = files.rc, files.params, files.gains, files.seq
@@ -110,6 +112,7 @@ class Session:
                          else default_log_path(self.seq.name, log_dir))
         self.progress = progress
         self.max_sim_s = max_sim_s if max_sim_s is not None else 2.0 * self.seq.longest + 60.0
+        self.live = live                  # the live view (rig.log.live.LiveOptions) or None
 
     # -- building ---------------------------------------------------------------------
     def _open_log(self, lockstep: bool):
@@ -118,6 +121,7 @@ class Session:
         return open_run_log(
             self.log_path, self.files, record="run", blocking=lockstep,
             avoid_cpu=self.rc.loop.cpu if not lockstep else -1,
+            live=self.live,
             meta={"sequence": self.seq.name, "bus": self.spec.text,
                   "lockstep": str(lockstep), "fast": str(self.fast), "dt": repr(self.dt),
                   "started_utc": utc_now()})
@@ -154,6 +158,7 @@ class Session:
         res.wall_time = time.perf_counter() - t_wall
         res.log = str(self.log_path) if self.log_path else None
         res.log_problem = log_problem(tap) if tap is not None else None
+        res.live = (tap.summary or {}).get("live") if tap is not None else None
         return res
 
     def _estop_on_signals(self, rig: RigCycle) -> None:

@@ -25,6 +25,7 @@ BENCHES: dict[str, str] = {
     "plant": "bench.plant:run",
     "lockstep": "bench.rig:lockstep",
     "loop": "bench.rig:loop",
+    "live": "bench.rig:live",
     "replay": "bench.replay:run",
     "controllers": "bench.controllers:run",
 }

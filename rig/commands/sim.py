@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 import sys
 
+from rig.log.live import add_live_arguments, live_from_args, live_line
+
 
 def register(sub) -> None:
     p = sub.add_parser("sim", help="run the plant simulator as a CAN node (its own process)")
@@ -30,6 +32,7 @@ def register(sub) -> None:
     p.add_argument("--cpu", type=int, default=None,
                    help="CPU for the simulator's loop (default: another than the rig's "
                         "loop.cpu, so two SCHED_FIFO loops never share one CPU)")
+    add_live_arguments(p)            # the live view; its stop ends rig sim as Ctrl-C does
     p.set_defaults(func=run)
 
 
@@ -61,6 +64,7 @@ def run(args) -> int:
         raise UserError(f"--ratio {args.ratio:g} is outside the plant's end stops "
                         f"r_g {lo:g}..{hi:g}")
     refuse_existing_log(args.log)
+    live = live_from_args(args)
     if args.report:
         try:                            # refused now, not after the run
             open(args.report, "a", encoding="utf-8").close()
@@ -79,9 +83,9 @@ def run(args) -> int:
     try:
         if args.report:
             bus.record_echoes()
-        if args.log:
+        if args.log or live:
             tap = open_run_log(args.log, files, record="sim", blocking=False, avoid_cpu=cpu,
-                               meta={"bus": spec.text, "dt": repr(dt)})
+                               meta={"bus": spec.text, "dt": repr(dt)}, live=live)
         node = SimNode(rc.can, rc.sim, params, bus, dt=dt, r_g0=args.ratio, tap=tap)
     except BaseException:               # a refusal before the start: the bus closed too
         bus.close()
@@ -101,7 +105,8 @@ def run(args) -> int:
     with on_stop_signals(lambda name: loop.stop()):
         try:
             bus.discard_pending()           # the start-up backlog: staler than any watchdog
-            stats = loop.run(node.cycle, max_cycles=max_cycles)
+            stats = loop.run(_stoppable(node.cycle, tap, loop) if live else node.cycle,
+                             max_cycles=max_cycles)
         finally:
             if rt is not None:
                 rt.restore()
@@ -116,7 +121,9 @@ def run(args) -> int:
                 bus.close()
                 if tap is not None:
                     tap.close()
-                    problem = log_problem(tap)
+                    problem = log_problem(tap) if args.log else None
+                    if live_line((tap.summary or {}).get("live")):
+                        print(f"rig sim: {live_line(tap.summary['live'])}", file=sys.stderr)
                     if problem:
                         print(f"rig sim: log INCOMPLETE: {problem}", file=sys.stderr)
                         status = 1
@@ -151,3 +158,12 @@ def _report(path: str, stats: dict, node, bus, db) -> None:
            "device_rx_by_frame": node.ep.frame_stats(), "events": node.events[-20:]}
     with open(path, "w", encoding="utf-8") as f:
         json.dump(rep, f)
+
+
+def _stoppable(cycle, tap, loop):
+    """The node's cycle, and a stop asked from the live view ends the loop (as Ctrl-C)."""
+    def run(info):
+        if tap.stop_requested():
+            loop.stop()
+        return cycle(info)
+    return run

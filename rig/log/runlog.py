@@ -18,12 +18,13 @@ def utc_now() -> str:
 
 
 def open_run_log(path, files, *, record: str, meta: dict, blocking: bool,
-                 avoid_cpu: int = -1) -> LogTap:
+                 avoid_cpu: int = -1, live=None) -> LogTap:
     """The tap of ``path`` with the metadata record ``record`` (the software, its version
     and ``meta``) and the files of ``files`` (a rig.runfiles.RunFiles) as attachments:
     rig.yaml, controllers.yaml (where it has gains), plant.yaml, then sequence.yaml where
-    it has a sequence, and the DBC."""
-    tap = LogTap(path, blocking=blocking, avoid_cpu=avoid_cpu)
+    it has a sequence, and the DBC. ``live``: the live view's options (rig.log.live), or
+    None."""
+    tap = LogTap(path, blocking=blocking, avoid_cpu=avoid_cpu, live=live)
     tap.metadata(record, {"software": "empact-rig", "version": __version__, **meta})
     rc = files.rc
     tap.attach("rig.yaml", rc.text, "application/yaml")
