@@ -36,6 +36,7 @@ COMMAND_MODULES = [
     "rig.commands.plot",
     "rig.commands.bench",
     "rig.commands.busload",
+    "rig.commands.buscheck",
     "rig.commands.check",
     "rig.commands.faults",
     "rig.commands.plant",

@@ -20,7 +20,8 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:   # when run as the peer program
     sys.path.insert(0, str(ROOT))
 
-from rig.can.bus import CAN_ERR_BUSOFF, CanBus, _bus_kwargs, open_bus, parse_bus_spec  # noqa: E402
+from rig.can.bus import LOCKSTEP, CanBus, _bus_kwargs, open_bus, parse_bus_spec  # noqa: E402
+from rig.can.error_frames import CAN_ERR_BUSOFF  # noqa: E402
 from rig.can.config import BusConfig, CanConfig  # noqa: E402
 from rig.devices import Endpoint  # noqa: E402
 from rig.errors import UserError  # noqa: E402
@@ -36,7 +37,7 @@ def msg(fid, data=b"\x01\x02"):
 # -- spec parsing ---------------------------------------------------------------------
 def test_specs_parse_to_interface_and_channel():
     a, b = parse_bus_spec("sim"), parse_bus_spec("sim")
-    assert a.interface == "virtual" and a.is_sim and a.channel != b.channel
+    assert a.interface == LOCKSTEP and a.is_sim and a.channel != b.channel
     for text in ("socketcan:can0", "socketcan:vcan0", "udp_multicast:239.74.163.2"):
         spec = parse_bus_spec(text)
         assert (spec.interface, spec.channel) == tuple(text.split(":")) and not spec.is_sim
@@ -81,10 +82,11 @@ def test_an_interface_that_cannot_open_is_one_user_error_line():
     with pytest.raises(UserError) as e:
         open_bus("socketcan:nosuchcan9")
     text = str(e.value)
-    assert text.startswith("--bus socketcan:nosuchcan9: cannot open socketcan channel")
-    assert "\n" not in text
+    assert text.startswith("--bus socketcan:nosuchcan9: ") and "\n" not in text
     if af_can_missing():
-        assert "no SocketCAN/AF_CAN" in text
+        assert "cannot open socketcan channel" in text and "no SocketCAN/AF_CAN" in text
+    else:   # the preflight (tests/test_can_socketcan_preflight.py)
+        assert "no interface nosuchcan9" in text
 
 
 # -- the simulated bus ------------------------------------------------------------------
@@ -99,15 +101,15 @@ def test_sim_buses_talk_within_a_run_and_never_across_runs():
 
 
 def test_own_frames_coming_back_are_not_device_frames():
-    # python-can virtual with receive_own_messages behaves like udp_multicast: echoes
-    cfg = BusConfig(options={"virtual": {"receive_own_messages": True}})
+    # the lockstep bus with receive_own_messages behaves like udp_multicast: echoes
+    cfg = BusConfig(options={LOCKSTEP: {"receive_own_messages": True}})
     rig_ep, dev_ep = Endpoint.rig(CFG), Endpoint.devices(CFG)
     spec = parse_bus_spec("sim")
     with open_bus(spec, cfg, rig_ep.tx_ids) as rig, open_bus(spec, cfg, dev_ep.tx_ids) as dev:
         n_rig = n_dev = 0
         for k in range(10):
-            n_rig += rig.send_all(rig_ep.encode(COMMANDS, k))
-            n_dev += dev.send_all(dev_ep.encode(MEASURED, k))
+            n_rig += len(rig.send_all(rig_ep.encode(COMMANDS, k)))
+            n_dev += len(dev.send_all(dev_ep.encode(MEASURED, k)))
         time.sleep(0.01)
         got = rig.recv_all()
         assert {m.arbitration_id for m in got} == dev_ep.tx_ids - {CFG.db.frame("ESTOP").frame_id}
@@ -155,32 +157,36 @@ def test_interface_errors_are_counted_never_raised():
     assert bus.counts["rx_errors"] == 2
     assert [m.arbitration_id for m in bus.recv_all()] == [3]   # the next call goes on
     assert bus.send(msg(4)) is False and bus.counts["tx_errors"] == 1
-    assert bus.send_all([msg(5), msg(6)]) == 0
+    assert bus.send_all([msg(5), msg(6)]) == []
     events = bus.events()
     assert any("could not unpack" in e for e in events) and any("transmit" in e for e in events)
     bus.close()
 
 
-def test_a_cycle_sent_at_once_on_the_lockstep_bus_still_counts_each_refusal():
+def test_a_cycle_sent_at_once_on_the_lockstep_bus_still_counts_each_refusal(monkeypatch):
     """send_all hands the lockstep bus a cycle's frames in one call; a frame it refuses
-    (a plain VirtualBus receiver with a full bounded queue) is counted and the rest go."""
-    import queue
+    is counted, reported, left out of the frames it returns, and the rest go."""
     spec = parse_bus_spec("sim")
     with open_bus(spec) as a, open_bus(spec) as b:
-        assert a.send_all([msg(0x300 + i) for i in range(3)]) == 3 and a.counts["tx"] == 3
-        time.sleep(0.01)
+        frames = [msg(0x300 + i) for i in range(3)]
+        assert a.send_all(frames) is frames and a.counts["tx"] == 3
         assert [m.arbitration_id for m in b.recv_all()] == [0x300, 0x301, 0x302]
-        small = can.Bus(interface="virtual", channel=a.bus.channel_id)
-        bounded = queue.Queue(maxsize=2)                      # holds 2 frames
-        small.channel[small.channel.index(small.queue)] = small.queue = bounded
-        try:
-            assert a.send_all([msg(0x310 + i) for i in range(4)]) == 2
-            assert a.counts["tx"] == 5 and a.counts["tx_errors"] == 2
-            assert sum("0x312" in e or "0x313" in e for e in a.events()) == 2
-            time.sleep(0.01)                 # the other receiver has each frame once
-            assert [m.arbitration_id for m in b.recv_all()] == [0x310, 0x311, 0x312, 0x313]
-        finally:
-            small.shutdown()
+        send = type(a.bus).send
+
+        def refuse_odd(bus, m, timeout=None):       # as a full TX queue refuses frames
+            if m.arbitration_id & 1:
+                raise can.CanOperationError("Failed to transmit: No buffer space available",
+                                            105)
+            send(bus, m, timeout)
+
+        monkeypatch.setattr(type(a.bus), "send", refuse_odd)
+        got = a.send_all([msg(0x310 + i) for i in range(4)])
+        assert [m.arbitration_id for m in got] == [0x310, 0x312]
+        assert a.counts["tx"] == 5 and a.counts["tx_errors"] == 2
+        events = a.bus_events()
+        assert [(k, c) for k, c, _ in events] == [("tx_refused", "enobufs")]
+        assert "0x311" in events[0][2] and "(and 1 more)" in events[0][2]
+        assert [m.arbitration_id for m in b.recv_all()] == [0x310, 0x312]
 
 
 def test_drain_is_bounded_per_call():
@@ -191,6 +197,186 @@ def test_drain_is_bounded_per_call():
         time.sleep(0.01)
         assert len(b.recv_all()) == 100 and len(b.recv_all(limit=20)) == 20
         assert len(b.recv_all()) == 100 and len(b.recv_all()) == 30 and b.recv_all() == []
+
+
+class ScriptBus(can.BusABC):
+    """An interface that hands out the frames of ``script`` and keeps what it is sent."""
+
+    def __init__(self, script=()):
+        self.script, self.sent = list(script), []
+        super().__init__(channel="script")
+
+    def _recv_internal(self, timeout):
+        return (self.script.pop(0) if self.script else None), False
+
+    def send(self, msg, timeout=None):
+        self.sent.append(msg)
+
+
+def frame(fid, data=b"\x01\x02", is_rx=True):
+    return can.Message(arbitration_id=fid, is_extended_id=False, data=data, is_rx=is_rx)
+
+
+def test_frames_of_other_local_senders_are_taken_whatever_is_rx_says():
+    """SocketCAN hands a frame sent by another process on this machine over with
+    is_rx False: it is a device frame like any other (own frames come back only where the
+    interface echoes, and are told by this node's own sends)."""
+    bus = CanBus(ScriptBus([frame(0x110, is_rx=False), frame(0x111)]), parse_bus_spec("sim"),
+                 own_ids={0x100})
+    assert [m.arbitration_id for m in bus.recv_all()] == [0x110, 0x111]
+    assert bus.counts["echo"] == 0 and bus.counts["rx"] == 2
+    bus.close()
+
+
+def test_echoes_are_told_by_this_nodes_sends_and_a_second_master_is_flagged():
+    script = ScriptBus()
+    bus = CanBus(script, parse_bus_spec("udp_multicast:239.74.163.2"), own_ids={0x100, 0x200},
+                 echoes=True)
+    sent = [frame(0x100, b"\x01"), frame(0x200, b"\x02"), frame(0x100, b"\x03")]
+    assert bus.send_all(sent) is sent
+    # the first echo was lost on the way (a full receive buffer): the later ones still
+    # match, a device frame passes, a foreign frame with an own ID is a second master
+    script.script = [frame(0x200, b"\x02"), frame(0x110), frame(0x100, b"\x03"),
+                     frame(0x100, b"\x09")]
+    assert [m.arbitration_id for m in bus.recv_all()] == [0x110]
+    assert bus.counts["echo"] == 2 and bus.counts["second_master"] == 1
+    assert [(k, c) for k, c, _ in bus.bus_events()] == [("second_master", "0x100")]
+    assert not bus._sent and not bus._sent_ids           # nothing left to match
+    bus.close()
+
+
+def test_without_echoes_every_frame_with_an_own_id_is_a_second_master():
+    spec = parse_bus_spec("sim")
+    with open_bus(spec, own_ids={0x100}) as rig, open_bus(spec) as other:
+        other.send_all([frame(0x100), frame(0x120), frame(0x100, b"\x05")])
+        assert [m.arbitration_id for m in rig.recv_all()] == [0x120]
+        assert rig.counts["second_master"] == 2 and rig.counts["echo"] == 0
+        events = rig.events()
+        assert len(events) == 1 and "second_master: 0x100: frame 0x100" in events[0]
+
+
+def test_recv_all_stops_at_its_time_budget_and_leaves_the_rest_queued():
+    t = [0.0]
+
+    def clock():                        # every look at the clock: 0.1 ms later
+        t[0] += 1e-4
+        return t[0]
+
+    script = ScriptBus([frame(0x120, bytes([i])) for i in range(50)])
+    bus = CanBus(script, parse_bus_spec("sim"), drain_budget_s=0.25e-3, clock=clock)
+    calls = []
+    while True:
+        got = bus.recv_all()
+        if not got:
+            break
+        calls.append([m.data[0] for m in got])
+    # the third frame is the first read past the budget: every call stops after it
+    assert calls[0] == [0, 1, 2] and all(len(c) == 3 for c in calls[:-1])
+    assert [x for c in calls for x in c] == list(range(50))        # in order, none lost
+    assert [(k, c) for k, c, _ in bus.bus_events()] == [("backlog", "cut"),
+                                                         ("backlog", "drained")]
+    assert bus.counts["drain_cut"] == len(calls) - 1      # the last one emptied the queue
+    bus.close()
+    with CanBus(ScriptBus([frame(0x120)] * 50), parse_bus_spec("sim"), clock=clock) as whole:
+        assert len(whole.recv_all()) == 50                 # no budget: the frame limit only
+
+
+def test_send_all_returns_only_the_frames_the_interface_took():
+    class Refusing(ScriptBus):
+        def send(self, msg, timeout=None):
+            if msg.arbitration_id == 0x101:
+                raise can.CanOperationError("Failed to transmit: No buffer space available", 105)
+            super().send(msg)
+
+    bus = CanBus(Refusing(), parse_bus_spec("sim"))
+    frames = [frame(0x100), frame(0x101), frame(0x102)]
+    assert [m.arbitration_id for m in bus.send_all(frames)] == [0x100, 0x102]
+    assert bus.counts["tx"] == 2 and bus.counts["tx_errors"] == 1
+    ok = [frame(0x100)]
+    assert bus.send_all(ok) is ok and bus.send_all([]) == []
+    assert bus.bus_events()[0][:2] == ("tx_refused", "enobufs")
+    bus.close()
+
+
+def _error(can_id, data=bytes(8)):
+    return can.Message(arbitration_id=can_id, is_error_frame=True, data=data)
+
+
+def test_error_frames_are_judged_by_class_by_the_watchdogs():
+    """Lost arbitration and a return to error-active are normal on a healthy bus: a second
+    of them in numbers does not raise the "bus errors" fault; bus trouble beyond the
+    budget does, and bus-off at once."""
+    from rig.can import error_frames as ef
+    from rig.rigconfig import load_rig_config
+    from rig.safety.watchdogs import Watchdogs, health_from
+
+    rc = load_rig_config()
+
+    def judged(frames):
+        wd = Watchdogs(rc.watchdogs, rc.limits)
+        spec = parse_bus_spec("sim")
+        findings = []
+        with open_bus(spec) as rig, open_bus(spec) as injector:
+            for k, msg in enumerate(frames):
+                injector.send(msg)
+                rig.recv_all()
+                c = rig.counts     # what the rig's cycle gives the watchdogs
+                health = health_from({}, None, c["bus_off"] > 0,
+                                     c["rx_errors"] + c["tx_errors"] + c["error_frames"])
+                findings += [f.key for f in wd.check(k * 1e-3, {}, {}, health, {}, {}, True)
+                             if f.key.startswith("bus")]
+        return set(findings), dict(rig.counts)
+
+    budget = rc.watchdogs.bus_error_budget
+    healthy = [_error(ef.CAN_ERR_LOSTARB, bytes([5] + [0] * 7)),
+               _error(ef.CAN_ERR_CRTL, bytes([0, ef.CAN_ERR_CRTL_ACTIVE] + [0] * 6)),
+               _error(ef.CAN_ERR_RESTARTED), _error(ef.CAN_ERR_CNT)] * (budget * 2)
+    found, counts = judged(healthy)
+    assert "bus_errors" not in found and "bus_off" not in found
+    assert counts["error_frames"] == 0 and counts["error_frames_info"] == len(healthy)
+    trouble = [_error(ef.CAN_ERR_PROT, bytes([0, 0, 0x01, 0x19] + [0] * 4))] * (budget + 1)
+    found, counts = judged(trouble)
+    assert "bus_errors" in found and counts["error_frames"] == budget + 1
+    found, counts = judged([_error(ef.CAN_ERR_BUSOFF)])
+    assert found == {"bus_off"} and counts["bus_off"] == 1
+
+
+def test_a_bus_off_in_the_start_up_backlog_is_counted_not_discarded():
+    spec = parse_bus_spec("sim")
+    with open_bus(spec) as rig, open_bus(spec) as other:
+        other.send_all([frame(0x110), _error(CAN_ERR_BUSOFF), frame(0x111)])
+        assert rig.discard_pending() == 2
+        assert rig.counts["backlog"] == 2 and rig.counts["bus_off"] == 1
+        assert [(k, c) for k, c, _ in rig.bus_events()] == [("backlog", "startup"),
+                                                            ("error_frame", "bus_off")]
+
+
+def test_an_error_frame_in_a_raw_udp_multicast_backlog_is_found():
+    from can.interfaces.udp_multicast.utils import pack_message
+
+    from rig.can.bus import _UDP_ERROR_MARK, _udp_error_frame
+    err = pack_message(_error(CAN_ERR_BUSOFF | 0x20))
+    data = pack_message(frame(0x110, b"is_error_frame"))
+    assert _UDP_ERROR_MARK in err and _UDP_ERROR_MARK not in data
+    got = _udp_error_frame(err)
+    assert got.is_error_frame and got.arbitration_id == CAN_ERR_BUSOFF | 0x20
+    assert _udp_error_frame(b"\xae" + _UDP_ERROR_MARK) is None
+
+
+def test_text_and_structured_events_drain_one_queue_and_a_flood_is_one_event():
+    spec = parse_bus_spec("sim")
+    with open_bus(spec) as rig, open_bus(spec) as other:
+        other.send_all([_error(0x020)] * 30 + [_error(0x002, bytes([3] + [0] * 7))])
+        rig.recv_all()
+        events = rig.bus_events()
+        assert [(k, c) for k, c, _ in events] == [("error_frame", "ack"),
+                                                  ("error_frame", "lost_arbitration")]
+        assert events[0][2].endswith("(and 29 more)") and rig.events() == []
+        other.send_all([_error(0x020)])
+        rig.recv_all()
+        assert rig.events() == [f"bus sim: error_frame: ack: no acknowledgement (no other "
+                                f"node on the bus received the frame) [0x020 "
+                                f"0000000000000000]"]
 
 
 def test_rig_and_simulator_endpoints_over_the_sim_bus():

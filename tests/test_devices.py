@@ -276,7 +276,7 @@ def _fields(m: can.Message) -> dict:
 
 
 def test_frames_built_field_by_field_are_what_python_can_builds():
-    # Endpoint.encode and the lockstep bus (rig/can/fastvirtual.py) set can.Message's
+    # Endpoint.encode and the lockstep bus (rig/can/lockstep_bus.py) set can.Message's
     # fields one by one instead of calling its constructor: every field must be what
     # python-can itself makes (a new field in a later python-can fails here, not later)
     import copy

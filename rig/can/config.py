@@ -18,10 +18,9 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import can
-
 from plant.config import ConfigError, Section
 from rig.can.dbc import DEFAULT_DBC, Database, load_dbc
+from rig.can.lockstep_bus import known_interfaces
 
 __all__ = ["BusConfig", "FrameTiming", "CanConfig", "DEFAULT_CONFIG", "frame_bits",
            "DEFAULT_STALE_PERIODS"]
@@ -63,10 +62,11 @@ class BusConfig:
         dbc_path = str((base / dbc) if dbc else DEFAULT_DBC)
         options: dict = {}
         opt = sec.section("options", default_empty=True)
+        known = known_interfaces()
         for name in opt.keys():
-            if name not in can.interfaces.VALID_INTERFACES:
+            if name not in known:
                 raise opt.error(name, f"unknown python-can interface '{name}' (known: "
-                                f"{', '.join(sorted(can.interfaces.VALID_INTERFACES))})")
+                                f"{', '.join(sorted(known))})")
             kw = opt.section(name)
             values = {}
             for key in kw.keys():

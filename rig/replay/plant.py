@@ -72,7 +72,7 @@ class _Feed:
         return out
 
     def send_all(self, msgs):
-        return 0
+        return []
 
     def events(self):
         return []
