@@ -231,7 +231,7 @@ def test_frames_of_other_local_senders_are_taken_whatever_is_rx_says():
 def test_echoes_are_told_by_this_nodes_sends_and_a_second_master_is_flagged():
     script = ScriptBus()
     bus = CanBus(script, parse_bus_spec("udp_multicast:239.74.163.2"), own_ids={0x100, 0x200},
-                 echoes=True)
+                 echoing=True)
     sent = [frame(0x100, b"\x01"), frame(0x200, b"\x02"), frame(0x100, b"\x03")]
     assert bus.send_all(sent) is sent
     # the first echo was lost on the way (a full receive buffer): the later ones still
@@ -263,22 +263,27 @@ def test_recv_all_stops_at_its_time_budget_and_leaves_the_rest_queued():
         return t[0]
 
     script = ScriptBus([frame(0x120, bytes([i])) for i in range(50)])
-    bus = CanBus(script, parse_bus_spec("sim"), drain_budget_s=0.25e-3, clock=clock)
+    bus = CanBus(script, parse_bus_spec("sim"), drain_budget_s=0.25e-3, clock=clock,
+                 min_drain=2)
     calls = []
     while True:
         got = bus.recv_all()
         if not got:
             break
         calls.append([m.data[0] for m in got])
-    # the third frame is the first read past the budget: every call stops after it
-    assert calls[0] == [0, 1, 2] and all(len(c) == 3 for c in calls[:-1])
+    # the clock is looked at from the third frame on (min_drain 2), at 0.2, 0.3, 0.4 ms:
+    # the fifth frame is the first past the 0.25 ms budget, every call stops after it
+    assert calls[0] == [0, 1, 2, 3, 4] and all(len(c) == 5 for c in calls)
     assert [x for c in calls for x in c] == list(range(50))        # in order, none lost
     assert [(k, c) for k, c, _ in bus.bus_events()] == [("backlog", "cut"),
                                                          ("backlog", "drained")]
-    assert bus.counts["drain_cut"] == len(calls) - 1      # the last one emptied the queue
+    assert bus.counts["drain_cut"] == len(calls)   # the last one too (the queue looked full)
     bus.close()
     with CanBus(ScriptBus([frame(0x120)] * 50), parse_bus_spec("sim"), clock=clock) as whole:
         assert len(whole.recv_all()) == 50                 # no budget: the frame limit only
+    with CanBus(ScriptBus([frame(0x120)] * 50), parse_bus_spec("sim"), drain_budget_s=1e-9,
+                clock=clock, min_drain=5) as slow:
+        assert len(slow.recv_all()) == 6   # a slow call still takes min_drain frames first
 
 
 def test_send_all_returns_only_the_frames_the_interface_took():

@@ -24,9 +24,10 @@ sent by another node: a second master (a second controller, a forgotten replay) 
 bus. It is not handed to the device layer, it is counted and reported.
 
 Receiving. ``recv_all`` takes what is queued, at most ``max_drain`` frames and, on real
-interfaces, for at most ``drain_budget_s`` of the cycle: after a stall the backlog is
-worked off over the next cycles instead of overrunning the one after the stall; what is
-left stays queued in the kernel for the next call. The socket's receive buffer is sized
+interfaces, for at most ``drain_budget_s`` of the cycle (once it has ``min_drain``
+frames): after a stall the backlog is worked off over the next cycles instead of
+overrunning the one after the stall; what is left stays queued in the kernel for the
+next call. The socket's receive buffer is sized
 for STALL_BUDGET_S of a saturated bus (SO_RCVBUF; a kernel cap, net.core.rmem_max, is
 one event), and the frames the kernel still dropped are counted: SO_RXQ_OVFL on
 socketcan, /proc/net/udp on udp_multicast. A loop calls ``discard_pending()`` just before
@@ -66,6 +67,9 @@ MAX_DRAIN = 256          # frames taken per recv_all() call at most (2+ cycles o
 DRAIN_BUDGET_S = 0.3e-3  # s of a cycle recv_all may spend on a real interface: a 1 kHz
                          # cycle's traffic (~7 frames) takes a few per cent of it, a
                          # backlog is worked off at ~10x the rate it builds up
+MIN_DRAIN = 16           # frames taken before the budget is looked at: more than a full
+                         # bus brings per 1 ms cycle (7.4), so a call slowed or preempted
+                         # past its budget still shrinks a backlog
 STALL_BUDGET_S = 1.0     # s: a receiver held up this long loses no frame (a stall, or its
                          # start-up between opening the bus and its first cycle: 0.6-1 s
                          # measured on these VMs)
@@ -154,8 +158,8 @@ def open_bus(spec: BusSpec | str, config=None, own_ids=(), max_drain: int = MAX_
     except Exception as exc:  # every interface fails its own way: one line for the operator
         raise UserError(f"--bus {spec.text}: cannot open {spec.interface} channel "
                         f"{spec.channel!r}: {_reason(exc, spec)}") from None
-    echoes = spec.interface == "udp_multicast" or bool(kw.get("receive_own_messages"))
-    cb = CanBus(bus, spec, own_ids, max_drain, echoes=echoes,
+    echoing = spec.interface == "udp_multicast" or bool(kw.get("receive_own_messages"))
+    cb = CanBus(bus, spec, own_ids, max_drain, echoing=echoing,
                 drain_budget_s=None if spec.interface == LOCKSTEP else drain_budget_s)
     cb.preflight = checked
     if checked is not None:
@@ -200,15 +204,16 @@ class CanBus:
     frames discarded), second_master, kernel_drops, drain_cut (calls the budget cut)."""
 
     def __init__(self, bus: can.BusABC, spec: BusSpec, own_ids=(), max_drain: int = MAX_DRAIN,
-                 echoes: bool = False, drain_budget_s: float | None = None,
-                 clock=time.perf_counter):
+                 echoing: bool = False, drain_budget_s: float | None = None,
+                 clock=time.perf_counter, min_drain: int = MIN_DRAIN):
         self.bus = bus
         self.spec = spec
         self.own_ids = frozenset(own_ids)
         self.max_drain = max_drain
-        self.echoes = echoes              # the interface hands this node its own frames
+        self.echoing = echoing            # the interface hands this node its own frames
         self.drain_budget_s = drain_budget_s
         self.clock = clock
+        self.min_drain = min_drain
         self.preflight = None             # the socketcan interface check (open_bus)
         self.counts = {"rx": 0, "tx": 0, "echo": 0, "tx_errors": 0, "rx_errors": 0,
                        "error_frames": 0, "error_frames_info": 0, "bus_off": 0,
@@ -225,7 +230,7 @@ class CanBus:
         self._udp = False                 # _sock is a udp_multicast socket
         self._calls = 0
         self._cut_since: int | None = None   # call that began the current backlog
-        self.recorded = None   # record_echoes(): (ids, kernel stamps, data) of own frames
+        self.echoes = None     # record_echoes(): (ids, kernel stamps, data) of own frames
 
     # -- set-up ------------------------------------------------------------------------
     def _attach_socket(self, config: BusConfig) -> None:
@@ -267,7 +272,7 @@ class CanBus:
         (udp_multicast: the kernel stamps a datagram once, so the stamp is the same in
         every receiver's socket): what this node put on the bus, to compare with what
         another node received (rig.bench.loop)."""
-        self.recorded = (array("H"), array("d"), bytearray())
+        self.echoes = (array("H"), array("d"), bytearray())
 
     # -- kernel figures ----------------------------------------------------------------
     def _udp_drops(self) -> int | None:
@@ -368,7 +373,7 @@ class CanBus:
             self._refused(msg, exc)
             return False
         self.counts["tx"] += 1
-        if self.echoes:
+        if self.echoing:
             self._expect(msg)
         return True
 
@@ -405,7 +410,7 @@ class CanBus:
             n, exc = many(msgs)
             self.counts["tx"] += n
             if exc is None:
-                if self.echoes:
+                if self.echoing:
                     for m in msgs:
                         self._expect(m)
                 return msgs
@@ -419,7 +424,7 @@ class CanBus:
                 n, exc = many(rest)
                 self.counts["tx"] += n
                 accepted += rest[:n]
-            if self.echoes:
+            if self.echoing:
                 for m in accepted:
                     self._expect(m)
             return accepted
@@ -448,7 +453,8 @@ class CanBus:
         end = clock() + budget if budget else None
         frames = []
         cut = False
-        for _ in range(limit):
+        first = self.min_drain
+        for i in range(limit):
             try:
                 msg = recv(0.0)
             except Exception as exc:  # can.CanOperationError, OSError, a garbled datagram
@@ -461,7 +467,7 @@ class CanBus:
             if msg is None:
                 break
             frames.append(msg)
-            if end is not None and clock() > end:
+            if end is not None and i >= first and clock() > end:
                 cut = True
                 break
         else:
@@ -534,7 +540,7 @@ class CanBus:
         """Device frames to ``out``; own echoes, a second master's frames and error
         frames counted and reported."""
         own = self.own_ids
-        sent = self._sent if self.echoes else None
+        sent = self._sent if self.echoing else None
         errors = None
         taken = len(out)
         for msg in frames:
@@ -571,8 +577,8 @@ class CanBus:
                 self._forget()
         self._forget()
         self.counts["echo"] += 1
-        if self.recorded is not None:
-            ids, stamps, buf = self.recorded
+        if self.echoes is not None:
+            ids, stamps, buf = self.echoes
             ids.append(fid)
             stamps.append(msg.timestamp)
             buf += bytes(data).ljust(8, b"\0")[:8]

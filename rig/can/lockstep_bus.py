@@ -136,8 +136,11 @@ class LockstepBus(can.BusABC):
         n = q.qsize()              # this bus is the queue's only consumer: n are there
         if not n:
             return []
+        out = []
         get = q.get_nowait
-        return [get() for _ in range(n if n < limit else limit)]
+        for _ in range(n if n < limit else limit):
+            out.append(get())
+        return out
 
     def shutdown(self) -> None:
         if self.is_open:
