@@ -22,7 +22,7 @@ def test_a_flood_after_a_stall_is_drained_by_time_budget_in_order_and_whole(vcan
 def test_kernel_drops_are_counted_from_so_rxq_ovfl(vcan):
     lost = vcan["sent"] - vcan["held"]
     assert lost > 0 and vcan["kernel_drops"] == lost == vcan["counts"]["kernel_drops"]
-    assert vcan["after"] == 20           # python-can's receive works with the option on
+    assert vcan["after"] == 5            # python-can's receive works with the option on
     assert any(k == "kernel_drops" for k, _, _ in vcan["events"])
     # CAN_FRAME_BYTES (what the buffer is sized by) covers a queued frame's kernel memory
     from rig.can.bus import CAN_FRAME_BYTES

@@ -37,12 +37,18 @@ _new_message = object.__new__
 
 
 class _Channel:
-    """The receive queues of the buses open on one channel: a tuple, replaced whole when
-    a bus joins or leaves (a sender iterating it never sees it change under it)."""
-    __slots__ = ("queues",)
+    """The buses open on one channel. Each bus holds the tuple of their receive queues,
+    replaced whole (for every bus of the channel) when one joins or leaves: a sender
+    iterating it never sees it change under it."""
+    __slots__ = ("buses",)
 
     def __init__(self):
-        self.queues: tuple = ()
+        self.buses: list = []
+
+    def update(self) -> None:
+        queues = tuple(b.queue for b in self.buses)
+        for b in self.buses:
+            b.peers = queues
 
 
 _channels: dict[str, _Channel] = {}
@@ -68,9 +74,11 @@ class LockstepBus(can.BusABC):
         self.preserve_timestamps = bool(preserve_timestamps)
         self.fd = bool(fd)
         self.queue: queue.SimpleQueue = queue.SimpleQueue()
+        self.peers: tuple = ()            # the receive queues of the channel's buses
         with _channels_lock:
-            self.peers = _channels.setdefault(self.channel_id, _Channel())
-            self.peers.queues += (self.queue,)
+            self._channel = _channels.setdefault(self.channel_id, _Channel())
+            self._channel.buses.append(self)
+            self._channel.update()
         self.is_open = True
         super().__init__(channel=self.channel_id, can_filters=can_filters, **kwargs)
 
@@ -87,7 +95,7 @@ class LockstepBus(can.BusABC):
         own = self.queue
         skip_own = not self.receive_own_messages
         channel = self.channel_id
-        for peer in self.peers.queues:
+        for peer in self.peers:
             if peer is own and skip_own:
                 continue
             # every field can.Message(..., check=False) sets, copied as it is
@@ -146,8 +154,10 @@ class LockstepBus(can.BusABC):
         if self.is_open:
             self.is_open = False
             with _channels_lock:
-                chan = self.peers
-                chan.queues = tuple(q for q in chan.queues if q is not self.queue)
-                if not chan.queues and _channels.get(self.channel_id) is chan:
+                chan = self._channel
+                chan.buses.remove(self)
+                chan.update()
+                self.peers = ()
+                if not chan.buses and _channels.get(self.channel_id) is chan:
                     del _channels[self.channel_id]
         super().shutdown()

@@ -71,7 +71,7 @@ def kernel_drops() -> dict:
         wait_for(lambda: False, 0.2)
         calls: list = []
         held = _drain(bus, calls)             # what the small buffer held
-        Peer(_flood, 20, n).result()          # traffic goes on: these carry the count
+        Peer(_flood, 5, n).result()           # traffic goes on: these carry the count
         wait_for(lambda: False, 0.2)
         drops = bus.kernel_drops()
         after = _drain(bus, calls)

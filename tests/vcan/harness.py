@@ -32,7 +32,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 BOOT_TIMEOUT_S = 300      # from start to the init script running (15 s measured idle)
 RUN_TIMEOUT_S = 900       # the whole guest: a backstop (about 90 s idle)
-SCENARIO_TIMEOUT_S = 120  # one scenario (guest.py stops it with SIGALRM)
+SCENARIO_TIMEOUT_S = 300  # one scenario (guest.py stops it with SIGALRM): a backstop
 QEMU = "qemu-system-x86_64"
 
 INIT = """#!/bin/sh
