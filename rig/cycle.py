@@ -29,6 +29,8 @@ ESTIMATE_KEYS = ("r_g", "nu", "F_s_est", "T_p_est", "T_s_est")
 TIMING_FIELDS = (("cycle", "integer"), ("lateness_us", "number"), ("compute_us", "number"),
                  ("overruns", "integer"), ("missed", "integer"), ("stall_us", "number"))
 EVENT_FIELDS = (("t", "number"), ("level", "string"), ("text", "string"))
+BUS_EVENT_FIELDS = (("t", "number"), ("kind", "string"), ("class", "string"),
+                    ("detail", "string"))
 # s of IDLE cycles before the start request on a real-time loop: the first-cycle costs of
 # a fresh process (allocation, caches) are paid before any device is enabled and any
 # frame's age is judged (in lockstep the start is requested at once)
@@ -183,6 +185,7 @@ class RigCycle:
             self._ch_ctl = tap.channel("/rig/controllers", INTERNAL_KEYS)
             self._ch_tim = tap.channel("/rig/timing", TIMING_FIELDS)
             self._ch_ev = tap.channel("/rig/events", EVENT_FIELDS)
+            self._ch_bus = tap.channel("/can/events", BUS_EVENT_FIELDS)
 
     # -- what the progress display and the summary read ------------------------------------
     @property
@@ -250,6 +253,10 @@ class RigCycle:
         r = self.reading = self.hw.read(t)
         for level, text in r.events:
             self.event(t, level, text)
+        if r.bus_events and self.tap is not None:
+            put = self._ch_bus.put
+            for kind, cls, detail in r.bus_events:
+                put(t_ns, (t, kind, cls, detail))
         meas = self.meas = r.meas
         health = r.health
         health["overruns"] = info.overruns

@@ -167,8 +167,8 @@ class Session:
 
     def _run_lockstep(self, tap) -> RunResult:
         dt, can = self.dt, self.rc.can
-        rig_bus = open_bus(self.spec, can.bus, own_ids=Endpoint.rig(can, dt).tx_ids)
-        sim_bus = open_bus(self.spec, can.bus, own_ids=Endpoint.devices(can, dt).tx_ids)
+        rig_bus = open_bus(self.spec, can, own_ids=Endpoint.rig(can, dt).tx_ids, dt=dt)
+        sim_bus = open_bus(self.spec, can, own_ids=Endpoint.devices(can, dt).tx_ids, dt=dt)
         try:
             sched = LockstepScheduler(dt)
             rig = sched.rig = self._rig(self._hardware(rig_bus, stall=sched.stall), tap)
@@ -183,9 +183,11 @@ class Session:
             # of the collector's sight for the run: a full collection walking it costs
             # 0.1-0.2 s of a lockstep run; what the cycles allocate is still collected
             gc.freeze()
+            self._progress_start(rig)
             try:
-                stats = self._loop(loop, sched.tick, rig, max_cycles)
+                stats = loop.run(sched.tick, max_cycles=max_cycles)
             finally:
+                self._progress_stop()
                 gc.unfreeze()
             return self._result(rig, sim, stats, max_cycles)
         finally:
@@ -194,21 +196,27 @@ class Session:
 
     def _run_realtime(self, tap) -> RunResult:
         can = self.rc.can
-        bus = open_bus(self.spec, can.bus, own_ids=Endpoint.rig(can, self.dt).tx_ids)
+        bus = open_bus(self.spec, can, own_ids=Endpoint.rig(can, self.dt).tx_ids, dt=self.dt)
+        if bus.preflight is not None:           # the interface as the kernel reports it
+            print(bus.preflight.text(), file=sys.stderr)
         hw = self._hardware(bus)
         try:
             rig = self._rig(hw, tap, start_after_s=REALTIME_WARMUP_S)
             loop = Loop.from_config(self.rc.loop, lockstep=False)
             max_cycles = self._max_cycles()
             self._estop_on_signals(rig)
+            # the progress display's thread first: it keeps this process's CPUs and
+            # priority, the loop's pinning and SCHED_FIFO come after it
+            self._progress_start(rig)
             rt = apply_realtime(self.rc.loop)
             for line in rt.messages:
                 print(line, file=sys.stderr)
             try:
                 hw.activate()
-                stats = self._loop(loop, rig.cycle, rig, max_cycles)
+                stats = loop.run(rig.cycle, max_cycles=max_cycles)
             finally:
                 rt.restore()
+                self._progress_stop()
             return self._result(rig, None, stats, max_cycles)
         finally:
             hw.close()
@@ -218,15 +226,14 @@ class Session:
         like an e-stop) plus the safe stop's own time limit and a second to spare."""
         return int(round((self.max_sim_s + self.rc.safe_stop.timeout_s + 1.0) / self.dt))
 
-    def _loop(self, loop, cycle, rig, max_cycles) -> dict:
-        """Run the loop with the progress display on its own thread (none in the cycle)."""
+    def _progress_start(self, rig) -> None:
+        """The progress display on its own thread (none in the cycle)."""
         if self.progress is not None:
             self.progress.start(rig, self)
-        try:
-            return loop.run(cycle, max_cycles=max_cycles)
-        finally:
-            if self.progress is not None:
-                self.progress.stop()
+
+    def _progress_stop(self) -> None:
+        if self.progress is not None:
+            self.progress.stop()
 
     def _result(self, rig: RigCycle, sim, stats: dict, max_cycles: int) -> RunResult:
         cycles = stats.get("cycles", 0)

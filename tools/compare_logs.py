@@ -2,8 +2,9 @@
 
     python3 tools/compare_logs.py [--except-attachment NAME] A.mcap B.mcap [A2 B2 ...]
 
-Equal means: the same channels (topic, schema name and text, encodings), the same
-messages in the same order (channel topic, log time, publish time, payload bytes), the
+Equal means: the same channels that carry messages (topic, schema name and text,
+encodings; a channel declared without a message is no difference), the same messages in
+the same order (channel topic, log time, publish time, payload bytes), the
 same attachments (name, media type, data) and the same metadata records apart from the
 wall-clock start (``started_utc``); ``--except-attachment NAME`` leaves that attachment
 out (a change of the file itself, e.g. of the DBC, said so in the commit). Exit 0 when
@@ -35,7 +36,8 @@ def _records(path: str, skip=()):
         f.seek(0)
         meta = [(m.name, {k: v for k, v in m.metadata.items() if k not in WALL_CLOCK_KEYS})
                 for m in reader.iter_metadata()]
-    return sorted(chans.items()), msgs, atts, meta
+    used = {m[0] for m in msgs}
+    return sorted(v for v in chans.values() if v[0] in used), msgs, atts, meta
 
 
 def first_difference(a: str, b: str, skip=()) -> str | None:

@@ -19,10 +19,9 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import can
-
 from plant.config import ConfigError, Section, config_path
 from rig.can.dbc import Database, default_dbc_path, load_dbc
+from rig.can.lockstep_bus import known_interfaces
 
 __all__ = ["BusConfig", "FrameTiming", "CanConfig", "default_config_path", "frame_bits",
            "DEFAULT_STALE_PERIODS"]
@@ -68,10 +67,11 @@ class BusConfig:
         dbc_path = str((base / dbc) if dbc else default_dbc_path())
         options: dict = {}
         opt = sec.section("options", default_empty=True)
+        known = known_interfaces()
         for name in opt.keys():
-            if name not in can.interfaces.VALID_INTERFACES:
+            if name not in known:
                 raise opt.error(name, f"unknown python-can interface '{name}' (known: "
-                                f"{', '.join(sorted(can.interfaces.VALID_INTERFACES))})")
+                                f"{', '.join(sorted(known))})")
             kw = opt.section(name)
             values = {}
             for key in kw.keys():

@@ -78,7 +78,9 @@ def run(args) -> int:
     # devices' timing need not be as tight as the controller's
     loop_cfg = dataclasses.replace(rc.loop, cpu=cpu, spin_us=0.0,
                                    sched_fifo_priority=max(0, rc.loop.sched_fifo_priority - 10))
-    bus = open_bus(spec, rc.can.bus, own_ids=Endpoint.devices(rc.can, dt).tx_ids)
+    bus = open_bus(spec, rc.can, own_ids=Endpoint.devices(rc.can, dt).tx_ids, dt=dt)
+    if bus.preflight is not None:
+        print(bus.preflight.text(), file=sys.stderr)
     tap = None
     try:
         if args.report:

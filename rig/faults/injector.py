@@ -124,23 +124,41 @@ class Injector:
 class FaultyBus:
     """A rig.can.bus.CanBus as the faults let it be: frames dropped or changed on their way
     out (``apply_tx`` at time ``t``, set by the wrapper before each phase); while
-    ``bus_off`` the interface passes nothing either way (the frames the rig tried to
-    send are what it logs). Everything else is the wrapped bus's."""
+    ``bus_off`` the interface passes nothing either way, accepts nothing (the log's /can/tx
+    stays empty) and says so as the interface would (a bus_off bus event when it begins).
+    Everything else is the wrapped bus's."""
 
     def __init__(self, bus, injector: Injector):
         self.inner, self.injector = bus, injector
         self.t = 0.0
-        self.bus_off = False
+        self._bus_off = False
+        self._news: list = []
+
+    @property
+    def bus_off(self) -> bool:
+        return self._bus_off
+
+    @bus_off.setter
+    def bus_off(self, on: bool) -> None:
+        if on != self._bus_off:
+            self._news.append(("error_frame", "bus_off", "injected: the interface is bus-off")
+                              if on else ("error_frame", "restarted",
+                                          "injected: the interface is back (error-active)"))
+        self._bus_off = on
 
     def recv_all(self, limit: int | None = None) -> list:
         frames = self.inner.recv_all(limit)
-        return [] if self.bus_off else frames
+        return [] if self._bus_off else frames
 
     def send_all(self, msgs) -> list:
         out = self.injector.apply_tx(msgs, self.t)
-        if self.bus_off:
-            return out
+        if self._bus_off:
+            return []
         return self.inner.send_all(out)
+
+    def bus_events(self) -> list:
+        news, self._news = self._news, []
+        return news + self.inner.bus_events()
 
     def __getattr__(self, name):
         return getattr(self.inner, name)

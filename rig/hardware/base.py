@@ -19,6 +19,11 @@ no reference to its contents beyond the cycle):
              the loop's own "overruns" and "stall_s")
     frames   the frames received this cycle, in arrival order (the log's /can/rx)
     events   [(level, text)] that the interface reports this cycle (before the update's)
+    bus_events  [(kind, class, detail)] of the bus interfaces this cycle (rig.can.bus:
+             error frames by class, refused sends, kernel drops, a second master, ...;
+             the log's /can/events)
+The health also carries "second_master" (frames with one of the rig's own IDs from
+another sender) and "kernel_drops" (frames the kernel dropped for the rig's socket).
 """
 from __future__ import annotations
 
@@ -28,16 +33,17 @@ REJECT_REASONS = ("length", "checksum", "counter", "decode")
 
 
 class Reading:
-    __slots__ = ("meas", "ages", "health", "frames", "events")
+    __slots__ = ("meas", "ages", "health", "frames", "events", "bus_events")
 
     def __init__(self, meas: dict):
         self.meas = meas
         self.ages: dict = {}
         self.health: dict = {"rejected": dict.fromkeys(REJECT_REASONS, 0), "unknown_ids": 0,
-                             "bus_errors": 0, "bus_off": False, "overruns": 0,
-                             "stall_s": 0.0}
+                             "bus_errors": 0, "bus_off": False, "second_master": 0,
+                             "kernel_drops": 0, "overruns": 0, "stall_s": 0.0}
         self.frames: list = []
         self.events: list = []
+        self.bus_events: list = []
 
 
 class HardwareInterface:

@@ -50,6 +50,7 @@ class DbcHardware(HardwareInterface):
         r, ep, bus = self.reading, self.ep, self.bus
         r.frames = frames = bus.recv_all()
         r.events = ()
+        r.bus_events = bus.bus_events()
         ep.ingest(frames, t)
         rx_time = ep.rx_time
         r.ages = {name: (t - rx_time[name], lim) for name, lim in self._limits}
@@ -60,6 +61,8 @@ class DbcHardware(HardwareInterface):
         health["unknown_ids"] = stats["unknown_id"]
         health["bus_errors"] = bc["rx_errors"] + bc["tx_errors"] + bc["error_frames"]
         health["bus_off"] = bc["bus_off"] > 0
+        health["second_master"] = bc["second_master"]
+        health["kernel_drops"] = bc["kernel_drops"] or 0
         return r
 
     def write(self, commands: dict, cycle: int, t: float) -> list:

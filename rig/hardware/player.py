@@ -13,7 +13,8 @@ from rig.hardware.dbc import DbcHardware
 
 __all__ = ["LogPlayer", "LogBus"]
 
-_COUNTS = ("rx", "tx", "echo", "tx_errors", "rx_errors", "error_frames", "bus_off", "backlog")
+_COUNTS = ("rx", "tx", "echo", "tx_errors", "rx_errors", "error_frames", "bus_off", "backlog",
+           "second_master", "kernel_drops")
 
 
 class LogBus:
@@ -38,6 +39,9 @@ class LogBus:
         return 0
 
     def events(self) -> list:
+        return []
+
+    def bus_events(self) -> list:
         return []
 
     def close(self) -> None:

@@ -8,7 +8,8 @@ supervisor decides what a finding does in its current state.
 Inputs (all SI; counters are cumulative since start, the watchdog takes differences):
   ages    {frame_name: (age_s, limit_s)}  a frame older than its limit is stale
   health  {"rejected": {reason: n} or n, "unknown_ids": n, "bus_errors": n,
-           "bus_off": bool, "overruns": n, "stall_s": duration of the last stall [s]}
+           "bus_off": bool, "second_master": n, "kernel_drops": n, "overruns": n,
+           "stall_s": duration of the last stall [s]}
   meas    the shared measurement keys; <x>_status bits per AMP_STATUS_BITS
 """
 from __future__ import annotations
@@ -122,7 +123,7 @@ class Watchdogs:
         self._windowed = (("bus_errors", self._bus_errors, cfg.bus_error_budget, "bus errors"),
                           ("overruns", self._overruns, cfg.overrun_budget, "loop overruns"))
         self.counts = {"rejected": 0, "unknown_ids": 0, "bus_errors": 0, "overruns": 0,
-                       "stalls": 0}
+                       "stalls": 0, "second_master": 0, "kernel_drops": 0}
 
     # -- helpers -----------------------------------------------------------------------
     def _delta(self, key: str, health: dict) -> int:
@@ -215,6 +216,19 @@ class Watchdogs:
             self.counts["unknown_ids"] += n
             out.append(Finding("unknown_ids", "warning",
                                f"frames with unknown ids ignored; {self.counts['unknown_ids']} so far"))
+        n = self._delta("second_master", health)
+        if n:
+            self.counts["second_master"] += n
+            # another sender of the rig's own frames: the devices obey two masters
+            out.append(Finding("second_master", "fault" if active else "warning",
+                               f"{self.counts['second_master']} frame(s) with the rig's own "
+                               "IDs from another sender on the bus (a second controller?)"))
+        n = self._delta("kernel_drops", health)
+        if n:
+            self.counts["kernel_drops"] += n
+            out.append(Finding("kernel_drops", "warning",
+                               f"the kernel dropped {n} frame(s) for the rig's socket; "
+                               f"{self.counts['kernel_drops']} so far"))
         # staleness: which frames are stale now (kept up to date in every state)
         stale = set()
         for name, (age, limit) in ages.items():
