@@ -6,15 +6,20 @@ injected and what it does. Inject one with ``rig run SEQUENCE --inject NAME@SECO
 
 ``--suite`` injects every fault (or those named by ``--only``) into its own run of
 configs/sequences/faults.yaml and measures detection time, outcome and slip
-(rig/faults/suite.py); exit 0 only if every fault is handled as the catalogue says. With
-``--json`` the records are printed as JSON; ``--table FILE`` turns such a JSON file into
-the markdown table of docs/faults.md.
+(rig/faults/suite.py); exit 0 only if every fault is handled as the catalogue says.
+``--sweep SEQUENCE`` injects every fault at ``--points N`` points spread over the
+sequence (or ``--every S`` seconds of it), one run per (fault, point): the matrix of
+operating points, detection times, slip and verdicts, a summary per fault (its worst
+point) and with ``--plot PNG`` max |nu| over the run's time axis. With ``--json`` the
+records are printed as JSON; ``--table FILE`` turns such a JSON file (suite or sweep)
+into the markdown table of docs/faults.md.
 """
 from __future__ import annotations
 
 import difflib
 import json
 import math
+import sys
 
 from plant.config import Section
 
@@ -36,26 +41,45 @@ def register(sub) -> None:
                    help="with --suite: runs at a time (default: one per CPU)")
     p.add_argument("--logs", default=None, metavar="DIR",
                    help="with --suite: keep each run's MCAP log in DIR (NAME.mcap)")
+    p.add_argument("--sweep", default=None, metavar="SEQUENCE",
+                   help="with --suite: every fault at points spread over SEQUENCE")
+    p.add_argument("--points", type=int, default=None, metavar="N",
+                   help="with --sweep: N points (default 20)")
+    p.add_argument("--every", type=float, default=None, metavar="S",
+                   help="with --sweep: a point every S seconds of the sequence")
+    p.add_argument("--plot", default=None, metavar="PNG",
+                   help="with --sweep: max |nu| against the injection time, a line per fault")
     p.add_argument("--table", default=None, metavar="SUITE_JSON",
-                   help="print the markdown table of a saved `rig faults --suite --json`")
+                   help="print the markdown table of a saved `rig faults --suite [--sweep] "
+                        "--json`")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    from rig.errors import UserError
     if args.table:
         return _table(args.table)
     if args.suite:
         return _suite(args)
+    given = [o for o, v in (("--only", args.only), ("--at", args.at), ("--sequence",
+             args.sequence), ("--jobs", args.jobs), ("--logs", args.logs), ("--sweep",
+             args.sweep), ("--points", args.points), ("--every", args.every),
+             ("--plot", args.plot)) if v is not None]
+    if given:
+        raise UserError(f"{given[0]} needs --suite (rig faults --suite {given[0]} ...); "
+                        "without it, rig faults lists the catalogue")
     return _list(args)
 
 
 def _table(path: str) -> int:
     from rig.errors import UserError
-    from rig.faults.suite import markdown_table
+    from rig.faults.suite import markdown_table, sweep_markdown
     try:
         with open(path, encoding="utf-8") as fh:
             records = json.load(fh)
-        print(markdown_table(records))
+        sweep = bool(records) and "point" in records[0] and len(
+            {r["inject_s"] for r in records}) > 1
+        print(sweep_markdown(records) if sweep else markdown_table(records))
     except OSError as exc:
         raise UserError(f"--table {path}: {exc.strerror}") from None
     except (ValueError, KeyError, TypeError) as exc:
@@ -83,6 +107,11 @@ def _suite(args) -> int:
     jobs = default_jobs() if args.jobs is None else args.jobs
     if jobs < 1:
         raise UserError("--jobs must be at least 1")
+    if args.sweep is not None:
+        return _sweep(args, names, jobs)
+    for opt, v in (("--points", args.points), ("--every", args.every), ("--plot", args.plot)):
+        if v is not None:
+            raise UserError(f"{opt} needs --sweep SEQUENCE")
     records = run_suite(names, jobs=jobs, at=at, sequence=args.sequence or SEQUENCE,
                         log_dir=args.logs, config=args.config)
     bad = [r for r in records if r["problems"]]
@@ -108,6 +137,44 @@ def _faults(config):
     sim = rig.section("sim", default_empty=True)
     dev_ms = sim.number("device_watchdog_ms", unit="ms", positive=True, default=20.0)
     return catalogue(CanConfig.from_section(rig), wd, device_watchdog_ms=dev_ms)
+
+
+def _sweep(args, names, jobs) -> int:
+    from rig.errors import UserError
+    from rig.faults.suite import run_sweep, sweep_plot, sweep_points, sweep_summary
+
+    if args.at is not None or args.sequence is not None:
+        raise UserError("--sweep SEQUENCE chooses the sequence and the points: --at and "
+                        "--sequence do not apply")
+    if args.points is not None and args.every is not None:
+        raise UserError("--points and --every: give one of them")
+    if args.plot:
+        try:                                 # refused now, not after the sweep
+            open(args.plot, "a").close()
+        except OSError as exc:
+            raise UserError(f"--plot {args.plot}: cannot write: {exc.strerror or exc}") from None
+    points = 20 if args.points is None and args.every is None else args.points
+    times = sweep_points(args.sweep, points=points, every=args.every, config=args.config)
+    print(f"rig faults --sweep: {len(names or _faults(args.config))} faults x {len(times)} "
+          f"points of {args.sweep}", file=sys.stderr)
+    records = run_sweep(args.sweep, times, names, jobs=jobs, log_dir=args.logs,
+                        config=args.config)
+    if args.plot:
+        sweep_plot(records, args.plot)
+        print(f"rig faults --sweep: wrote {args.plot}", file=sys.stderr)
+    summary = sweep_summary(records)
+    if args.json:
+        print(json.dumps(records, indent=1))
+    else:
+        for row in summary:
+            w = row["worst"]
+            print(f"{row['name']:<18} {row['points'] - row['failed']}/{row['points']} points  "
+                  f"worst at {w['inject_s']:g} s: max nu {100 * w['max_nu']:5.2f} %  "
+                  f"{'ok' if not w['problems'] else 'FAILS: ' + '; '.join(w['problems'])}")
+        n_bad = sum(row["failed"] for row in summary)
+        print(f"rig faults --sweep: {len(records) - n_bad}/{len(records)} (fault, point) pairs "
+              "handled")
+    return 1 if any(r["problems"] for r in records) else 0
 
 
 def _list(args) -> int:

@@ -23,6 +23,8 @@ from rig.safety.settings import WatchdogConfig
 from rig.safety.watchdogs import feedback_frames
 
 DT_MS = 1.0        # loop step of the bounds [ms] (loop.dt in configs/rig.yaml)
+GROSS_SLIP_RAMP_S = 0.2   # s, the gross slip fault's loss of traction develops over this
+                          # (a step no actuator can answer: docs/faults.md)
 MARGIN_MS = 3.0    # transport and decode latency allowed on top of a detection rule [ms]
 
 
@@ -101,11 +103,14 @@ def catalogue(can_cfg: CanConfig | None = None, wd: WatchdogConfig | None = None
               f"logged) but under stall_ms and short enough that the heartbeat gap stays under "
               f"the devices' {device_watchdog_ms:g} ms watchdog", short + DT_MS + MARGIN_MS,
               "tolerate", "rig loop", _other("loop", {"stall_s": short / 1000.0})),
-        Fault("gross_slip", "clamping no longer suffices (traction coefficient x 0.3): nu rises "
-              "past its hard limit", 100.0, "stop", "plant",
-              _other("plant", {"traction_scale": 0.3}),
-              condition="while the variator transmits more than 0.3 of its torque capacity; "
-                        "nu necessarily exceeds its hard limit in this fault"),
+        Fault("gross_slip", f"the belt loses traction (the traction coefficient falls to 0.3 of "
+              f"its value within {GROSS_SLIP_RAMP_S:g} s: oil on the belt, wear, overheating): the "
+              "clamping no longer suffices wherever the variator is loaded",
+              wd.slip_window_ms + DT_MS + MARGIN_MS, "stop", "plant",
+              _other("plant", {"traction_scale": 0.3, "ramp_s": GROSS_SLIP_RAMP_S}),
+              condition=f"from when the true slip exceeds the slip watch's floor "
+                        f"({wd.slip_floor:g}); at a light load the clamping may still suffice "
+                        "(no slip, nothing to detect)"),
     ]
     return out
 

@@ -115,9 +115,16 @@ class Injector:
         return total
 
     def plant_actions(self, t: float) -> dict:
+        """{"traction_scale": f}: the product of the plant faults' scales, each reached
+        linearly over its ``ramp_s`` from the injection (at once without one)."""
         scale = 1.0
-        for a in self._others(t, "plant"):
-            scale *= a.what.get("traction_scale", 1.0)
+        for i, a in self._active(t):
+            if isinstance(a, Other) and a.kind == "plant":
+                f = a.what.get("traction_scale", 1.0)
+                ramp = a.what.get("ramp_s", 0.0)
+                if ramp > 0:
+                    f = 1.0 + (f - 1.0) * min(1.0, (t - self.items[i][0].t) / ramp)
+                scale *= f
         return {"traction_scale": scale}
 
 

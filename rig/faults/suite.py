@@ -44,7 +44,9 @@ from rig.faults.actions import Freeze, Other
 REPO = Path(__file__).resolve().parents[2]
 SEQUENCE = REPO / "configs" / "sequences" / "faults.yaml"
 INJECT_AT_S = 4.7       # s after the start: in the sequence's "loaded" hold (shift done)
-NU_MAX = 0.05           # -, the slip the safe stop must keep under (issue 7)
+NU_MAX = 0.05           # -, the slip the safe stop must keep under
+NU_WARN = 0.02          # -, slip beyond the micro-slip a loaded belt works in: timed
+GROSS_SLIP_MARGIN = 0.01   # -, gross slip may exceed the slip floor by this much at most
 CLAMPED_N = 1000.0      # N, F_s above this counts as clamped (max_nu_clamped is judged)
 OMEGA_P_MIN = 20.0      # rad/s, nu is judged only while the primary shaft turns faster
 AMP_KEYS = ("en_mp", "en_ms", "en_d", "en_l")
@@ -111,18 +113,41 @@ def _measure(fault, at: float, res, log: Path, rc) -> dict:
     warn_ev = [(t, text) for t, lvl, text in rig.events if lvl == "warning" and t >= after]
     t_det = faults_ev[0][0] if faults_ev else None
 
-    nu_max = nu_clamped = 0.0
+    nu_max = nu_clamped = F_s_max = 0.0
+    over2 = over5 = 0.0
+    gross = is_gross_slip(fault, db)
+    floor = rc.watchdogs.slip_floor
+    t_slip = None                  # when the true slip first exceeded the slip floor
     w_inj = w_at = w_end = None
+    point = {"r_g": None, "omega_p": None, "T_load": None, "F_s": None}
+    t_prev = None
     frozen = _frozen_signal(fault, db)
     sensors = []
-    for topic, t_ns, m in read_log(log, topics=("/plant/truth", "/rig/sensors")):
+    for topic, t_ns, m in read_log(log, topics=("/plant/truth", "/rig/sensors",
+                                                "/rig/setpoints")):
         t = t_ns * 1e-9
+        if topic == "/rig/setpoints":
+            if t < after or point["T_load"] is None:
+                point["T_load"] = m.get("T_load")
+            continue
         if t < after:
             continue
         if topic == "/plant/truth":
             wp, nu, F_s = m.get("omega_p"), m.get("nu"), m.get("F_s")
+            if point["r_g"] is None:
+                point.update(r_g=m.get("r_g"), omega_p=wp, F_s=F_s)
+            span = 0.0 if t_prev is None else t - t_prev
+            t_prev = t
+            if F_s is not None and F_s > F_s_max:
+                F_s_max = F_s
             if wp is not None and nu is not None and abs(wp) > OMEGA_P_MIN:
                 nu_max = max(nu_max, abs(nu))
+                if gross and t_slip is None and abs(nu) > floor:
+                    t_slip = t
+                if abs(nu) > NU_WARN:
+                    over2 += span
+                if abs(nu) > NU_MAX:
+                    over5 += span
                 if F_s is not None and F_s > CLAMPED_N:
                     nu_clamped = max(nu_clamped, abs(nu))
             if w_inj is None:
@@ -133,7 +158,7 @@ def _measure(fault, at: float, res, log: Path, rc) -> dict:
         elif frozen is not None:
             sensors.append((t, m))
     t_cond = (_condition_time(rig.sup.watchdogs, frozen, sensors, rc.watchdogs)
-              if frozen is not None else None)
+              if frozen is not None else t_slip if gross else None)
     d = rig.decision
     stop = rig.sup.stop
     enabled = sorted(dev.name for dev in (sim.devices.devices.values() if sim else ())
@@ -142,7 +167,8 @@ def _measure(fault, at: float, res, log: Path, rc) -> dict:
         "name": fault.name, "what": fault.description, "outcome": fault.outcome,
         "bound_ms": fault.bound_ms, "condition": fault.condition, "inject_s": at,
         "condition_s": t_cond, "stuck_signal": frozen,
-        "gross_slip": is_gross_slip(fault, db),
+        "gross_slip": gross, "slip_floor": floor if gross else None,
+        "F_s_max": F_s_max, "F_s_hard": rc.limits.bands["F_s"].hard,
         "ok": bool(res.ok), "exit": 0 if res.ok else 1, "reason": res.reason,
         "final_state": d.state.name if d is not None else None,
         "stop_reason": stop.reason if stop is not None else None,
@@ -157,6 +183,7 @@ def _measure(fault, at: float, res, log: Path, rc) -> dict:
         "warning_ms": 1000.0 * (warn_ev[0][0] - at) if warn_ev else None,
         "counts": dict(rig.sup.watchdogs.counts),
         "max_nu": nu_max, "max_nu_clamped": nu_clamped,
+        "t_nu_over_2pct_s": over2, "t_nu_over_5pct_s": over5, "point": point,
         "W_slip_stop": None if w_at is None or w_end is None else w_end - w_at,
         "W_slip_fault": None if w_inj is None or w_end is None else w_end - w_inj,
         "sim_events": [e for e in (sim.events if sim is not None else [])
@@ -197,7 +224,7 @@ def deadline_s(rec: dict) -> float | None:
     if rec["bound_ms"] is None:
         return None
     ref = rec["inject_s"]
-    if rec["stuck_signal"] is not None:
+    if rec["stuck_signal"] is not None or rec.get("gross_slip"):
         if rec["condition_s"] is None:
             return math.inf        # the condition never held: any detection is early
         ref = max(ref, rec["condition_s"])
@@ -210,7 +237,17 @@ def judge(rec: dict) -> list[str]:
     bound = rec["bound_ms"]
     if rec["faults_before_injection"]:
         p.append(f"fault before the injection: {rec['faults_before_injection'][0]}")
-    if rec["outcome"] == "stop":
+    if rec.get("F_s_max") is not None and rec["F_s_max"] > rec["F_s_hard"]:
+        p.append(f"clamping force {rec['F_s_max'] / 1e3:.1f} kN over the F_s hard limit "
+                 f"{rec['F_s_hard'] / 1e3:g} kN (the sheaves' protection)")
+    harmless = (rec["outcome"] == "stop" and rec.get("gross_slip")
+                and rec["condition_s"] is None and rec["detected_s"] is None)
+    if harmless:            # the clamping still sufficed: no slip, nothing to detect
+        if not rec["ok"]:
+            p.append(f"the run stopped though the belt never slipped: {rec['reason']}")
+        if not rec["max_nu"] < NU_MAX:
+            p.append(f"max |nu| {100 * rec['max_nu']:.1f} % >= {100 * NU_MAX:g} %")
+    elif rec["outcome"] == "stop":
         if rec["detected_s"] is None:
             p.append(f"not detected (run {'completed' if rec['ok'] else 'ended'}: {rec['reason']})")
         elif rec["detected_s"] > deadline_s(rec) + 1e-6:
@@ -225,9 +262,15 @@ def judge(rec: dict) -> list[str]:
             p.append("safe stop not done at the end of the run")
         if not rec["rig_disabled"]:
             p.append("the rig's last commands leave amplifiers enabled")
-        if not rec["gross_slip"] and not rec["max_nu_clamped"] < NU_MAX:
-            p.append(f"max |nu| while clamped {100 * rec['max_nu_clamped']:.1f} % >= "
-                     f"{100 * NU_MAX:g} % after the injection")
+        if not rec["gross_slip"] and not rec["max_nu"] < NU_MAX:
+            p.append(f"max |nu| {100 * rec['max_nu']:.1f} % >= {100 * NU_MAX:g} % after the "
+                     "injection")
+        if rec["gross_slip"]:
+            cap = min(rec["slip_floor"] + GROSS_SLIP_MARGIN, NU_MAX)
+            if not rec["max_nu"] < cap + 1e-12:
+                p.append(f"max |nu| {100 * rec['max_nu']:.2f} % over {100 * cap:.2g} % (the "
+                         f"slip floor {100 * rec['slip_floor']:g} % + "
+                         f"{100 * GROSS_SLIP_MARGIN:g} point, under {100 * NU_MAX:g} %)")
     else:
         if not rec["ok"]:
             p.append(f"tolerated fault stopped the run: {rec['reason']}")
@@ -267,13 +310,7 @@ def run_suite(names: list[str] | None = None, *, jobs: int = 1, at: float = INJE
         Path(log_dir).mkdir(parents=True, exist_ok=True)
     kw = {"at": at, "sequence": str(sequence), "log_dir": None if log_dir is None else str(log_dir),
           "config": config}
-    work = [(n, kw) for n in names]
-    if jobs <= 1 or len(work) <= 1:
-        return [_one(w) for w in work]
-    import multiprocessing
-    ctx = multiprocessing.get_context("spawn")     # no inherited threads, loggers, buses
-    with ProcessPoolExecutor(max_workers=min(jobs, len(work)), mp_context=ctx) as pool:
-        return list(pool.map(_one, work))
+    return _pool([(n, kw) for n in names], jobs)
 
 
 def default_jobs() -> int:
@@ -343,5 +380,119 @@ def markdown_table(records: list[dict]) -> str:
     return "\n".join(lines)
 
 
+# -- the sweep: every fault at points spread over a run ----------------------------------
+def sweep_points(sequence, points: int | None = None, every: float | None = None,
+                 config: str | None = None) -> list[float]:
+    """Injection times [s] over the sequence's nominal duration (rig check's total):
+    ``points`` evenly spread, each in the middle of its share of the run, or one
+    ``every`` seconds from every/2 on. Deterministic."""
+    from rig.runfiles import load_run_files
+    from rig.errors import UserError
+    total = load_run_files(str(sequence), config=config).seq.total
+    if points is not None:
+        if points < 1:
+            raise UserError("--points must be at least 1")
+        return [round(total * (k + 0.5) / points, 3) for k in range(points)]
+    if every is None or not math.isfinite(every) or every <= 0:
+        raise UserError("--every must be a number of seconds > 0")
+    out, t = [], every / 2
+    while t < total:
+        out.append(round(t, 3))
+        t += every
+    return out
+
+
+def run_sweep(sequence, times: list[float], names: list[str] | None = None, *,
+              jobs: int = 1, log_dir=None, config: str | None = None) -> list[dict]:
+    """Every catalogue fault (or ``names``) injected at each of ``times`` into its own
+    run of ``sequence``: one record per (fault, time), in catalogue order then time."""
+    _, faults = _faults(config)
+    names = [f.name for f in faults] if names is None else list(names)
+    if log_dir is not None:
+        Path(log_dir).mkdir(parents=True, exist_ok=True)
+    work = []
+    for n in names:
+        for at in times:
+            sub = None if log_dir is None else str(Path(log_dir) / f"{n}@{at:g}")
+            if sub is not None:
+                Path(sub).mkdir(parents=True, exist_ok=True)
+            work.append((n, {"at": at, "sequence": str(sequence), "log_dir": sub,
+                             "config": config}))
+    return _pool(work, jobs)
+
+
+def _pool(work: list, jobs: int) -> list[dict]:
+    if jobs <= 1 or len(work) <= 1:
+        return [_one(w) for w in work]
+    import multiprocessing
+    ctx = multiprocessing.get_context("spawn")     # no inherited threads, loggers, buses
+    with ProcessPoolExecutor(max_workers=min(jobs, len(work)), mp_context=ctx) as pool:
+        return list(pool.map(_one, work))
+
+
+def sweep_summary(records: list[dict]) -> list[dict]:
+    """Per fault (catalogue order): points run, points failed, and the worst point (the
+    first failing one, else the one of the largest max |nu|) with its figures."""
+    out: dict[str, dict] = {}
+    for r in records:
+        row = out.setdefault(r["name"], {"name": r["name"], "points": 0, "failed": 0,
+                                         "worst": None})
+        row["points"] += 1
+        row["failed"] += bool(r["problems"])
+        w = row["worst"]
+        if (w is None or (bool(r["problems"]), r["max_nu"]) > (bool(w["problems"]),
+                                                                 w["max_nu"])):
+            row["worst"] = r
+    return list(out.values())
+
+
+def _pt(r: dict) -> str:
+    p = r.get("point") or {}
+    def f(x, fmt):
+        return "-" if x is None else format(x, fmt)
+    return (f"t {r['inject_s']:g} s: r_g {f(p.get('r_g'), '.2f')}, omega_p "
+            f"{f(p.get('omega_p'), '.0f')} rad/s, T_load {f(p.get('T_load'), '.0f')} N m, "
+            f"F_s {f(None if p.get('F_s') is None else p['F_s'] / 1e3, '.1f')} kN")
+
+
+def sweep_markdown(records: list[dict]) -> str:
+    """The sweep's table of docs/faults.md: per fault the worst point of the sweep."""
+    lines = ["| name | points (failed) | worst point | detection ms | max nu | time over 2 % / 5 % | slip work J | verdict |",
+             "|---|---|---|---|---|---|---|---|"]
+    for row in sweep_summary(records):
+        w = row["worst"]
+        det = "-" if w["detection_ms"] is None else f"{w['detection_ms']:.0f}"
+        work = "-" if w.get("W_slip_fault") is None else f"{w['W_slip_fault']:.2f}"
+        verdict = "ok" if not w["problems"] else "FAILS: " + "; ".join(w["problems"])
+        cells = [f"`{row['name']}`", f"{row['points']} ({row['failed']})", _pt(w), det,
+                 f"{100 * w['max_nu']:.2f} %",
+                 f"{w['t_nu_over_2pct_s'] * 1e3:.0f} / {w['t_nu_over_5pct_s'] * 1e3:.0f} ms",
+                 work, verdict]
+        lines.append("| " + " | ".join(c.replace("|", "/") for c in cells) + " |")
+    return "\n".join(lines)
+
+
+def sweep_plot(records: list[dict], path) -> None:
+    """Max |nu| [%] against the injection time over the run, one line per fault."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from rig.commands.plot import save_png
+    fig, ax = plt.subplots(figsize=(10, 5))
+    for row in sweep_summary(records):
+        rs = sorted((r for r in records if r["name"] == row["name"]),
+                    key=lambda r: r["inject_s"])
+        ax.plot([r["inject_s"] for r in rs], [100 * r["max_nu"] for r in rs], marker=".",
+                label=row["name"])
+    ax.axhline(100 * NU_MAX, color="k", lw=0.8, ls="--")
+    ax.set_xlabel("injection time [s]")
+    ax.set_ylabel("max |nu| from the injection to the end [%]")
+    ax.legend(fontsize=7, ncol=3)
+    ax.grid(alpha=0.3)
+    save_png(plt, fig, path)
+
+
 __all__ = ["run_fault", "run_suite", "judge", "markdown_table", "is_gross_slip",
-           "default_jobs", "SEQUENCE", "INJECT_AT_S", "NU_MAX"]
+           "default_jobs", "SEQUENCE", "INJECT_AT_S", "NU_MAX", "sweep_points", "run_sweep",
+           "sweep_summary", "sweep_markdown", "sweep_plot"]

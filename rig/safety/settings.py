@@ -39,6 +39,12 @@ class WatchdogConfig:
     plausibility_ms: float = 100.0
     tracking_ms: float = 200.0
     tracking_frac: float = 0.2
+    slip_floor: float = 0.03
+    slip_rate_per_s: float = 1.0
+    slip_window_ms: float = 5.0
+    slip_hold_ms: float = 3.0
+    slip_floor_ms: float = 20.0
+    slip_omega_min: float = 30.0
 
     @classmethod
     def from_section(cls, sec: Section) -> "WatchdogConfig":
@@ -65,6 +71,17 @@ class WatchdogConfig:
             tracking_ms=sec.number("tracking_ms", unit="ms", min=0, max=10_000,
                                   default=d["tracking_ms"].default),
             tracking_frac=sec.number("tracking_frac", min=0, max=1, default=d["tracking_frac"].default),
+            slip_floor=sec.number("slip_floor", min=0, max=1, default=d["slip_floor"].default),
+            slip_rate_per_s=sec.number("slip_rate_per_s", unit="1/s", positive=True, max=1000,
+                                       default=d["slip_rate_per_s"].default),
+            slip_window_ms=sec.number("slip_window_ms", unit="ms", positive=True, max=1000,
+                                      default=d["slip_window_ms"].default),
+            slip_hold_ms=sec.number("slip_hold_ms", unit="ms", min=0, max=100,
+                                    default=d["slip_hold_ms"].default),
+            slip_floor_ms=sec.number("slip_floor_ms", unit="ms", positive=True, max=10_000,
+                                     default=d["slip_floor_ms"].default),
+            slip_omega_min=sec.number("slip_omega_min", unit="rad/s", min=0, max=1000,
+                                      default=d["slip_omega_min"].default),
         )
         sec.done()
         return cfg
@@ -80,6 +97,10 @@ class SafeStopConfig:
     settle_s: float = 0.5
     release_Nm_per_s: float = 2.0
     unclamped_ramp_Nm_per_s: float = 4000.0
+    slip_T_ms: float = 0.55
+    slip_ramp_Nm_per_s: float = 4000.0
+    sensor_T_ms: float = 0.45
+    clamp_rise_Nm_per_s: float = 10.0
 
     @classmethod
     def from_section(cls, sec: Section) -> "SafeStopConfig":
@@ -96,6 +117,14 @@ class SafeStopConfig:
             unclamped_ramp_Nm_per_s=sec.number(
                 "unclamped_ramp_Nm_per_s", unit="N m/s", positive=True,
                 default=d["unclamped_ramp_Nm_per_s"].default),
+            slip_T_ms=sec.number("slip_T_ms", unit="N m", min=0, max=10,
+                                 default=d["slip_T_ms"].default),
+            slip_ramp_Nm_per_s=sec.number("slip_ramp_Nm_per_s", unit="N m/s", min=10,
+                                          max=100_000, default=d["slip_ramp_Nm_per_s"].default),
+            sensor_T_ms=sec.number("sensor_T_ms", unit="N m", min=0, max=10,
+                                   default=d["sensor_T_ms"].default),
+            clamp_rise_Nm_per_s=sec.number("clamp_rise_Nm_per_s", unit="N m/s", positive=True,
+                                           max=10_000, default=d["clamp_rise_Nm_per_s"].default),
         )
         sec.done()
         return cfg

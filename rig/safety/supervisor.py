@@ -32,6 +32,7 @@ from rig.can.dbc import load_dbc
 from rig.safety.limits import Limits
 from rig.safety.safestop import SafeStop
 from rig.safety.settings import SafeStopConfig, WatchdogConfig
+from rig.safety.slipwatch import SlipWatch
 from rig.safety.watchdogs import Watchdogs, frame_signals, status_value
 
 WARN_REARM_S = 1.0  # s: a warning condition absent this long ends its episode
@@ -51,6 +52,23 @@ class State(enum.IntEnum):
 
 
 _LIVE = frozenset((State.ARMED, State.RUNNING, State.STOPPING))  # amplifiers (being) enabled
+
+
+SLIP_FAULTS = ("limit:nu", "slip_rate")     # the belt slips: the slip profile
+SPEED_SIGNALS = frozenset(("omega_p", "omega_s"))   # the slip estimate's inputs
+
+
+def profile_for(key: str, frame_signals: dict) -> str:
+    """The safe stop's profile (rig.safety.safestop) for the fault ``key``: slip for the
+    slip faults, sensor for a fault that takes the slip estimate's inputs away (a stale
+    frame carrying a shaft speed, an implausible shaft speed), normal for the rest."""
+    if key in SLIP_FAULTS:
+        return "slip"
+    if key.startswith("plaus:"):
+        return "sensor"
+    if key.startswith("stale:") and SPEED_SIGNALS & frame_signals.get(key[6:], frozenset()):
+        return "sensor"
+    return "normal"
 
 
 @dataclass(frozen=True)
@@ -113,6 +131,11 @@ class Supervisor:
         if load_ratio:
             plaus.append(("omega_s", "omega_l", float(load_ratio)))
         self.watchdogs = Watchdogs(watchdog_cfg, limits, frame_signals, plaus, status_bits, amps)
+        self.slip = SlipWatch(watchdog_cfg.slip_floor, watchdog_cfg.slip_rate_per_s,
+                              watchdog_cfg.slip_window_ms / 1000.0,
+                              max(limits.nu_omega_min, watchdog_cfg.slip_omega_min),
+                              watchdog_cfg.slip_floor_ms / 1000.0)
+        self._nu_over: float | None = None   # since when nu has been over its hard limit
         self.amps = self.watchdogs.amps
         self.state_codes = dict(state_codes) if state_codes is not None else load_dbc().rig_states
         # what the watchdogs are told is enabled (read only, shared by every cycle)
@@ -158,14 +181,19 @@ class Supervisor:
             return
         self._fault_keys.add(key)
         self.faults.append(text)
+        profile = profile_for(key, self.watchdogs.frame_signals)
         if self.state == State.FAULT:
             self._emit("fault", f"fault: {text}")
-            return
-        self._goto(State.FAULT, f"fault: {text}")
-        if self.stop is None and self.state_was_live:
-            self._begin_stop(text, meas, est)
+        else:
+            self._goto(State.FAULT, f"fault: {text}")
+            if self.stop is None and self.state_was_live:
+                self._begin_stop(text, meas, est, profile)
+                return
+        if self.stop is not None and not self.stop.done:
+            self.stop.escalate(profile, text)
+            self._take_stop_events()
 
-    def _begin_stop(self, reason: str, meas: dict, est: dict) -> None:
+    def _begin_stop(self, reason: str, meas: dict, est: dict, profile: str = "normal") -> None:
         thr = self.scfg.shaft_torque_zero_Nm
         T_in, T_ds = self._shaft_torques(meas)
         torque_flows = (T_in is None or abs(T_in) > thr or abs(T_ds) > thr
@@ -174,7 +202,7 @@ class Supervisor:
         if r_g is not None and not _isfinite(r_g):
             r_g = None                      # no ratio to hold: T_mp is frozen instead
         self.stop = SafeStop.start(self.scfg, self._t, reason, self.last, torque_flows,
-                                   r_g, self._ratio_feedback(meas))
+                                   r_g, self._ratio_feedback(meas), profile)
         self._take_stop_events()
 
     def _shaft_torques(self, meas: dict) -> tuple:
@@ -244,12 +272,24 @@ class Supervisor:
                 self._fault(f.key, f.text, meas, est)
             elif self._episodes.seen(f.key, t):
                 self._emit("warning", f"warning: {f.text}")
+        slip = self.slip.update(t, est.get("nu"), meas.get("omega_p"))
         if self._live:
+            if slip is not None:
+                self._fault("slip_rate", slip, meas, est)
+            nu_over = False
             for e in self.limits.exceeded(meas, est):
                 if e.kind == "hard":
+                    if e.name == "nu":      # one noisy sample is no slip: held for slip_hold_ms
+                        nu_over = True
+                        if self._nu_over is None:
+                            self._nu_over = t
+                        if t - self._nu_over < self.wcfg.slip_hold_ms / 1000.0 - 1e-9:
+                            continue
                     self._fault(f"limit:{e.name}", e.text(), meas, est)
                 elif self._episodes.seen(f"soft:{e.name}", t):
                     self._emit("warning", f"warning: {e.text()}")
+            if not nu_over:
+                self._nu_over = None
 
         # a controller output that was not a number (held at its last value by commands)
         if self._not_finite:
