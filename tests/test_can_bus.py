@@ -24,7 +24,7 @@ from rig.can.bus import CAN_ERR_BUSOFF, CanBus, _bus_kwargs, open_bus, parse_bus
 from rig.can.config import BusConfig, CanConfig  # noqa: E402
 from rig.devices import Endpoint  # noqa: E402
 from rig.errors import UserError  # noqa: E402
-from test_devices import COMMANDS, MEASURED  # noqa: E402  (the shared lockstep values)
+from support.frames import COMMANDS, MEASURED  # noqa: E402  (the shared lockstep values)
 
 CFG = CanConfig.default()
 
@@ -234,13 +234,7 @@ def test_socketcan_vcan0_exchange():
 
 # -- udp_multicast across two processes in a private network namespace ------------------
 from rig import netns                                   # noqa: E402
-NETNS_SETUP = netns.SETUP
-
-
-def netns_missing():
-    """Why a private network namespace cannot be made here (None: it can)."""
-    ok, why = netns.available()
-    return None if ok else why
+from support.netns import netns_missing                 # noqa: E402
 
 
 @pytest.mark.netns
@@ -250,7 +244,7 @@ def test_udp_multicast_two_processes_both_ways():
         pytest.skip(f"udp_multicast cross-process test skipped: {reason}")
     me = Path(__file__).resolve()
     py = sys.executable
-    script = (f"{NETNS_SETUP} && ({py} {me} peer dev > dev.json & "
+    script = (f"{netns.SETUP} && ({py} {me} peer dev > dev.json & "
               f"{py} {me} peer rig > rig.json; wait)")
     out = Path(os.environ.get("TMPDIR", "/tmp")) / f"empact-netns-{os.getpid()}"
     out.mkdir(exist_ok=True)

@@ -13,7 +13,7 @@ from controllers.speed import LoadController, SpeedController
 from plant import traction
 from plant.config import ConfigError
 from plant.kinematics import Kinematics
-from test_controllers_support import gains, plant_params, setpoints, still_meas
+from support.controllers import gains, plant_params, setpoints, still_meas
 
 DT = 1e-3
 

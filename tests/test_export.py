@@ -12,7 +12,7 @@ from rig.cli import main
 from rig.log import read_log
 from rig.replay import ReplayLog, export
 from rig.replay.export import RAW_CSV_HEADER
-from test_replay_support import sim_log, truncated_copy
+from support.replay import sim_log, truncated_copy
 
 
 @pytest.fixture(scope="module")

@@ -15,7 +15,7 @@ from controllers.gains import load_gains
 from controllers.rig_controllers import RigControllers
 from plant.config import Section
 from plant.model import Actuation, Plant
-from test_model import PARAMS
+from support.plant import PARAMS
 
 ROOT = Path(__file__).resolve().parents[1]
 DT = 1e-3

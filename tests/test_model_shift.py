@@ -2,7 +2,7 @@
 (section 5.2: 150 rad/s, 20 N m load, T_ms = 0.2 N m, x_p at 2 mm/s)."""
 import pytest
 
-from test_model import clamp_up
+from support.plant import clamp_up
 
 XDOT_P = 0.002          # m/s, the paper's primary sheave speed
 

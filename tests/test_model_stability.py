@@ -7,7 +7,7 @@ import pytest
 
 from plant import stepkernel as sk
 from plant.model import Actuation, Plant
-from test_model import PARAMS, clamp_up
+from support.plant import PARAMS, clamp_up
 
 
 def _scenario(dt, seconds=10.0, every=0.1):

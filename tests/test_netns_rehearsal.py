@@ -17,7 +17,7 @@ from rig import netns                              # noqa: E402
 from rig.can.config import CanConfig               # noqa: E402
 from rig.devices import Endpoint                   # noqa: E402
 from rig.frame_audit import gaps_over, sent_vs_received  # noqa: E402
-from test_devices import MEASURED                  # noqa: E402  (the shared values)
+from support.frames import MEASURED                  # noqa: E402  (the shared values)
 
 CFG = CanConfig.default()
 

@@ -38,7 +38,8 @@ import pytest  # noqa: E402
 from rig.can.config import CanConfig  # noqa: E402
 from rig.can.dbc import STATUS_ENABLED, STATUS_WATCHDOG  # noqa: E402
 from rig.safety.faults import DT_MS, MARGIN_MS  # noqa: E402
-from test_can_bus import NETNS_SETUP, netns_missing  # noqa: E402  (the same namespace)
+from rig import netns  # noqa: E402
+from support.netns import netns_missing  # noqa: E402  (the same namespace as test_can_bus)
 
 GROUP = "udp_multicast:239.74.163.2"
 SEQUENCE = ROOT / "configs" / "sequences" / "faults.yaml"
@@ -191,7 +192,7 @@ def _in_netns(victim: str, out: Path) -> dict:
     if reason:
         pytest.skip(f"process-death test skipped: {reason}")
     me = Path(__file__).resolve()
-    script = f"{NETNS_SETUP} && exec {sys.executable} {me} driver {victim} {out}"
+    script = f"{netns.SETUP} && exec {sys.executable} {me} driver {victim} {out}"
     from rig.netns import unshare_argv
     proc = subprocess.run(unshare_argv() + ["sh", "-c", script], capture_output=True,
                           text=True, timeout=150)

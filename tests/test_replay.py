@@ -19,7 +19,7 @@ from rig.cli import main
 from rig.log import read_log
 from rig.replay import ReplayLog, replay_bus, replay_controllers, replay_plant
 from rig.replay.stats import Compare, Decimator, Diff
-from test_replay_support import corrupted_copy, sim_log, truncated_copy
+from support.replay import corrupted_copy, sim_log, truncated_copy
 
 
 @pytest.fixture(scope="module")

@@ -13,7 +13,7 @@ from rig.safety.faults import (Corrupt, Drop, Freeze, Injection, Injector, Noise
 from rig.safety.supervisor import State, Supervisor
 from rig.safety.watchdogs import feedback_frames, frame_signals
 
-from test_safety_synth import DT, Synth, configs
+from support.synth import DT, Synth, configs
 
 CAN = CanConfig.default()
 DB = CAN.db

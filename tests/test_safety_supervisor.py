@@ -7,7 +7,7 @@ from rig.can.dbc import RIG_STATES
 from rig.safety.settings import SafeStopConfig, WatchdogConfig
 from rig.safety.supervisor import State
 
-from test_safety_synth import DT, LIMIT_S, Synth, make
+from support.synth import DT, LIMIT_S, Synth, make
 
 THR = 5.0  # safe_stop.shaft_torque_zero_Nm in configs/rig.yaml
 

@@ -1,5 +1,5 @@
 """Adversarial review of the safety path (rig/safety): Supervisor.update/commands on the
-synthetic rig of test_safety_synth, fed what the device layer should never give but a
+synthetic rig of tests/support/synth.py, fed what the device layer should never give but a
 broken frame, a float-typed DBC signal or another integrator could: NaN/inf/None/bool
 measurements, a status nibble that is no number, shaft torque sensors that go stale
 while the belt still carries torque, inputs that are None, a frame that stops being aged.
@@ -15,7 +15,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 
 from rig.safety.supervisor import State
 
-from test_safety_synth import DT, FRAMES, LIMIT_S, Synth, make
+from support.synth import DT, FRAMES, LIMIT_S, Synth, make
 
 NAN, INF = float("nan"), float("inf")
 SOFT = {"T_mp": 3.5, "T_ms": 0.6, "T_d": 250.0, "T_l": 250.0}   # configs/rig.yaml
