@@ -1,4 +1,12 @@
-"""The paper's modal figures (sections 3.3-3.4) from the plant parameters, and `rig plant`."""
+"""The paper's modal figures (sections 3.3-3.4) from the plant parameters, and `rig plant`.
+
+The fitted parameters (plant/fit.py) put every frequency the paper gives within 0.6 % of
+it (the undamped modes 0.03-0.5 %, the rigid-belt limits 0.07-0.2 %, the coupled tracks
+0.02-0.6 %, the real pair's meeting point 0.01 %); the tests hold them to 1 % (REL): 5 %
+more J_p, J_s, J_ms, J_ring_s or J_spindle moves a mode by 1.0-1.9 % and fails (the motors'
+J_d, J_l and the servo's J_mp move none by more than the model's own 0.5 %).
+The one figure the model reaches less closely is the 21 Hz mode at the end of its
+coupling track, 21.27 Hz (1.3 %; the paper: "hardly moves"), held to 2 %."""
 import dataclasses
 import json
 import math
@@ -17,6 +25,7 @@ P = load_params()
 LM = assemble(P, 1.0)
 MODES = undamped_modes(lm=LM)
 PAPER_HZ = (6.9, 21.0, 24.9, 48.9, 75.7)          # section 3.3
+REL = 0.01                                         # module docstring
 
 
 def _share(i, spring):
@@ -28,7 +37,7 @@ def test_undamped_eigenfrequencies_at_r_g_1():
     low = MODES.elastic_hz[MODES.elastic_hz < 100]
     assert len(low) == 5 and int(np.sum(MODES.hz >= 100)) == 4      # four translating modes
     for f, target in zip(low, PAPER_HZ):
-        assert f == pytest.approx(target, rel=0.03)
+        assert f == pytest.approx(target, rel=REL)
 
 
 def test_mode_shapes_of_section_3_3():
@@ -61,15 +70,15 @@ def test_rigid_actuation_mode_primary_servo_moves_both_pulleys():
 def test_belt_rigid_limit_frequencies():
     belt = rigid_belt_modes(LM)
     low = belt[(belt > 0.5) & (belt < 100)]
-    assert low[3] == pytest.approx(32.7, rel=0.05) and low[4] == pytest.approx(68.9, rel=0.05)
+    assert low[3] == pytest.approx(32.7, rel=REL) and low[4] == pytest.approx(68.9, rel=REL)
 
 
-@pytest.mark.parametrize("start,end,rel", [(24.9, 32.7, 0.05), (75.7, 68.9, 0.05),
-                                           (6.9, 6.9, 0.03), (21.0, 21.0, 0.03)])
+@pytest.mark.parametrize("start,end,rel", [(24.9, 32.7, REL), (75.7, 68.9, REL),
+                                           (6.9, 6.9, REL), (21.0, 21.0, 0.02)])
 def test_belt_coupling_moves_the_modes(start, end, rel):
     """Section 3.4: 24.9 -> 32.7 Hz, 75.7 -> 68.9 Hz; 6.9 and 21.0 Hz hardly move."""
     path = coupling_track(LM, start)
-    assert path[0][1].imag / (2 * math.pi) == pytest.approx(start, rel=0.03)
+    assert path[0][1].imag / (2 * math.pi) == pytest.approx(start, rel=REL)
     assert path[-1][0] == math.inf
     assert path[-1][1].imag / (2 * math.pi) == pytest.approx(end, rel=rel)
 
@@ -89,7 +98,7 @@ def test_the_chain_mode_drops_through_the_epicyclic_mass_coupling():
 def test_real_pair_meets_near_11_hz():
     c, s = real_pair_merge(LM)
     assert c > 0 and s < 0
-    assert abs(s) / (2 * math.pi) == pytest.approx(11.0, rel=0.1)
+    assert abs(s) / (2 * math.pi) == pytest.approx(11.0, rel=REL)
 
 
 def test_locus_over_slip_rhp_where_traction_falls():
@@ -102,8 +111,8 @@ def test_locus_over_slip_rhp_where_traction_falls():
         assert unstable == (p.c_br < 0), (p.nu, p.c_br)
     end = pts[-1].poles
     hz = end.imag[end.imag > 0] / (2 * math.pi)
-    for target in (32.7, 68.9, 6.9, 21.0):
-        assert np.min(np.abs(hz / target - 1)) < 0.05
+    for target, rel in ((32.7, REL), (68.9, REL), (6.9, REL), (21.0, 0.02)):
+        assert np.min(np.abs(hz / target - 1)) < rel, target
     assert len(end) == 22 and all(len(p.poles) == 24 for p in pts[:-1])
 
 
@@ -126,7 +135,7 @@ def test_cli_modes_json(capsys):
     assert set(d) == {"ratio", "undamped_hz", "rigid_body_modes"}
     assert d["ratio"] == 1.0 and d["rigid_body_modes"] == 3
     assert len(d["undamped_hz"]) == 9 and d["undamped_hz"] == sorted(d["undamped_hz"])
-    assert d["undamped_hz"][0] == pytest.approx(6.9, rel=0.03)
+    assert d["undamped_hz"][:5] == pytest.approx(list(PAPER_HZ), rel=REL)
     code, out, _ = _cli(capsys, "plant", "modes", "--ratio", "2.0", "--json")
     assert json.loads(out)["ratio"] == 2.0
 

@@ -1,0 +1,42 @@
+"""Plant parameter files with one mechanism taken out (no tests here).
+
+``params_without(tmp_dir, friction=("worm",))`` writes a copy of configs/plant/empact.yaml
+without those LuGre elements (plant/friction.py: an element not in the file is not in the
+model) and checks, through the project's own reader, that the copy holds every other
+element and not these; the path goes to ``Session(params=...)`` or ``rig run --params``.
+The copy is made from the parsed document (plant/config.py's loader), not by editing text,
+so a reformatted YAML file cannot make the removal silently miss.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import yaml
+
+from plant.config import load_yaml
+from plant.params import default_path, load_params
+
+
+def _plain(x):
+    """The loader's LineDict/LineList as plain dicts and lists (for yaml.safe_dump)."""
+    if isinstance(x, dict):
+        return {k: _plain(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_plain(v) for v in x]
+    return x
+
+
+def params_without(out_dir: Path, friction: tuple = (), source: Path | None = None) -> Path:
+    """A parameter file without the friction elements named (KeyError for an unknown name)."""
+    source = Path(source) if source is not None else default_path()
+    doc = _plain(load_yaml(source))
+    elements = doc["friction"]["elements"]
+    for name in friction:
+        del elements[name]
+    path = Path(out_dir) / f"{source.stem}-without-{'-'.join(friction) or 'nothing'}.yaml"
+    path.write_text(yaml.safe_dump(doc, sort_keys=False), encoding="utf-8")
+    full, cut = load_params(source), load_params(path)
+    left = set(full.friction.names) - set(friction)
+    assert set(cut.friction.names) == left, (cut.friction.names, friction)
+    assert cut.inertia == full.inertia and cut.variator == full.variator   # nothing else moved
+    return path
