@@ -10,6 +10,8 @@ from rig.can.config import DEFAULT_CONFIG, CanConfig, frame_bits
 from rig.cli import main
 from rig.errors import UserError
 
+from support.text import rewrite
+
 CONFIG_TEXT = Path(DEFAULT_CONFIG).read_text()
 
 
@@ -89,7 +91,8 @@ def test_bad_frame_entries_name_file_line_and_key(tmp_path, entry, message):
 
 
 def test_rates_default_to_the_dbc(tmp_path):
-    text = CONFIG_TEXT.replace("  TORQUE:        {rate_hz: 100,  stale_ms: 40}\n", "")
+    line = next(ln for ln in CONFIG_TEXT.splitlines(keepends=True) if ln.startswith("  TORQUE:"))
+    text = rewrite(CONFIG_TEXT, line, "")
     cfg = CanConfig.load(config_from(text, tmp_path))
     t = cfg.timing["TORQUE"]
     assert t.rate_hz == 100 and t.stale_s == pytest.approx(0.04)   # GenMsgCycleTime 10, 4 periods

@@ -1,6 +1,9 @@
 """The shared YAML reader: line numbers, unsafe tags, unknown keys, ranges."""
+import math
+
 import pytest
-from hypothesis import given, strategies as st
+import yaml
+from hypothesis import given, settings, strategies as st
 
 from plant.config import ConfigError, Section, loads_yaml
 
@@ -52,9 +55,35 @@ def test_nan_refused():
         Section.from_text("x: .nan\n").number("x")
 
 
-@given(st.text(max_size=200))
-def test_any_text_parses_or_raises_config_error(text):
+def _same(a, b) -> bool:
+    """Equal as YAML values (NaN equal to NaN)."""
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+        return True
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    return type(a) is type(b) and a == b
+
+
+YAML_PIECES = ["a: 1", "b: [1, 2", "- x", "{k: v}", "!!python/object:os.system", "&r 1",
+               "*r", "a: 1\na: 2", ".nan", "1" * 30, "  ", "\n", ": ", "? ", "#", "'", '"']
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.one_of(st.text(max_size=200),
+                 st.lists(st.sampled_from(YAML_PIECES), max_size=12).map("\n".join)))
+def test_any_text_parses_as_pyyaml_does_or_is_one_config_error_line(text):
+    """What the loader returns is what PyYAML's safe loader returns; what it refuses is one
+    line naming the file (and a line of the text where it gives one). It may refuse more
+    than PyYAML (duplicate keys, huge integers, deep nesting), never return other values."""
     try:
-        loads_yaml(text)
-    except ConfigError:
-        pass
+        value = loads_yaml(text, "f.yaml")
+    except ConfigError as e:
+        msg = str(e)
+        assert msg.startswith("f.yaml") and "\n" not in msg, msg
+        if e.line is not None:
+            breaks = sum(text.count(c) for c in "\n\r\x85\u2028\u2029")   # YAML's line breaks
+            assert 1 <= e.line <= breaks + 1, (e.line, text)
+        return
+    assert _same(value, yaml.safe_load(text)), (value, text)

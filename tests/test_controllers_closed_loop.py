@@ -174,19 +174,18 @@ def test_slip_control_holds_slip_and_lowers_clamping(params, gains, r_g, T_load,
 @pytest.mark.slow
 def test_paper_validation_run_with_slip_control(params, gains):
     """The paper's validation run (configs/sequences/paper_validation.yaml, section 5.2)
-    with open-loop clamping and with slip control (nu 2 %, limited per ratio): slip
-    control lowers the mean secondary clamping force by at least 30 % with the true slip
-    never above 5 %."""
+    with open-loop clamping and with slip control (paper_validation_slip.yaml: nu 2 %,
+    limited per ratio): slip control halves the mean secondary clamping force (the model:
+    15.87 -> 8.21 kN, 0.517, held to +- 0.05) with the true slip within 1 %-point of the
+    model's maximum (1.44 % open loop, 2.75 % slip control)."""
     from rig.safety.limits import Limits
     from rig.sequence import SequenceRunner, parse_sequence
 
     limits = Limits.from_section(Section.load(ROOT / "configs" / "rig.yaml").section("limits"))
-    text = (ROOT / "configs" / "sequences" / "paper_validation.yaml").read_text()
-    slip_text = text.replace("  clamp_mode: open_loop", "  nu: 0.02\n  clamp_mode: slip")
-    assert slip_text != text
+    seqs = ROOT / "configs" / "sequences"
 
-    def run(txt):
-        seq = parse_sequence(txt, "paper_validation.yaml", limits, params, gains=gains)
+    def run(path):
+        seq = parse_sequence(path.read_text(), path.name, limits, params, gains=gains)
         runner = SequenceRunner(seq, dt=DT)
         loop = Loop(params, gains, r_g=0.5, omega_p=0.0)
         F, nu_max, k = [], 0.0, 0
@@ -204,14 +203,14 @@ def test_paper_validation_run_with_slip_control(params, gains):
                 nu_max = max(nu_max, abs(tr["nu"]) if tr["omega_p"] > 20 else 0.0)
             k += 1
 
-    loop_ol, st_ol, F_ol, nu_ol = run(text)
+    loop_ol, st_ol, F_ol, nu_ol = run(seqs / "paper_validation.yaml")
     judged(loop_ol, lambda: _completed(st_ol))
-    loop_sl, st_sl, F_sl, nu_sl = run(slip_text)
+    loop_sl, st_sl, F_sl, nu_sl = run(seqs / "paper_validation_slip.yaml")
 
     def check():
         _completed(st_sl)
-        assert F_sl < 0.7 * F_ol, (F_ol, F_sl)
-        assert nu_sl < 0.05 and nu_ol < 0.05, (nu_ol, nu_sl)
+        assert F_sl / F_ol == pytest.approx(0.517, abs=0.05), (F_ol, F_sl)
+        assert nu_ol == pytest.approx(0.0144, abs=0.01) and nu_sl == pytest.approx(0.0275, abs=0.01)
     judged(loop_sl, check)
 
 

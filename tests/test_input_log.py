@@ -4,6 +4,7 @@ missing. The reader and the replay log only ever refuse with one UserError line 
 report problems one line each; the CLI never shows a traceback. Hypothesis fuzzes the
 file bytes."""
 import json
+from collections import Counter
 from pathlib import Path
 
 import pytest
@@ -58,9 +59,10 @@ def good(tmp_path_factory) -> bytes:
     return rig_log(tmp_path_factory.mktemp("log") / "good.mcap").read_bytes()
 
 
-def read_all(path: Path) -> list:
-    """Everything a consumer reads; only UserError may come out; problems one line."""
-    problems: list = []
+def read_all(path: Path, problems: list | None = None) -> list:
+    """Everything a consumer reads; only UserError may come out; problems one line
+    (appended to ``problems`` when given)."""
+    problems = [] if problems is None else problems
     got = [(tp, t) for tp, t, _ in read_log(path, problems=problems)]
     for p in problems:
         assert "\n" not in str(p) and str(p).startswith(str(path))
@@ -108,10 +110,21 @@ def test_damaged_bytes_never_raise_more_than_a_user_error(tmp_path, good, edits,
         data[int(where * (span - 1))] = value
     path = tmp_path / "dmg.mcap"
     path.write_bytes(bytes(data))
+    problems: list = []
     try:
-        read_all(path)
+        got = read_all(path, problems)
     except UserError as exc:
         assert "\n" not in str(exc)
+        return
+    # nothing invented, nothing lost without a word: every message read is one of the
+    # log's (by its log time: a channel record has no checksum in MCAP, a damaged topic
+    # name is read as written), and a log that gives fewer than it holds says where it
+    # could not read
+    full = Counter(t for _, t, _ in read_log_bytes(tmp_path, good))
+    read = Counter(t for _, t in got)
+    assert not read - full, read - full
+    if read != full:
+        assert problems, (sum(full.values()), sum(read.values()))
 
 
 # -- payloads and schemas that crashed the reader -----------------------------------------

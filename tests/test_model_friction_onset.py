@@ -1,7 +1,7 @@
 """Regression: a sliding onset of the worm mesh must not kick the belt slack (plant/model.py).
 
-The paper's validation run with slip control (rig controllers, controllers/gains.yaml)
-reaches, at about t = 6.8 s (r_g 0.5, omega_p 150 rad/s, T_ms 0.08 N m, F_s 4.3 kN), a
+The paper's validation run with slip control (configs/sequences/paper_validation_slip.yaml,
+the rig's controllers and gains) reaches, at about t = 6.8 s (r_g 0.5, omega_p 150 rad/s, T_ms 0.08 N m, F_s 4.3 kN), a
 slow sliding onset of the worm mesh whose LuGre slope falls (the sigma1 term of a
 bristle beyond its steady state). With that negative tangent in the step matrix the
 linearly implicit step approached its pole (1 + kappa m -> 0): the ratio ring jumped to
@@ -36,21 +36,23 @@ def test_slip_controlled_validation_run_keeps_the_belt_elongation_continuous():
 
     gains = load_gains()
     limits = Limits.from_section(Section.load(ROOT / "configs" / "rig.yaml").section("limits"))
-    text = (ROOT / "configs" / "sequences" / "paper_validation.yaml").read_text()
-    text = text.replace("  clamp_mode: open_loop", "  nu: 0.02\n  clamp_mode: slip")
-    runner = SequenceRunner(parse_sequence(text, "paper_validation.yaml", limits, PARAMS,
-                                           gains=gains), dt=DT)
+    path = ROOT / "configs" / "sequences" / "paper_validation_slip.yaml"
+    seq = parse_sequence(path.read_text(), path.name, limits, PARAMS, gains=gains)
+    assert seq.initial["clamp_mode"] == "slip" and seq.initial["nu"] == 0.02
+    runner = SequenceRunner(seq, dt=DT)
     plant = Plant(PARAMS, dt=DT, r_g=0.5, omega_p=0.0)
     ctl = RigControllers(gains, PARAMS, DT)
     rng = random.Random(1)
     meas = _noisy(plant.sensors, rng)
     ctl.reset(meas)
-    t, prev, worst, clamped = 0.0, plant.truth, (0.0, 0.0), 0
+    t, prev, worst, clamped, slip_loop = 0.0, plant.truth, (0.0, 0.0), 0, []
     while t < 8.0:
         est = ctl.est.update(meas)
         sp, _, status = runner.update(t, dict(meas, r_g=est.r_g, nu=est.nu, F_s_est=est.F_s))
         assert not status.done, status.abort_reason
-        cmd, _ = ctl.update(meas, sp)
+        cmd, internal = ctl.update(meas, sp)
+        if internal["clamp_mode"] == 1.0:           # the slip loop sets T_ms
+            slip_loop.append(t)
         plant.step(Actuation(T_mp=cmd["T_mp"], T_ms=cmd["T_ms"], T_d=cmd["T_d"], T_l=cmd["T_l"]))
         meas = _noisy(plant.sensors, rng)
         t += DT
@@ -64,4 +66,6 @@ def test_slip_controlled_validation_run_keeps_the_belt_elongation_continuous():
         prev = tr
     assert worst[0] < MAX_DL_RATE, worst
     assert clamped > 3000                 # the run was clamped for most of its 8 s
+    # the slip loop was in charge over the sliding onset of the worm (at about 6.8 s)
+    assert len(slip_loop) > 1000 and min(slip_loop) < 6.0 and max(slip_loop) > 7.9
     assert min(plant._m) >= 0.0           # no negative friction tangent in the matrix

@@ -178,14 +178,18 @@ def _overloaded_belt(dt: float):
 
 
 def test_gross_slip_near_standstill_is_done_again_in_substeps_at_1ms():
-    """Newton cannot converge there at 1 ms (the step used to blow up: speeds of 10^4
-    rad/s, then NaN); such a step is done again as 4 steps of 0.25 ms, and the run ends
-    where a 0.25 ms run does."""
+    """Newton cannot converge there at 1 ms (taken as it stands, the step blows up: speeds
+    of 10^4 rad/s, then NaN); such a step is done again as 4 steps of 0.25 ms, and the run
+    ends where a 0.25 ms run does."""
     pl, nu = _overloaded_belt(1e-3)
     ref, nu_ref = _overloaded_belt(2.5e-4)
     assert pl.n_substepped > 0
-    for key in ("omega_p", "omega_s", "F_s", "r_g"):
-        assert pl.truth[key] == pytest.approx(ref.truth[key], rel=0.05, abs=1.0), key
+    # per quantity, about 3x what the 1 ms run differs by (omega_p 0.29 %, omega_s 0.06 %,
+    # F_s 0.92 %, nu 0.14 %, r_g 2e-5: the ratio is held by the PD in both runs)
+    tol = {"omega_p": dict(rel=0.01), "omega_s": dict(rel=0.01), "F_s": dict(rel=0.03),
+           "nu": dict(rel=0.005), "r_g": dict(abs=1e-4)}
+    for key, t in tol.items():
+        assert pl.truth[key] == pytest.approx(ref.truth[key], **t), key
     assert max(abs(x) for x in nu) < 3.0      # the reference peaks near 1 (the blow-up: 10^2)
 
 

@@ -501,42 +501,60 @@ def test_from_config_uses_the_dbc_frames():
 
 
 # -- property: the belt rule holds for any shaft torque trace ------------------------------
-from hypothesis import given, settings, strategies as st  # noqa: E402
+import itertools  # noqa: E402
+
+from hypothesis import HealthCheck, given, settings, strategies as st  # noqa: E402
+
+BELT_TIMEOUT_S = 1.5
+BELT_EXAMPLES: list = []      # per example: (cycles judged, T_ms decreases judged, timed out)
 
 
-@settings(max_examples=15, deadline=None)
+@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(st.tuples(st.integers(1, 400), st.floats(-40, 40)), min_size=1, max_size=12),
-       st.floats(0.0, 0.6), st.sampled_from([None, "Torques"]))
-def test_clamping_never_drops_while_a_shaft_carries_torque(trace, T_ms, stale):
+       st.floats(0.0, 0.6))
+def test_clamping_never_drops_while_a_shaft_carries_torque(trace, T_ms):
     """Whatever the measured shaft torques do during a stop (held segments of random
-    length and level), T_ms never decreases in a cycle with a fresh |T_in| or |T_ds| over
-    the threshold, and the stop ends (timeout at the latest)."""
-    s = Synth(make(safe_stop={"timeout_s": 1.5}))
+    length and level, repeated; every reading fresh), T_ms never decreases in a cycle with
+    |T_in| or |T_ds| over the threshold before the stop's timeout, and the stop ends
+    (timeout at the latest) with T_ms = 0. The timeout is read from the supervisor's own
+    events (its fault 'safe stop timeout'), the torques from what the synthetic rig fed it.
+    (Stale torque sensors in the stop: test_safety_supervisor_inputs.py.)"""
+    s = Synth(make(safe_stop={"timeout_s": BELT_TIMEOUT_S}))
     s.ctrl["T_ms"] = T_ms
     s.to_running()
-    segs = [(n, v) for n, v in trace]
-    s.step(stop=True)
-    if stale:
-        s.stale = {stale}
-    k = 0
-    prev = s.cmd["T_ms"]
-    for n, v in segs * 20:
+    d, cmd = s.step(stop=True)
+    assert d.state == State.STOPPING
+    prev, timed_out, judged, decreases = cmd["T_ms"], False, 0, 0
+    n_max = round((BELT_TIMEOUT_S + 2.0) / DT)             # the release takes < 0.5 s
+    for n, v in itertools.cycle(trace):
         for _ in range(n):
-            s.T_in = v
-            s.T_ds = -v / 2
+            s.T_in, s.T_ds = v, -v / 2
             d, cmd = s.step()
-            k += 1
-            fresh = not stale
-            if cmd["T_ms"] < prev and fresh and not s.sup.stop.forced:
-                assert abs(v) <= THR and abs(v / 2) <= THR
+            timed_out = timed_out or any("safe stop timeout" in e.text for e in d.events)
+            if not timed_out:
+                judged += 1
+                if cmd["T_ms"] < prev:
+                    decreases += 1
+                    assert abs(v) <= THR and abs(v / 2) <= THR, (s.t, v, prev, cmd["T_ms"])
             prev = cmd["T_ms"]
-            if d.finished:
+            if d.finished or len(s.log) > n_max + 600:
                 break
-        if s.log[-1][1].finished:
+        if d.finished or len(s.log) > n_max + 600:
             break
-    else:
-        d, _ = s.until(lambda d, c: d.finished, n_max=3000)
-    assert s.log[-1][1].finished and s.log[-1][2]["T_ms"] == 0.0
+    assert d.finished and cmd["T_ms"] == 0.0, (d.phase, cmd)
+    assert judged > 0
+    BELT_EXAMPLES.append((judged, decreases, timed_out))
+
+
+def test_the_belt_rule_property_saw_releases_and_timeouts():
+    """The property above must not pass by timing out in every example (then no decrease
+    of T_ms is ever judged) nor by never meeting a trace that keeps torque on."""
+    if len(BELT_EXAMPLES) < 100:
+        test_clamping_never_drops_while_a_shaft_carries_torque()
+    released = sum(1 for _, dec, out in BELT_EXAMPLES if dec > 0 and not out)
+    timeouts = sum(1 for *_, out in BELT_EXAMPLES if out)
+    assert len(BELT_EXAMPLES) >= 100
+    assert released >= 20 and timeouts >= 5, (released, timeouts, len(BELT_EXAMPLES))
 
 
 def test_a_nan_controller_command_is_held_and_faults():

@@ -31,18 +31,47 @@ def test_random_text_only_config_errors(text):
     try:
         cond = compile_condition(text, "f.yaml", 3, "k")
     except ConfigError as e:
-        assert str(e).startswith("f.yaml:3: k: ")
+        assert str(e).startswith("f.yaml:3: k: ") and "\n" not in str(e)
     else:
-        cond({}, {name: 0.0 for name in SETPOINTS})
+        assert cond({}, {name: 0.0 for name in SETPOINTS}) in (True, False)
+
+
+def _python(words) -> str:
+    """The token soup as a Python expression over s (signals) and p (setpoints): the
+    grammar's meaning, written independently of its parser (a missing signal is NaN)."""
+    out = []
+    for w in words:
+        if w.startswith("set.") and w != "set.":
+            out.append(f"p[{w[4:]!r}]")
+        elif w in ("omega_p", "nu", "r_g"):
+            out.append(f"s.get({w!r}, nan)")
+        elif w == "T_load":
+            out.append("p['T_load']")
+        else:
+            out.append(w)
+    return " ".join(out)
+
+
+SOUP_SIGNALS = ({}, {"omega_p": 2.0, "nu": -2.5, "r_g": 1000.0}, {"omega_p": math.nan})
+SOUP_SETPOINTS = {"T_load": 1.0, "r_g": -2.5}
 
 
 @FAST
 @given(st.lists(st.sampled_from(WORDS), max_size=25))
-def test_token_soup_only_config_errors(words):
+def test_token_soup_is_refused_in_one_line_or_means_what_python_does(words):
+    """Every soup the grammar takes evaluates as the same expression in Python; every
+    other is one ConfigError line naming file, line and key."""
+    text = " ".join(words)
     try:
-        compile_condition(" ".join(words))
-    except ConfigError:
-        pass
+        cond = compile_condition(text, "f.yaml", 3, "k")
+    except ConfigError as e:
+        assert str(e).startswith("f.yaml:3: k: ") and "\n" not in str(e), str(e)
+        return
+    py = _python(words)
+    for signals in SOUP_SIGNALS:
+        oracle = eval(py, {"abs": abs, "nan": math.nan},  # noqa: S307 - test oracle
+                      {"s": signals, "p": SOUP_SETPOINTS})
+        assert cond(signals, SOUP_SETPOINTS) is bool(oracle), (text, signals)
 
 
 # conditions built from the grammar, with a Python oracle for their value
