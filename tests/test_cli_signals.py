@@ -2,9 +2,6 @@
 is printed, exit 1; a second Ctrl-C while the log is being closed cuts nothing off."""
 import os
 import signal
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 
@@ -12,7 +9,8 @@ from rig.log.reader import LogReader
 from rig.log.tap import LogTap
 from rig.session import Session
 
-ROOT = Path(__file__).resolve().parents[1]
+from support.cli import run_and_act
+
 SMOKE = "configs/sequences/smoke.yaml"
 
 
@@ -34,23 +32,8 @@ def test_signal_mid_run_is_a_safe_stop_with_a_whole_log(tmp_path, sig):
     log = tmp_path / "run.mcap"
     # without --fast the lockstep run is paced to the wall clock: a signal sent once the
     # progress line says RUNNING lands mid-sequence (14 s long)
-    p = subprocess.Popen([sys.executable, "-m", "rig.cli", "run", SMOKE, "--log", str(log)],
-                         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        seen = []
-        for line in p.stderr:
-            seen.append(line)
-            if "RUNNING" in line:
-                break
-        else:
-            pytest.fail(f"no RUNNING progress line: {''.join(seen)}")
-        p.send_signal(sig)
-        out, err = p.communicate(timeout=120)
-    finally:
-        if p.poll() is None:
-            p.kill()
-    err = "".join(seen) + err
-    assert p.returncode == 1, out + err
+    status, out, err = run_and_act([SMOKE, "--log", log], lambda p: p.send_signal(sig))
+    assert status == 1, out + err
     assert "Traceback" not in err
     assert f"e-stop requested ({sig.name})" in out
     assert f"log: {log}" in out
@@ -61,6 +44,8 @@ def test_signal_mid_run_is_a_safe_stop_with_a_whole_log(tmp_path, sig):
 
 
 def test_second_ctrl_c_while_the_log_closes_cuts_nothing_off(tmp_path, monkeypatch):
+    # "while the log closes" is a moment no outside observer can aim a signal at: the
+    # signal is sent from inside the log tap's public close(), the one seam there is
     real_close = LogTap.close
     sent = []
 

@@ -82,13 +82,13 @@ BUS_OFF_S = 0.2            # bus_off: no frame either way for 0.2 s
 
 @pytest.fixture(scope="session")
 def suite(tmp_path_factory):
-    """{name: (the suite's record, the run's log dir)} of `rig faults --suite`."""
+    """({name: the suite's record}, the runs' log dir, the suite's exit status)."""
     logs = tmp_path_factory.mktemp("faults")
     p = subprocess.run([sys.executable, "-m", "rig.cli", "faults", "--suite", "--json",
                         "--jobs", "2", "--logs", str(logs)],
                        cwd=ROOT, capture_output=True, text=True, timeout=900)
-    assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-2000:]
-    return {r["name"]: r for r in json.loads(p.stdout)}, logs
+    assert p.returncode in (0, 1) and p.stdout.startswith("["), p.stderr[-2000:]
+    return {r["name"]: r for r in json.loads(p.stdout)}, logs, p.returncode
 
 
 @lru_cache(maxsize=None)
@@ -154,7 +154,7 @@ def _plausibility_onset(path: Path, after: float):
 
 @pytest.fixture(scope="session")
 def judged(suite):
-    _, logs = suite
+    _, logs, _ = suite
     return {name: Judged(logs, name) for name in EXPECTED}
 
 
@@ -166,7 +166,8 @@ def test_the_catalogue_is_the_faults_this_file_judges():
 
 
 def test_suite_covers_the_catalogue(suite, judged):
-    recs, _ = suite
+    recs, _, status = suite
+    assert status == 0                      # the suite finds every fault handled too
     assert list(recs) == list(EXPECTED)
     for name, j in judged.items():
         assert j.t_inj == pytest.approx(INJECT_AT_S, abs=1e-9)
@@ -237,7 +238,7 @@ def test_tolerated_fault_completes_and_is_noticed(judged, name):
 def test_what_was_tolerated_is_what_the_bus_and_the_loop_show(suite):
     """corrupt_single: exactly one SHAFT_SPEED frame the rig received fails its checksum;
     stall_short: exactly one cycle of the rig's loop stalled."""
-    _, logs = suite
+    _, logs, _ = suite
     fc = load_dbc().frame("SHAFT_SPEED")
     bad = [t for _, t, m in read_log(logs / "corrupt_single.mcap", topics=("/can/rx",))
            if m["arbitration_id"] == fc.frame_id and fc.check(bytes.fromhex(m["data"])) < 0]
@@ -250,7 +251,7 @@ def test_what_was_tolerated_is_what_the_bus_and_the_loop_show(suite):
 def test_the_suites_measurements_are_this_files(suite, judged):
     """The suite's records (the README table) agree with what this file measured from the
     same logs: detection and warning times, slip, slip work, the stuck sensor's onset."""
-    recs, _ = suite
+    recs, _, _ = suite
     for name, j in judged.items():
         r = recs[name]
         assert r["outcome"] == j.outcome and r["bound_ms"] == j.bound_ms, name
@@ -269,7 +270,7 @@ def test_the_suites_measurements_are_this_files(suite, judged):
 
 
 def test_table_has_every_fault_with_bound_and_measurement(suite, judged, tmp_path, capsys):
-    recs, _ = suite
+    recs, _, _ = suite
     path = tmp_path / "suite.json"
     path.write_text(json.dumps(list(recs.values())))
     assert main(["faults", "--table", str(path)]) == 0

@@ -13,7 +13,7 @@ from mcap.writer import Writer
 
 from rig.cli import main
 from rig.errors import ConfigError, UserError
-from rig.log import CAN_FIELDS, LogReader, read_log
+from rig.log import CAN_FIELDS, read_log
 from rig.log.mcapfile import McapFile
 from rig.log.schema import json_schema, parse_fields
 from rig.replay import ReplayLog

@@ -13,7 +13,7 @@ from plant.config import ConfigError, Section, loads_yaml
 from plant.params import load_params
 from rig.cli import main
 from rig.rigconfig import load_rig_config
-from rig.sequence import compile_condition, load_sequence, parse_sequence
+from rig.sequence import compile_condition, parse_sequence
 from rig.sequence.setpoints import SETPOINTS
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -9,7 +9,7 @@ r_g 0.5 -> 2.0 -> 0.5 at 2 mm/s sheave speed; F_s about 10 kN at T_ms = 0.2 N m 
 Each figure is held at the precision the model reaches, with the margin stated beside it
 (the lockstep run is deterministic: the margin is for legitimate changes of controller or
 model, not for noise). Where a figure is the evidence of a mechanism, the same run with
-that mechanism taken out of the parameter file (tests/support/params.py) moves the figure
+that mechanism taken out of the parameter file (tests/support/configs.py) moves the figure
 beyond its tolerance: without the worm's friction T_mp carries the ring torque in the
 holds; without the secondary spindle's and gears' friction F_s is the friction-free
 T_ms * clamp_gain (plant/kinematics.py), 10.05 and 20.11 kN.
@@ -32,7 +32,7 @@ from rig.commands.plot import load_series
 from rig.log import read_log
 from rig.session import Session
 
-from support.params import params_without
+from support.configs import params_without
 
 SEQ = "configs/sequences/paper_validation.yaml"
 SEQ_SLIP = "configs/sequences/paper_validation_slip.yaml"

@@ -10,6 +10,8 @@ from rig.cli import main
 from rig.log import read_log
 from rig.session import Session
 
+from support.runlog import RunLog
+
 SMOKE = "configs/sequences/smoke.yaml"
 
 
@@ -25,6 +27,10 @@ def smoke(tmp_path_factory):
     return _run(tmp, "a")
 
 
+def _final_state(log) -> str:
+    return RunLog(log, topics=("/rig/commands",)).final_state
+
+
 def _stream(log, topics):
     h = hashlib.sha256()
     n = 0
@@ -38,7 +44,7 @@ def _stream(log, topics):
 def test_smoke_completes_safely(smoke):
     res, log = smoke
     assert res.ok, res.reason
-    assert res.rig.decision.state.name == "SAFE"
+    assert _final_state(log) == "SAFE"
     r_g, nu, wp = [], [], []
     for topic, t_ns, m in read_log(log):
         if topic == "/plant/truth":
@@ -82,7 +88,8 @@ def test_plant_truth_is_logged_whole(smoke):
 
 def test_a_failing_plant_model_stops_the_rig_without_a_traceback(tmp_path, monkeypatch):
     """The simulated devices go silent when the model fails: the rig's staleness checks
-    fault and stop it, the run ends with the reason, the simulator says why."""
+    fault and stop it, the run ends with the reason, the simulator says why. (The model
+    is made to fail through its public step, the simulated hardware's, not the rig's.)"""
     import plant.model as pm
     step = pm.Plant.step
 
@@ -94,7 +101,7 @@ def test_a_failing_plant_model_stops_the_rig_without_a_traceback(tmp_path, monke
     monkeypatch.setattr(pm.Plant, "step", failing)
     res, log = _run(tmp_path, "dead")
     assert not res.ok and "stale" in res.reason and "simulator: the plant model failed" in res.reason
-    assert res.rig.decision.state.name in ("SAFE", "FAULT")
+    assert _final_state(log) in ("SAFE", "FAULT")
     texts = [m["text"] for _, _, m in read_log(log, topics=("/sim/events",))]
     assert any("plant model failed" in t for t in texts), texts
 

@@ -1,42 +1,22 @@
-"""Adversarial review of the safety path, on the whole simulated rig (lockstep, the
-runner's cycle, configs/sequences/faults.yaml: 150 rad/s, 80 N m load, T_ms 0.3 N m):
-every command the rig sends is within its soft limit, and every stop (the e-stop button,
-a lost torque frame, the sequence's end) keeps the clamping until the drive and load
-torques are zero and the plant's pulleys carry no torque, ending with every simulated
-device disabled and torque-free (the runner's last word)."""
+"""The safety path on the whole simulated rig (lockstep, configs/sequences/faults.yaml:
+150 rad/s, 80 N m load, T_ms 0.3 N m), judged from the run's log: every command the rig
+sends is within its soft limit, and every stop (the e-stop button, a lost torque frame,
+the sequence's end) keeps the clamping until the drive and load torques are zero and the
+plant's pulleys carry no torque, as the simulated devices applied the commands they
+received (tests/support/runlog.py), ending with every device disabled by the rig, not by
+its own watchdog."""
 import math
 
 import pytest
 
-from rig.safety.supervisor import Supervisor
 from rig.session import Session
-from rig.sim.node import SimNode
+
+from support.runlog import RunLog, all_disabled, clamping_releases
 
 SEQ = "configs/sequences/faults.yaml"
 SOFT = {"T_mp": 3.5, "T_ms": 0.6, "T_d": 250.0, "T_l": 250.0}   # configs/rig.yaml limits
 THR = 5.0                                                      # shaft_torque_zero_Nm
-
-
-def _run(monkeypatch, inject):
-    rec, truth = [], {}
-    cmds = Supervisor.commands
-
-    def commands(self, d, ctrl=None, meas=None):
-        out = cmds(self, d, ctrl, meas)
-        rec.append((self._t, d.state.name, d.phase, dict(out), meas["T_in"], meas["T_ds"]))
-        return out
-
-    adv = SimNode.advance
-
-    def advance(self):
-        adv(self)
-        tr = self.plant.truth
-        truth[round(self.t, 6)] = (tr["T_p"], tr["T_s"])
-
-    monkeypatch.setattr(Supervisor, "commands", commands)
-    monkeypatch.setattr(SimNode, "advance", advance)
-    res = Session(SEQ, bus="sim", fast=True, no_log=True, inject=inject).run()
-    return res, rec, truth
+HOLD_T_MS = 0.3                                                # safe_stop.hold_T_ms
 
 
 @pytest.mark.parametrize("inject, final", [
@@ -44,25 +24,28 @@ def _run(monkeypatch, inject):
     (["loss_TORQUE@4.7"], "FAULT"),
     ([], "SAFE"),
 ])
-def test_stop_keeps_clamping_under_torque_and_commands_stay_in_limits(monkeypatch, inject,
+def test_stop_keeps_clamping_under_torque_and_commands_stay_in_limits(tmp_path, inject,
                                                                       final):
-    res, rec, truth = _run(monkeypatch, inject)
-    assert res.rig.finished and res.rig.decision.state.name == final, res.reason
-    for t, _, _, cmd, _, _ in rec:
+    log = tmp_path / "run.mcap"
+    res = Session(SEQ, bus="sim", fast=True, log=log, inject=inject).run()
+    run = RunLog(log)
+    assert run.final_state == final, res.reason
+    for c in run.commands:
         for k, lim in SOFT.items():
-            assert math.isfinite(cmd[k]) and abs(cmd[k]) <= lim, (t, k, cmd[k])
-    stop = [r for r in rec if r[2]]                 # the cycles of the safe stop
-    assert stop and stop[-1][2] == "done"
-    prev = stop[0][3]["T_ms"]
-    assert prev >= 0.3 - 1e-9                       # held at max(hold_T_ms, last T_ms)
-    released = 0
-    for t, _, phase, cmd, T_in, T_ds in stop[1:]:
-        if cmd["T_ms"] < prev:
-            released += 1
-            assert phase in ("release", "done") and cmd["T_d"] == cmd["T_l"] == 0.0, t
-            T_p, T_s = truth[round(t + 0.001, 6)]   # the plant step this command drove
-            assert abs(T_p) <= THR and abs(T_s) <= THR, (t, T_p, T_s)
-        prev = cmd["T_ms"]
-    assert released
-    devs = res.sim.devices.devices.values()
-    assert not any(d.enabled for d in devs) and all(d.torque_ref == 0.0 for d in devs)
+            assert math.isfinite(c[k]) and abs(c[k]) <= lim, (c["log_t"], k, c[k])
+    stop = next(c for c in run.commands if c["state"] in ("STOPPING", "FAULT"))
+    t_stop = stop["log_t"]
+    assert stop["T_ms"] >= HOLD_T_MS - 1e-9           # held at max(hold_T_ms, last T_ms)
+    if inject:                                        # a fault under load (the sequence's
+        tr = run.truth                                # end comes with the load off)
+        i = int((tr["log_t"] < t_stop - 1e-9).sum())
+        assert abs(tr["T_s"][i]) > 20.0, tr["T_s"][i]  # the pulleys carried torque then
+    # the clamping falls only after the stop says the shafts carry no torque, and then
+    # only with the inverters at zero and the pulleys unloaded
+    released = run.first_event("info", "releasing clamping", after=t_stop)
+    assert released is not None
+    assert clamping_releases(run, t_stop, THR) > 0
+    assert clamping_releases(run, released[0], THR) == clamping_releases(run, t_stop, THR)
+    assert run.first_event("info", "safe stop done", after=released[0]) is not None
+    assert all_disabled(run), run.last_frames()
+    assert run.device_watchdogs() == []

@@ -1,4 +1,8 @@
-"""Plant parameter files with one mechanism taken out (no tests here).
+"""Configuration files for tests, made from the shipped ones (no tests here).
+
+``rig_config_with(tmp_dir, sim={"noise": {...}, "seed": 7})`` writes a copy of
+configs/rig.yaml with those sections' keys replaced (its DBC path made absolute) and
+checks that the project's reader takes it.
 
 ``params_without(tmp_dir, friction=("worm",))`` writes a copy of configs/plant/empact.yaml
 without those LuGre elements (plant/friction.py: an element not in the file is not in the
@@ -15,6 +19,7 @@ import yaml
 
 from plant.config import load_yaml
 from plant.params import default_path, load_params
+from rig.rigconfig import DEFAULT_PATH as RIG_YAML, load_rig_config
 
 
 def _plain(x):
@@ -39,4 +44,16 @@ def params_without(out_dir: Path, friction: tuple = (), source: Path | None = No
     left = set(full.friction.names) - set(friction)
     assert set(cut.friction.names) == left, (cut.friction.names, friction)
     assert cut.inertia == full.inertia and cut.variator == full.variator   # nothing else moved
+    return path
+
+
+def rig_config_with(out_dir: Path, name: str = "rig.yaml", **sections) -> Path:
+    """configs/rig.yaml with the keys of ``sections`` ({section: {key: value}}) replaced."""
+    doc = _plain(load_yaml(RIG_YAML))
+    doc["bus"]["dbc"] = str(Path(RIG_YAML).parent / doc["bus"]["dbc"])
+    for section, keys in sections.items():
+        doc[section].update(keys)
+    path = Path(out_dir) / name
+    path.write_text(yaml.safe_dump(doc, sort_keys=False), encoding="utf-8")
+    load_rig_config(path)                       # the copy is a valid configuration
     return path
