@@ -1,4 +1,4 @@
-"""Review of bad logs for `rig replay`, `rig export`, `rig plot`: truncated, flipped,
+"""Bad logs for `rig replay`, `rig export`, `rig plot`: truncated, flipped,
 foreign (another tool's MCAP, other encodings), frames that are no frames, a channel
 missing. The reader and the replay log only ever refuse with one UserError line or
 report problems one line each; the CLI never shows a traceback. Hypothesis fuzzes the
@@ -127,7 +127,7 @@ def test_damaged_bytes_never_raise_more_than_a_user_error(tmp_path, good, edits,
         assert problems, (sum(full.values()), sum(read.values()))
 
 
-# -- payloads and schemas that crashed the reader -----------------------------------------
+# -- payloads and schemas of other writers -------------------------------------------------
 def other_tool(path: Path, build) -> Path:
     with open(path, "wb") as fh:
         w = Writer(fh)

@@ -1,4 +1,4 @@
-"""Review of bad input to the sequence reader, the YAML loader and rig.yaml: every refusal
+"""Bad input to the sequence reader, the YAML loader and rig.yaml: every refusal
 is a ConfigError of one line naming the file (and the line where there is one), never a
 Python exception, a hang or an eval escape. Hypothesis fuzzes documents and conditions."""
 import json
@@ -290,7 +290,7 @@ def test_rig_yaml_huge_integer_is_a_config_error(tmp_path):
 @pytest.mark.parametrize("frame", ["INV_D_FB", "SHAFT_SPEED", "SERVO_CMD"])
 def test_cyclic_frame_without_staleness_check_is_refused(tmp_path, frame, capsys):
     """stale_ms: 0 (not checked) is for the IfActive e-stop only: a cyclic frame that is
-    never aged would let a stale sensor go unnoticed (INV_D_FB crashed `rig run`)."""
+    never aged would let a stale sensor go unnoticed."""
     text = (ROOT / "configs" / "rig.yaml").read_text()
     line = next(ln for ln in text.splitlines() if ln.strip().startswith(frame + ":"))
     path = _rig_yaml(tmp_path, line, line.split("stale_ms:")[0] + "stale_ms: 0}")

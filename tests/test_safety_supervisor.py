@@ -232,8 +232,9 @@ def test_timeout_releases_anyway_with_a_fault():
     s.to_running()
     s.over["T_ds"] = 50.0                    # the driveshaft never unloads
     s.step(stop=True)
+    t0 = s.log[-1][0]                        # the stop's first cycle
     d, _ = s.until(lambda d, c: d.phase == "release")
-    assert s.t - DT - s.sup.stop.t0 == pytest.approx(5.0, abs=1.5 * DT)
+    assert s.t - DT - t0 == pytest.approx(5.0, abs=1.5 * DT)
     assert d.state == State.FAULT
     assert any("fault: safe stop timeout after 5 s (T_in" in t for t in s.texts())
     d, _ = s.until(lambda d, c: d.finished)

@@ -1,5 +1,5 @@
-"""Adversarial review of the safety path (rig/safety): Supervisor.update/commands on the
-synthetic rig of tests/support/synth.py, fed what the device layer should never give but a
+"""The safety path (rig/safety) with inputs it should never get: Supervisor.update/commands
+on the synthetic rig of tests/support/synth.py, fed what the device layer should never give but a
 broken frame, a float-typed DBC signal or another integrator could: NaN/inf/None/bool
 measurements, a status nibble that is no number, shaft torque sensors that go stale
 while the belt still carries torque, inputs that are None, a frame that stops being aged.
@@ -35,15 +35,15 @@ def loaded_hold(s: Synth, n: int = 100) -> None:
     s.step(stop=True)
     s.until(lambda d, c: d.phase == "hold")
     s.run(n)
-    assert s.sup.stop.phase == "hold" and s.cmd["T_ms"] == pytest.approx(0.4)
+    assert s.log[-1][1].phase == "hold" and s.cmd["T_ms"] == pytest.approx(0.4)
 
 
 # -- question 3: clamping is kept while the shaft torque is unknown -------------------
 @pytest.mark.parametrize("bad", [NAN, INF, -INF])
 def test_non_finite_shaft_torque_is_unknown_not_zero(bad):
-    """A NaN T_ds compares as 'not over the threshold': before the fix the stop took it as
-    'no torque' and released the clamping after debounce_s (0.1 s) with 50 N m on the
-    driveshaft one cycle earlier. Unknown torque must wait settle_s like a stale sensor."""
+    """A NaN T_ds compares as 'not over the threshold'; taken as 'no torque' it would
+    release the clamping after debounce_s with 50 N m on the driveshaft one cycle
+    earlier. Unknown torque waits settle_s like a stale sensor."""
     s = Synth(make(), tau=0.08)
     loaded_hold(s)
     s.over["T_ds"] = bad
@@ -53,8 +53,9 @@ def test_non_finite_shaft_torque_is_unknown_not_zero(bad):
 
 
 def test_non_finite_shaft_torque_at_the_stop_start_holds_at_least_hold_T_ms():
-    """With the motors at zero torque and T_in NaN, the stop's hold torque was the last
-    T_ms (0.1 N m), not max(hold_T_ms, last): NaN counted as 'no torque flows'."""
+    """With the motors at zero torque and T_in NaN, the stop's hold torque is
+    max(hold_T_ms, last T_ms), not the last T_ms (0.1 N m): NaN is no proof that no torque
+    flows."""
     s = Synth(make())
     s.ctrl.update(T_d=0.0, T_l=0.0, T_ms=0.1)
     s.to_running()
@@ -64,10 +65,9 @@ def test_non_finite_shaft_torque_at_the_stop_start_holds_at_least_hold_T_ms():
 
 
 def test_torque_sensor_stale_after_torque_was_seen_waits_settle_s_from_then():
-    """The torque frame goes stale in the hold while the last fresh T_ds said 50 N m. The
-    stale-sensor rule (release settle_s after the ramp) then released 2 ms later, because
-    the ramp had ended more than settle_s before. settle_s must run from the last cycle
-    a shaft was seen carrying torque."""
+    """The torque frame goes stale in the hold while the last fresh T_ds said 50 N m,
+    more than settle_s after the ramp ended: settle_s runs from the last cycle a shaft
+    was seen carrying torque, not from the ramp's end (which would release at once)."""
     s = Synth(make(), tau=0.08)
     loaded_hold(s, n=800)                    # > settle_s after the ramp, still loaded
     s.stale = {"Torques"}
@@ -86,7 +86,8 @@ def test_stale_gap_does_not_count_as_time_below_the_threshold():
     loaded_hold(s)
     s.over.update(T_in=0.0, T_ds=0.0)
     s.step()                                 # one fresh low reading: t_below starts
-    assert s.sup.stop.phase == "hold" and s.sup.stop.t_below is not None
+    # (t_below, the debounce's start, is shown nowhere outside the stop)
+    assert s.log[-1][1].phase == "hold" and s.sup.stop.t_below is not None
     s.stale = {"Torques"}
     s.run(60)                                # stale for 60 ms > debounce_s
     s.stale = set()
@@ -99,8 +100,9 @@ def test_stale_gap_does_not_count_as_time_below_the_threshold():
 # -- question 4: no exception on unusual measurements ----------------------------------
 @pytest.mark.parametrize("bad", [NAN, INF, -INF, "x", 2.5, -1, None])
 def test_status_that_is_no_number_faults_instead_of_raising(bad):
-    """int(NaN) raised ValueError (int(inf): OverflowError) out of update: the loop died
-    with the amplifiers enabled and the last torques held by the devices."""
+    """A status that int() refuses (NaN: ValueError, inf: OverflowError) is a fault and a
+    stop, not an exception out of update (which would leave the amplifiers enabled with
+    the last torques held by the devices)."""
     s = Synth(make())
     s.to_running()
     s.over["ms_status"] = bad
@@ -114,7 +116,8 @@ def test_status_that_is_no_number_faults_instead_of_raising(bad):
 
 @pytest.mark.parametrize("bad", [NAN, INF, None])
 def test_status_that_is_no_number_while_arming_does_not_raise(bad):
-    """(None: before, ARMED for ever with the amplifiers enabled, no fault, no end)"""
+    """(None is no 'enabled' either: the rig must not stay ARMED for ever with the
+    amplifiers enabled)"""
     s = Synth(make())
     s.over["d_status"] = bad
     s.step(start=True)
@@ -139,7 +142,7 @@ def test_every_measurement_unusual_does_not_raise_and_stays_in_limits(bad):
 
 
 def test_nan_ratio_estimate_freezes_T_mp_instead_of_holding_r_g_nan():
-    """r_g_hold = NaN went to the ratio controller as its setpoint for the whole stop."""
+    """A NaN ratio estimate is no setpoint to hold for the whole stop: T_mp is frozen."""
     s = Synth(make())
     s.to_running()
     s.est["r_g"] = NAN
@@ -161,8 +164,8 @@ def test_none_inputs_do_not_raise(which):
 
 # -- question 2: a stale frame stops the rig in every live state -------------------------
 def test_a_frame_no_longer_aged_is_stale():
-    """ages is the only view of staleness: a frame that was judged and then left out (or
-    ages = None) was simply not judged any more: the rig kept running on its last values."""
+    """ages is the only view of staleness: a frame that was judged and then is left out
+    (or ages = None) is stale, or the rig would run on its last values."""
     s = Synth(make())
     s.to_running()
     orig = s.ages
