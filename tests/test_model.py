@@ -68,6 +68,23 @@ def test_without_friction_the_primary_servo_holds_the_kappa_torque():
     assert pl.sensors["T_mp_act"] == pytest.approx(-ring, rel=0.1)
 
 
+@pytest.mark.parametrize("r_g", [0.5, 1.0, 2.0])
+def test_the_belt_transmits_what_eq_16_and_the_traction_curve_give(r_g):
+    """Under load, in every sampled step, the plant's secondary belt torque is
+    T_s = 2 mu(nu, r_g) F_s R_s / cos(beta) (eq 16) with the Figure 4 curves
+    (plant/traction.py, interpreted) at the step's own slip, clamping force and radius
+    (the model: to 1e-15; a traction 10 % off is 10 % off here)."""
+    from plant.traction import belt_torque
+    pl, loop = clamp_up(T_ms=0.2, T_load=20.0, r_g=r_g)
+    rows = loop.run(0.3, every=0.01)
+    assert len(rows) == 30
+    for _, tr, _ in rows:
+        assert tr["F_s"] > 5e3 and abs(tr["nu"]) > 1e-3       # clamped, transmitting
+        T_s = belt_torque(tr["nu"], tr["r_g"], tr["F_s"], tr["R_s"], PARAMS.geometry.beta,
+                          PARAMS.traction)[0]
+        assert tr["T_s"] == pytest.approx(T_s, rel=1e-9), (tr["r_g"], tr["nu"])
+
+
 def test_belt_tangent_is_the_derivative_of_the_belt_forces():
     """The step matrix holds the exact tangent of the belt and variator forces (the
     W-method's stability rests on it): compare with central differences at a loaded,
