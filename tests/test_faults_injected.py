@@ -78,6 +78,7 @@ TOLERATE = [n for n, (outcome, _) in EXPECTED.items() if outcome == "tolerate"]
 # does no work on it): judged by its slip while clamped and the work from the injection.
 DEVICE_OWNED_STOPS = {"heartbeat_loss", "bus_off", "stall_long"}
 BUS_OFF_S = 0.2            # bus_off: no frame either way for 0.2 s
+DEVICE_WATCHDOG_S = 0.020  # sim.device_watchdog_ms
 
 
 @pytest.fixture(scope="session")
@@ -221,6 +222,25 @@ def test_stop_fault_releases_clamping_last_as_the_devices_saw_it(judged, name):
         return
     assert not [x for x in run.device_watchdogs() if "watchdog" in x], run.device_watchdogs()
     assert clamping_releases(run, j.t_det, SHAFT_TORQUE_ZERO, lost) > 0   # the rig released
+
+
+@pytest.mark.parametrize("name", sorted(DEVICE_OWNED_STOPS))
+def test_device_watchdogs_take_the_torque_off_at_their_limit(judged, name):
+    """The devices' own protection, as the log shows it: 20 ms (sim.device_watchdog_ms)
+    after the last heartbeat that reached them, every device applies no torque, and not
+    a cycle earlier while the heartbeat came."""
+    j = judged[name]
+    run = j.run
+    lost = ((j.t_inj, j.t_inj + BUS_OFF_S),) if name == "bus_off" else ()
+    hb = load_dbc().frame("RIG_HEARTBEAT")
+    beats = [t for t, fid, data in run.tx if fid == hb.frame_id and hb.check(data) >= 0
+             and not any(a <= t < b for a, b in lost)]
+    last = max(t for t in beats if t <= j.t_inj + 1e-9)
+    a = run.applied(lost)
+    for dev in DEVICE_SIGNALS:
+        on = a["t"][(a[dev] != 0.0) & (a["t"] > last)]
+        assert len(on) and on.max() < last + DEVICE_WATCHDOG_S + 1e-9, (dev, last, on.max())
+        assert on.max() >= last + DEVICE_WATCHDOG_S - 2 * run.dt - 1e-9, (dev, last, on.max())
 
 
 @pytest.mark.parametrize("name", TOLERATE)
