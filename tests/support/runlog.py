@@ -17,16 +17,29 @@ from pathlib import Path
 import numpy as np
 
 from rig.can import load_dbc
-from rig.log import read_log
+from rig.log import read_log, read_metadata
 
 TOPICS = ("/rig/events", "/rig/commands", "/can/tx", "/sim/events", "/plant/truth")
 # the fields kept of a numeric channel (None: all of them)
 FIELDS = {"/plant/truth": ("t", "r_g", "nu", "F_p", "F_s", "T_p", "T_s", "omega_p", "omega_s",
                            "W_slip")}
 SERVO, INVERTER = "SERVO_CMD", "INV_CMD"
-# device -> (its command frame, enable signal, torque signal): configs/empact.dbc
-DEVICE_SIGNALS = {"AMP_P": (SERVO, "en_mp", "T_mp"), "AMP_S": (SERVO, "en_ms", "T_ms"),
-                  "INV_D": (INVERTER, "en_d", "T_d"), "INV_L": (INVERTER, "en_l", "T_l")}
+
+
+def _device_signals() -> dict:
+    """device -> (its command frame, enable signal, torque signal), from the receivers of
+    the command frames' signals in configs/empact.dbc (one device each)."""
+    db, out = load_dbc().cantools, {}
+    for frame in (SERVO, INVERTER):
+        signals = db.get_message_by_name(frame).signals
+        for en in (s for s in signals if s.name.startswith("en_")):
+            dev, = en.receivers
+            tq, = (s.name for s in signals if s.receivers == [dev] and s is not en)
+            out[dev] = (frame, en.name, tq)
+    return out
+
+
+DEVICE_SIGNALS = _device_signals()
 
 
 class RunLog:
@@ -54,7 +67,7 @@ class RunLog:
             else:
                 rows.setdefault(topic, []).append((t, m))
         self.problems = [str(p) for p in problems]
-        self.dt = 1e-3                                    # configs/rig.yaml loop.dt
+        self.dt = float(read_metadata(self.path)["run"]["dt"])     # the loop's step [s]
         self.series = {topic: _columns(r, fields.get(topic)) for topic, r in rows.items()}
 
     @property
