@@ -25,7 +25,7 @@ from rig.can.error_frames import CAN_ERR_BUSOFF  # noqa: E402
 from rig.can.config import BusConfig, CanConfig  # noqa: E402
 from rig.can.endpoint import Endpoint  # noqa: E402
 from rig.errors import UserError  # noqa: E402
-from test_can_endpoint import COMMANDS, MEASURED  # noqa: E402  (the shared lockstep values)
+from support.frames import COMMANDS, MEASURED  # noqa: E402  (the shared lockstep values)
 
 CFG = CanConfig.default()
 
@@ -424,13 +424,7 @@ def test_socketcan_vcan0_exchange():
 
 # -- udp_multicast across two processes in a private network namespace ------------------
 from rig import netns                                   # noqa: E402
-NETNS_SETUP = netns.SETUP
-
-
-def netns_missing():
-    """Why a private network namespace cannot be made here (None: it can)."""
-    ok, why = netns.available()
-    return None if ok else why
+from support.netns import netns_missing                 # noqa: E402
 
 
 @pytest.mark.netns
@@ -440,7 +434,7 @@ def test_udp_multicast_two_processes_both_ways():
         pytest.skip(f"udp_multicast cross-process test skipped: {reason}")
     me = Path(__file__).resolve()
     py = sys.executable
-    script = (f"{NETNS_SETUP} && ({py} {me} peer dev > dev.json & "
+    script = (f"{netns.SETUP} && ({py} {me} peer dev > dev.json & "
               f"{py} {me} peer rig > rig.json; wait)")
     out = Path(os.environ.get("TMPDIR", "/tmp")) / f"empact-netns-{os.getpid()}"
     out.mkdir(exist_ok=True)

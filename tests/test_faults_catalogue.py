@@ -14,7 +14,7 @@ from rig.faults.injector import Injector
 from rig.safety.supervisor import State, Supervisor
 from rig.safety.watchdogs import feedback_frames, frame_signals
 
-from test_safety_synth import DT, Synth, configs
+from support.synth import DT, Synth, configs
 
 CAN = CanConfig.default()
 DB = CAN.db
