@@ -318,7 +318,7 @@ def test_mode_changes_are_bumpless_in_the_composite():
     """speed -> driver and torque -> road and back: each loop taking over starts from the
     torque the one before it commanded (controllers/rig_controllers.py)."""
     from controllers.rig_controllers import RigControllers
-    from test_controllers_support import setpoints, still_meas
+    from support.controllers import setpoints, still_meas
     rc = RigControllers(GAINS, PARAMS, 1e-3)
     m = still_meas(r_g=0.5, omega_p=100.0, T_ms=0.3, T_d_act=30.0, T_l_act=-40.0,
                    omega_l=47.0, T_ds=4 * 38.0)   # the load motor 3 rad/s behind the shaft

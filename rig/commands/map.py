@@ -33,6 +33,17 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+def run_arguments(run_cmd, **given) -> argparse.Namespace:
+    """`rig run`'s arguments with every option at its default but those ``given`` (the run
+    command's own parser: an option it gains needs no change here)."""
+    parser = argparse.ArgumentParser(add_help=False)
+    run_cmd.register(parser.add_subparsers(dest="command"))
+    ns = parser.parse_args(["run", given["sequence"]])
+    for k, v in given.items():
+        setattr(ns, k, v)
+    return ns
+
+
 def run(args) -> int:
     from controllers.gains import load_gains
     from plant.params import load_params
@@ -68,9 +79,9 @@ def run(args) -> int:
     except OSError as exc:
         raise UserError(f"cannot write {seq_path}: {exc.strerror or exc}") from None
     print(f"rig map {spec.name}: {len(points)} points, sequence {seq_path}", file=sys.stderr)
-    ns = argparse.Namespace(sequence=str(seq_path), bus=args.bus, fast=args.fast, log=str(log),
-                            config=args.config, gains=args.gains, params=args.params,
-                            inject=[], quiet=args.quiet, json=args.json, log_dir=None)
+    ns = run_arguments(run_cmd, sequence=str(seq_path), bus=args.bus, fast=args.fast,
+                       log=str(log), config=args.config, gains=args.gains, params=args.params,
+                       quiet=args.quiet, json=args.json)
     status = run_cmd.run(ns)
     if not args.json:
         print(f"  analyze: rig analyze {log} --map")

@@ -120,6 +120,9 @@ class RunLog:
         held = dict.fromkeys(DEVICE_SIGNALS, 0.0)
         was_on = dict.fromkeys(DEVICE_SIGNALS, False)
         off = dict.fromkeys(DEVICE_SIGNALS, False)
+        # a reacting device (keep_torque, hold) ignores the torque of the frames it takes
+        # until one disables it (released, torque off) and a rising enable re-arms it
+        reacting = dict.fromkeys(DEVICE_SIGNALS, False)
         steps = self.truth["log_t"]
         cols = {dev: np.zeros(len(steps)) for dev in DEVICE_SIGNALS}
         i = j = 0
@@ -127,6 +130,7 @@ class RunLog:
             while j < len(offs) and offs[j][0] <= tau + 1e-9:
                 _, dev, reaction = offs[j]
                 off[dev] = True
+                reacting[dev] = reaction in ("keep_torque", "hold")
                 if reaction != "keep_torque":
                     held[dev] = math.nan if reaction == "hold" else 0.0
                 j += 1
@@ -137,8 +141,12 @@ class RunLog:
                     if frame == name:
                         on = bool(v[en])
                         if on and not was_on[dev]:
-                            off[dev] = False
+                            off[dev] = reacting[dev] = False
                         was_on[dev] = on
+                        if reacting[dev]:
+                            if not on:           # released by the rig: torque off
+                                reacting[dev], held[dev] = False, 0.0
+                            continue
                         held[dev] = v[tq] if on and not off[dev] else 0.0
             for dev in DEVICE_SIGNALS:
                 cols[dev][k] = held[dev]
