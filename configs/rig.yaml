@@ -54,7 +54,7 @@ watchdogs:                  # rig/safety
   overrun_budget: 50        # loop overruns tolerated in any 1 s window
   stall_ms: 50              # a single stall longer than this is a fault
   slip_floor: 0.03          # -, above this a fast-rising slip is gross slip (rig/safety/slipwatch.py)
-  slip_rate_per_s: 1.0      # 1/s, ... rising faster than this over slip_window_ms
+  slip_rate_per_s: 0.3      # 1/s, ... rising faster than this over slip_window_ms
   slip_window_ms: 5
   slip_floor_ms: 20         # ms, ... or staying above slip_floor this long
   slip_omega_min: 30        # rad/s, the slip watch judges the slip above this speed
@@ -70,8 +70,10 @@ safe_stop:                  # rig/safety: ramp torques out, keep clamping, then 
                             # down (no clamping left: every cycle of torque slips the belt)
   clamp_rise_Nm_per_s: 10   # N m/s, T_ms raised to the stop's hold at this rate (a step
                             # overshoots the clamping force)
-  slip_T_ms: 0.55           # N m, the slip profile's clamping: F_s within limits.F_s
-  slip_ramp_Nm_per_s: 4000  # N m/s, the slip profile's drive and load torque ramp
+  slip_T_ms: 0.45           # N m, the slip profile's clamping: F_s with the servo's overshoot
+                            # under limits.F_s.hard (docs/faults.md)
+  slip_ramp_Nm_per_s: 8000  # N m/s, the slip profile's drive and load torque ramp (faster
+                            # rings the driveline at high load: docs/faults.md)
   sensor_T_ms: 0.45         # N m, the clamping held when the slip estimate is not trusted
 
 sim:                        # rig/sim: the simulated devices

@@ -70,7 +70,8 @@ EXPECTED = {
     "bus_off": ("stop", 1 + 3),
     "stall_long": ("stop", 60 + 1 + 3),
     "stall_short": ("tolerate", 8 + 1 + 3),     # 20 - 10 - 2 ms: under the devices' watchdog
-    "gross_slip": ("stop", 100),
+    "gross_slip": ("stop", 20 + 1 + 3),        # watchdogs.slip_floor_ms (the slip watch's
+                                                # slower criterion), from the condition
 }
 STOP = [n for n, (outcome, _) in EXPECTED.items() if outcome == "stop"]
 TOLERATE = [n for n, (outcome, _) in EXPECTED.items() if outcome == "tolerate"]
@@ -124,6 +125,11 @@ class Judged:
             assert self.t_cond is not None, "the frozen omega_p never left the encoder's speed"
             self.t_ref = max(self.t_inj, self.t_cond)
         tr = run.truth
+        if name == "gross_slip":   # from when the true slip exceeds the slip watch's floor
+            over = ((tr["log_t"] >= self.t_inj - 1e-9) & (np.abs(tr["omega_p"]) > OMEGA_P_MIN)
+                    & (np.abs(tr["nu"]) > SLIP_FLOOR))
+            assert over.any(), "the traction loss never made the belt slip"
+            self.t_ref = float(tr["log_t"][over][0])
         after = tr["log_t"] >= self.t_inj - 1e-9
         turning = after & (np.abs(tr["omega_p"]) > OMEGA_P_MIN)
         self.max_nu = float(np.abs(tr["nu"][turning]).max())

@@ -106,7 +106,7 @@ def catalogue(can_cfg: CanConfig | None = None, wd: WatchdogConfig | None = None
         Fault("gross_slip", f"the belt loses traction (the traction coefficient falls to 0.3 of "
               f"its value within {GROSS_SLIP_RAMP_S:g} s: oil on the belt, wear, overheating): the "
               "clamping no longer suffices wherever the variator is loaded",
-              wd.slip_window_ms + DT_MS + MARGIN_MS, "stop", "plant",
+              max(wd.slip_window_ms, wd.slip_floor_ms) + DT_MS + MARGIN_MS, "stop", "plant",
               _other("plant", {"traction_scale": 0.3, "ramp_s": GROSS_SLIP_RAMP_S}),
               condition=f"from when the true slip exceeds the slip watch's floor "
                         f"({wd.slip_floor:g}); at a light load the clamping may still suffice "

@@ -112,6 +112,7 @@ def _measure(fault, at: float, res, log: Path, rc) -> dict:
     early = [text for t, lvl, text in rig.events if lvl == "fault" and t < after]
     warn_ev = [(t, text) for t, lvl, text in rig.events if lvl == "warning" and t >= after]
     t_det = faults_ev[0][0] if faults_ev else None
+    injected = any(lvl == "inject" for _, lvl, _ in rig.events)
 
     nu_max = nu_clamped = F_s_max = 0.0
     over2 = over5 = 0.0
@@ -170,6 +171,7 @@ def _measure(fault, at: float, res, log: Path, rc) -> dict:
         "gross_slip": gross, "slip_floor": floor if gross else None,
         "F_s_max": F_s_max, "F_s_hard": rc.limits.bands["F_s"].hard,
         "ok": bool(res.ok), "exit": 0 if res.ok else 1, "reason": res.reason,
+        "injected": injected,
         "final_state": d.state.name if d is not None else None,
         "stop_reason": stop.reason if stop is not None else None,
         "stop_done": bool(d is not None and d.finished and (stop is None or stop.done)),
@@ -235,6 +237,9 @@ def judge(rec: dict) -> list[str]:
     """Every check of the issue the record fails, one line each (empty: handled)."""
     p = []
     bound = rec["bound_ms"]
+    if not rec.get("injected", True):
+        return [f"not injected: the run ended at {rec['sim_time_s']:.2f} s, before "
+                f"{rec['inject_s']:g} s"]
     if rec["faults_before_injection"]:
         p.append(f"fault before the injection: {rec['faults_before_injection'][0]}")
     if rec.get("F_s_max") is not None and rec["F_s_max"] > rec["F_s_hard"]:
@@ -381,20 +386,32 @@ def markdown_table(records: list[dict]) -> str:
 
 
 # -- the sweep: every fault at points spread over a run ----------------------------------
-def sweep_points(sequence, points: int | None = None, every: float | None = None,
-                 config: str | None = None) -> list[float]:
-    """Injection times [s] over the sequence's nominal duration (rig check's total):
-    ``points`` evenly spread, each in the middle of its share of the run, or one
-    ``every`` seconds from every/2 on. Deterministic."""
-    from rig.runfiles import load_run_files
+def reference_duration(sequence, config: str | None = None) -> float:
+    """The rig time [s] a fault-free lockstep run of ``sequence`` takes to its end (the
+    sweep's points lie inside the run as run, not the sequence's nominal schedule: a
+    wait for standstill or a shift ends when the rig gets there)."""
+    from rig.session import Session
     from rig.errors import UserError
-    total = load_run_files(str(sequence), config=config).seq.total
-    if points is not None:
-        if points < 1:
-            raise UserError("--points must be at least 1")
-        return [round(total * (k + 0.5) / points, 3) for k in range(points)]
-    if every is None or not math.isfinite(every) or every <= 0:
+    res = Session(str(sequence), bus="sim", fast=True, config=config, no_log=True).run()
+    if not res.ok:
+        raise UserError(f"{sequence}: the fault-free reference run did not complete "
+                        f"({res.reason}); a sweep needs a run that completes")
+    return float(res.sim_time)
+
+
+def sweep_points(sequence, points: int | None = None, every: float | None = None,
+                 config: str | None = None, duration: float | None = None) -> list[float]:
+    """Injection times [s] over the fault-free run's duration (``duration``, else
+    reference_duration): ``points`` evenly spread, each in the middle of its share of
+    the run, or one ``every`` seconds from every/2 on. Deterministic."""
+    from rig.errors import UserError
+    if points is not None and points < 1:
+        raise UserError("--points must be at least 1")
+    if points is None and (every is None or not math.isfinite(every) or every <= 0):
         raise UserError("--every must be a number of seconds > 0")
+    total = reference_duration(sequence, config) if duration is None else duration
+    if points is not None:
+        return [round(total * (k + 0.5) / points, 3) for k in range(points)]
     out, t = [], every / 2
     while t < total:
         out.append(round(t, 3))
@@ -494,5 +511,5 @@ def sweep_plot(records: list[dict], path) -> None:
 
 
 __all__ = ["run_fault", "run_suite", "judge", "markdown_table", "is_gross_slip",
-           "default_jobs", "SEQUENCE", "INJECT_AT_S", "NU_MAX", "sweep_points", "run_sweep",
+           "default_jobs", "SEQUENCE", "INJECT_AT_S", "NU_MAX", "sweep_points", "reference_duration", "run_sweep",
            "sweep_summary", "sweep_markdown", "sweep_plot"]

@@ -23,10 +23,10 @@ Never, except after that timeout, is there a cycle where T_ms decreases while a 
 The profile is chosen by the cause (``PROFILES``; the supervisor's table from fault to
 profile is rig.safety.supervisor.profile_for, docs/faults.md shows it):
   normal  the above: T_ms held at max(hold_T_ms, last), torques out at torque_ramp_Nm_per_s
-  slip    the belt is slipping: the clamping is raised at once to slip_T_ms (more clamping
-          is what slip control does: the secondary servo raises F_s within a few ms, far
-          faster than the inverters can unload the driveline), and T_d, T_l go out at
-          slip_ramp_Nm_per_s, as fast as the driveline takes a torque step
+  slip    the belt is slipping: the clamping is raised to slip_T_ms at clamp_rise_Nm_per_s
+          (more clamping is what slip control does; a step of T_ms would overshoot F_s
+          past its limit), and T_d, T_l go out at slip_ramp_Nm_per_s, as fast as the
+          driveline takes a torque step
   sensor  the slip estimate cannot be trusted (a shaft speed stale or implausible): the
           clamping is held high, at least sensor_T_ms, since slip could go unseen; the
           torques go out at the normal rate

@@ -40,7 +40,7 @@ class WatchdogConfig:
     tracking_ms: float = 200.0
     tracking_frac: float = 0.2
     slip_floor: float = 0.03
-    slip_rate_per_s: float = 1.0
+    slip_rate_per_s: float = 0.3
     slip_window_ms: float = 5.0
     slip_hold_ms: float = 3.0
     slip_floor_ms: float = 20.0
@@ -97,8 +97,8 @@ class SafeStopConfig:
     settle_s: float = 0.5
     release_Nm_per_s: float = 2.0
     unclamped_ramp_Nm_per_s: float = 4000.0
-    slip_T_ms: float = 0.55
-    slip_ramp_Nm_per_s: float = 4000.0
+    slip_T_ms: float = 0.45
+    slip_ramp_Nm_per_s: float = 8000.0
     sensor_T_ms: float = 0.45
     clamp_rise_Nm_per_s: float = 10.0
 

@@ -8,9 +8,11 @@ too little time: its overshoot after detection is itself about a point. In norma
 operation the slip stays under 3 % (slip control at 2 % peaks at 2.8 %) and, above 2.5 %,
 changes by less than 0.6 /s. A slip above ``floor`` that rises by more than ``rate`` per
 second over ``window``, or that stays above ``floor`` for ``hold``, is therefore no
-working point but gross slip. The estimate is judged as the mean of its last ``n``
-samples (sensor noise is the estimate's noise over omega_p: at low speed it dominates)
-and only above ``omega_min``, where the slip of a turning belt carries power.
+working point but gross slip. The estimate is judged as the median of its last ``n``
+samples (a single noisy speed sample moves the estimate by points in one cycle, which
+no belt does; the median drops it where a mean would spread it over ``n`` cycles), and
+only above ``omega_min``, where the slip of a turning belt carries power and the speed
+sensors' noise over omega_p stays small.
 
 Pure and deterministic: ``update(t, nu, omega_p)`` once per cycle.
 """
@@ -28,8 +30,8 @@ class SlipWatch:
         self.floor, self.rate, self.window = floor, rate_per_s, window_s
         self.omega_min, self.hold, self.n = omega_min, hold_s, max(1, int(n))
         self._samples: deque = deque(maxlen=self.n)   # the newest |nu| samples
-        self._means: deque = deque()                  # (t, mean |nu|) over the window
-        self._above: float | None = None              # since when the mean is over floor
+        self._means: deque = deque()                  # (t, median |nu|) over the window
+        self._above: float | None = None              # since when the median is over floor
 
     def reset(self) -> None:
         self._samples.clear()
@@ -46,7 +48,7 @@ class SlipWatch:
         samples.append(abs(nu))
         if len(samples) < self.n:
             return None
-        m = sum(samples) / self.n
+        m = sorted(samples)[self.n // 2]
         means.append((t, m))
         start = t - self.window - 1e-9
         while len(means) > 1 and means[1][0] <= start:

@@ -66,7 +66,7 @@ def profile_for(key: str, frame_signals: dict) -> str:
         return "slip"
     if key.startswith("plaus:"):
         return "sensor"
-    if key.startswith("stale:") and SPEED_SIGNALS & frame_signals.get(key[6:], frozenset()):
+    if key.startswith("stale:") and SPEED_SIGNALS.intersection(frame_signals.get(key[6:], ())):
         return "sensor"
     return "normal"
 
