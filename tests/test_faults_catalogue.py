@@ -9,7 +9,7 @@ from rig.can.codec import CHECKSUM
 from rig.can.config import CanConfig
 from rig.errors import UserError
 from rig.faults.actions import Corrupt, Drop, Freeze, Noise, Other
-from rig.faults.catalogue import Injection, catalogue, parse_inject
+from rig.faults.catalogue import GROSS_SLIP_RAMP_S, Injection, catalogue, parse_inject
 from rig.faults.injector import Injector
 from rig.safety.supervisor import State, Supervisor
 from rig.safety.watchdogs import feedback_frames, frame_signals
@@ -73,7 +73,7 @@ def test_every_fault_has_an_injector_that_does_something():
                   inj.plant_actions(0.5))
         assert inj.apply_tx(frames, 0.5) == frames and before == idle, f.name
         after = (inj.device_actions(1.0), inj.bus_actions(1.0), inj.loop_stall(1.0),
-                 inj.plant_actions(1.0))
+                 inj.plant_actions(1.5))          # a plant fault may ramp in (gross_slip)
         tx = (inj.apply_tx(frames, 1.0), inj.apply_tx(moved, 1.001))
         assert after != idle or tx != (frames, moved), f"{f.name} injects nothing"
         assert inj.events(1.0) == [f"inject: {f.name} at 1 s"] and inj.events(1.1) == []
@@ -130,7 +130,12 @@ def test_other_actions_times_and_durations():
     assert inj.bus_actions(2.1) == {"bus_off": True} and inj.bus_actions(2.2) == {"bus_off": False}
     assert inj.loop_stall(0.5) == 0.0 and inj.loop_stall(1.0) == 0.06 and inj.loop_stall(1.5) == 0.0
     assert inj.device_actions(3.5) == {"trip": {"INV_L"}, "estop": False}
-    assert inj.plant_actions(4.0) == {"traction_scale": 0.3}
+    # gross slip: the traction falls linearly to 0.3 over GROSS_SLIP_RAMP_S from the injection
+    assert inj.plant_actions(3.99) == inj.plant_actions(4.0) == {"traction_scale": 1.0}
+    half = inj.plant_actions(4.0 + GROSS_SLIP_RAMP_S / 2)["traction_scale"]
+    assert half == pytest.approx(0.65)
+    assert inj.plant_actions(4.0 + GROSS_SLIP_RAMP_S) == {"traction_scale": pytest.approx(0.3)}
+    assert inj.plant_actions(9.0) == {"traction_scale": pytest.approx(0.3)}
 
 
 @pytest.mark.parametrize("text, msg", [

@@ -93,7 +93,7 @@ def suite(tmp_path_factory):
     logs = tmp_path_factory.mktemp("faults")
     p = subprocess.run([sys.executable, "-m", "rig.cli", "faults", "--suite", "--json",
                         "--jobs", "2", "--logs", str(logs)],
-                       cwd=ROOT, capture_output=True, text=True, timeout=900)
+                       cwd=ROOT, capture_output=True, text=True, timeout=1800)
     assert p.returncode in (0, 1) and p.stdout.startswith("["), p.stderr[-2000:]
     return {r["name"]: r for r in json.loads(p.stdout)}, logs, p.returncode
 

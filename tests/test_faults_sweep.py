@@ -41,9 +41,10 @@ def test_points_are_spread_over_the_run_as_run(sweep):
     _, recs, _ = sweep
     times = sorted({r["inject_s"] for r in recs})
     total = times[0] * 2 * POINTS            # the first point is in the middle of its share
+    # (times rounded to 1 ms: total known to 6 ms from the first)
     assert times == pytest.approx([total * (k + 0.5) / POINTS for k in range(POINTS)],
-                                  abs=2e-3)
-    assert sweep_points(SEQ, points=POINTS, duration=total) == pytest.approx(times, abs=2e-3)
+                                  abs=6e-3)
+    assert sweep_points(SEQ, points=POINTS, duration=total) == pytest.approx(times, abs=6e-3)
     # every point inside the run as run: injected, and the run goes on after it
     assert all(r["injected"] and r["sim_time_s"] > r["inject_s"] for r in recs)
 

@@ -2,13 +2,13 @@
 a floor and rising fast, or staying above the floor.
 
 Why: a pushbelt in macro-slip under load is damaged within tenths of a second, and once
-traction is lost the slip grows by about a percentage point every 7-10 ms (measured in
-the simulated rig at 200 N m; docs/faults.md), so a fixed 5 % threshold leaves the stop
-too little time: its overshoot after detection is itself about a point. In normal
-operation the slip stays under 3 % (slip control at 2 % peaks at 2.8 %) and, above 2.5 %,
-changes by less than 0.6 /s. A slip above ``floor`` that rises by more than ``rate`` per
-second over ``window``, or that stays above ``floor`` for ``hold``, is therefore no
-working point but gross slip. The estimate is judged as the median of its last ``n``
+traction is lost under load the slip grows by about a percentage point every 5-15 ms
+(the gross-slip traces of docs/faults.md), so a fixed 5 % threshold leaves the stop too
+little time: the slip goes on rising for 5-13 ms after the stop starts. In normal
+operation the slip stays under the 3 % floor (the paper run peaks at 1.44 %, slip
+control at 2 % at 2.75 %: tests/test_paper_validation.py). A slip above ``floor`` that
+rises by more than ``rate`` per second over ``window``, or that stays above ``floor`` for
+``hold``, is therefore no working point but gross slip. The estimate is judged as the median of its last ``n``
 samples (a single noisy speed sample moves the estimate by points in one cycle, which
 no belt does; the median drops it where a mean would spread it over ``n`` cycles), and
 only above ``omega_min``, where the slip of a turning belt carries power and the speed
