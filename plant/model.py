@@ -18,7 +18,8 @@ Model (generalised forces on q, plant/kinematics.py for the coordinates):
   linearises to the damper of the linear model.
 * Belt torques (eqs 16-18, plant/traction.py): T_s = 2 mu(nu, r_g) F_s R_s / cos(beta)
   drives theta_s, T_p = r_g T_s opposes theta_p; nu regularised near omega_p = 0.
-  ``gross_slip(factor)`` scales mu (fault injection).
+  mu is the curves' times ``traction.scale`` (this belt against the measured curves);
+  ``gross_slip(factor)`` scales it further (fault injection).
 * T_p needed by the variator depends on F_s through T_s: the variator is evaluated at
   the previous step's T_p, then one linear pass of the fixed point T_p = r_g T_s(F_s(T_p))
   with the variator's dF/dT_p makes F_p, F_s, T_s and T_p consistent (no second
@@ -276,7 +277,7 @@ class Plant:
             KC[sk.K_KSTOP], KC[sk.K_CSTOP] = stops.k, stops.c
         self._KC = KC
         self._ST = ST = np.zeros(sk.N_ST)   # t, W_slip, T_p of the previous step, ...
-        ST[sk.S_GROSS] = 1.0
+        ST[sk.S_GROSS] = self._tp.scale     # eq 16's mu factor (gross_slip: x factor)
         self._buf = st._buf                 # [q; v; f], the integrator's state
         self._sensed = {name: (lin.springs[name][0], lin.dampers[name][0],
                                [(int(i), float(lin.springs[name][1][i]))
@@ -388,11 +389,12 @@ class Plant:
         self._stepper.set_state(q + v)
 
     def gross_slip(self, factor: float) -> None:
-        """Scale the traction coefficient mu of eq 16 by ``factor`` (1: normal) [-]."""
+        """Scale the traction coefficient mu of eq 16 by ``factor`` (1: normal) [-], on top
+        of the belt's own ``traction.scale``."""
         factor = float(factor)
         if not (0.0 <= factor <= 10.0):
             raise ValueError(f"gross_slip factor must be in [0, 10], got {factor!r}")
-        self._ST[sk.S_GROSS] = factor
+        self._ST[sk.S_GROSS] = factor * self._tp.scale
         self._out_at = self._list_at = -1
 
     # -- one step ---------------------------------------------------------------------

@@ -33,7 +33,12 @@ from plant.jit import njit
 from plant.params import param
 
 __all__ = ["TractionCurve", "TractionParams", "mu", "dmu_dnu", "mu_and_slope", "mu_peak",
-           "slip", "slip_partials", "belt_torque"]
+           "slip", "slip_partials", "belt_torque", "SCALE_MIN", "SCALE_MAX"]
+
+# Range of TractionParams.scale [-]: below 0.1 the belt transmits next to nothing (the
+# gross_slip fault covers a loss of traction); above 2 mu would pass 0.2, beyond any
+# pushbelt in oil.
+SCALE_MIN, SCALE_MAX = 0.1, 2.0
 
 
 @dataclass(frozen=True)
@@ -73,13 +78,25 @@ class TractionCurve:
 
 @dataclass(frozen=True)
 class TractionParams:
-    """Traction curves ordered by r_g, and the slip regularisation speed omega_eps [rad/s]."""
+    """Traction curves ordered by r_g, the slip regularisation speed omega_eps [rad/s], and
+    the belt's traction scale [-].
+
+    ``scale`` multiplies every curve's mu in eq 16 of the simulated belt (plant/model.py):
+    this belt's traction relative to the measured curves of Figure 4 (oil, temperature,
+    wear; 1 = the curves), in [SCALE_MIN, SCALE_MAX]. The functions of this module (mu,
+    mu_peak, ...) are the curves themselves, which is what the controllers' model of the
+    belt uses (slip control): a run with scale != 1 asks how the controllers cope with a
+    belt that is not the one they were designed for. Optional in the file (default 1).
+    """
     curves: tuple
     omega_eps: float
+    scale: float = 1.0
 
     @classmethod
     def from_section(cls, sec: Section) -> "TractionParams":
         omega_eps = param(sec, "omega_eps", "rad/s", positive=True, max=100.0)
+        scale = (param(sec, "scale", "1", min=SCALE_MIN, max=SCALE_MAX)
+                 if sec.has("scale") else 1.0)
         curves = tuple(TractionCurve.from_section(n, s) for n, s in sec.sections("curves"))
         if not curves:
             raise sec.error("curves", "needs at least one traction curve")
@@ -89,7 +106,7 @@ class TractionParams:
                                           f"{c1.name} (r_g {c1.r_g:g}) after {c0.name} "
                                           f"(r_g {c0.r_g:g})")
         sec.done()
-        return cls(curves=curves, omega_eps=omega_eps)
+        return cls(curves=curves, omega_eps=omega_eps, scale=scale)
 
     def __post_init__(self):
         # The curves as one float array for the compiled functions: a row per curve,

@@ -183,3 +183,23 @@ def test_parameters_that_make_no_model_are_a_config_error_naming_the_file():
     with pytest.raises(ConfigError, match="the plant model cannot be built") as e:
         Plant(bad)
     assert p.path and p.path in str(e.value)
+
+
+def test_traction_scale_multiplies_mu_of_the_simulated_belt():
+    """plant traction.scale (what a campaign varies as plant.traction.scale) is eq 16's mu
+    factor of the model: at one loaded, clamped state T_s / F_s (= 2 mu R_s / cos(beta))
+    scales with it, and the gross_slip fault scales on top of it."""
+    from dataclasses import replace
+    pl, loop = clamp_up(T_ms=0.2, T_load=20.0)
+    loop.run(0.3)
+    q, v, T_p = list(pl._q), list(pl._v), pl._T_p
+
+    def mu_eff(plant):
+        out = plant._belt(q, v, T_p)[2]
+        return out[2] / out[5]                  # T_s / F_s
+    base = mu_eff(pl)
+    assert base > 0.0
+    half = Plant(replace(PARAMS, traction=replace(PARAMS.traction, scale=0.5)))
+    assert mu_eff(half) == pytest.approx(0.5 * base, rel=1e-9)
+    half.gross_slip(0.3)
+    assert mu_eff(half) == pytest.approx(0.15 * base, rel=1e-9)

@@ -125,3 +125,20 @@ curves:
         TractionParams.from_section(Section.from_text(text, "t.yaml"))
     with pytest.raises(ConfigError, match="unknown key 'typo'"):
         TractionParams.from_section(Section.from_text(text.replace("0.12", "0.08") + "typo: 1\n", "t.yaml"))
+
+
+def test_traction_scale_is_an_optional_parameter_in_its_range():
+    """traction.scale: 1 when the file leaves it out (logs written before it existed still
+    load), in [0.1, 2], refused with its line otherwise; the curves themselves (what mu()
+    returns, the controllers' model of the belt) do not change with it."""
+    from dataclasses import replace
+    assert TP.scale == 1.0
+    text = P.source_text
+    start = text.index("  scale:")
+    without = text[:start] + text[text.index("\n", start) + 1:]
+    assert load_params(text=without).traction.scale == 1.0
+    bad = text.replace("scale:     {value: 1.0", "scale:     {value: 2.5")
+    with pytest.raises(ConfigError, match=r":\d+: traction.scale.value: must be <= 2"):
+        load_params(text=bad)
+    scaled = replace(TP, scale=0.5)
+    assert mu(0.01, 1.0, scaled) == mu(0.01, 1.0, TP)

@@ -88,6 +88,7 @@ damping:                       # viscous losses of eq 15 (D_a); plant/linear.py
 
 traction:                      # traction curves mu(nu, r_g), eqs 16-18, Figure 4 (plant/traction.py)
   omega_eps: {value: 2.0, unit: rad/s, source: estimate, note: "slip regularisation: nu = (r_g omega_p - omega_s)/(r_g sqrt(omega_p^2 + omega_eps^2)); below ~2 rad/s the belt acts as a stiff viscous coupling"}
+  scale:     {value: 1.0, unit: "1", source: estimate, note: "this belt's traction relative to the curves below: multiplies mu of eq 16 in the simulated belt (plant/model.py), 0.1-2; the controllers' model keeps the curves (campaigns vary it: docs/campaigns.md)"}
   curves:                      # analytic fit per curve of Figure 4 (Bonsen et al. 2003, omega_p = 225 rad/s); shape in plant/traction.py
     LOW:
       r_g:     {value: 0.4, unit: "1", source: paper, note: "Figure 4, LOW"}
