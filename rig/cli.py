@@ -11,14 +11,13 @@ import os
 import sys
 import traceback
 
-# One thread per BLAS library: the model's matrices are 12 x 12 to 36 x 36, where worker
-# threads gain nothing and, spinning beside a real-time loop, take its CPU. Set before
-# numpy is imported (an operator's own setting wins).
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+# One thread per BLAS library (rig/blas.py says why), before numpy is imported.
+from rig.blas import one_blas_thread
 
-from rig import __version__
-from rig.errors import ConfigError, UserError, describe
+one_blas_thread()
+
+from rig import __version__  # noqa: E402
+from rig.errors import ConfigError, UserError, describe  # noqa: E402
 
 EXIT_STATUS = ("exit status: 0 success; 1 the run or check failed (rig run: aborted, fault, "
                "e-stop, incomplete log; rig replay --controllers: not identical; rig replay --bus: "
@@ -41,6 +40,7 @@ COMMAND_MODULES = [
     "rig.commands.plant",
     "rig.commands.replay",
     "rig.commands.export",
+    "rig.commands.campaign",
 ]
 
 

@@ -90,8 +90,12 @@ class Condition:
 
 
 def compile_condition(text: object, file: str | None = None, line: int | None = None,
-                      key: str | None = None) -> Condition:
-    """Parse and compile ``text``; any problem is a ConfigError naming file, line and key."""
+                      key: str | None = None, names=None) -> Condition:
+    """Parse and compile ``text``; any problem is a ConfigError naming file, line and key.
+
+    ``names``: the only names the condition may read, all from ``signals`` (a campaign's
+    pass criteria over its metrics, rig/campaign); default: the rig's signals and the
+    setpoints (module docstring)."""
     def fail(msg: str) -> ConfigError:
         return ConfigError(msg, file, line, key)
 
@@ -103,7 +107,7 @@ def compile_condition(text: object, file: str | None = None, line: int | None = 
     tokens = _tokenize(text, fail)
     if not tokens:
         raise fail("empty condition")
-    parser = _Parser(text, tokens, fail)
+    parser = _Parser(text, tokens, fail, None if names is None else frozenset(names))
     test = parser.expr(0)
     if parser.pos != len(tokens):
         kind, value, col = tokens[parser.pos]
@@ -142,8 +146,9 @@ def _tokenize(text: str, fail) -> list[tuple[str, str, int]]:
 class _Parser:
     """Recursive descent over the tokens; builds the closure tree as it goes."""
 
-    def __init__(self, text: str, tokens: list, fail):
+    def __init__(self, text: str, tokens: list, fail, names: frozenset | None = None):
         self.text, self.tokens, self.fail = text, tokens, fail
+        self.only = names
         self.pos = 0
         self.comparisons = 0
         self.names: list[str] = []
@@ -203,7 +208,8 @@ class _Parser:
             raise self.expect_what("a signal name")
         name = tok[1]
         self.pos += 1
-        source, bare = _resolve(name, self.fail, self.text)
+        source, bare = (_resolve(name, self.fail, self.text) if self.only is None
+                        else _resolve_in(name, self.only, self.fail, self.text))
         self.names.append(name)
         if use_abs:
             tok = self.peek()
@@ -256,6 +262,15 @@ def _resolve(name: str, fail, text: str) -> tuple[str, str]:
     hint = (f"did you mean '{close[0]}'?" if close else
             "a measurement, estimate or setpoint name, see README 'Sequences'")
     raise fail(f"unknown signal '{name}' in '{text}' ({hint})")
+
+
+def _resolve_in(name: str, names: frozenset, fail, text: str) -> tuple[str, str]:
+    """('signal', name) for a name of ``names``; any other name is an error."""
+    if name in names:
+        return "signal", name
+    close = difflib.get_close_matches(name, sorted(names), n=1)
+    hint = f"did you mean '{close[0]}'?" if close else f"known: {', '.join(sorted(names))}"
+    raise fail(f"unknown name '{name}' in '{text}' ({hint})")
 
 
 def _combine(parts: list[Callable], conj: bool) -> Callable:
