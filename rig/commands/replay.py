@@ -9,6 +9,11 @@
 --bus SPEC     the logged frames back on a bus with their timing (--speed, --all)
 Problems of the log (truncated, damaged) are one line each on stderr; what can be read
 is used. README "Replay and export" documents the reports (--json).
+
+Several logs (or -o, --workers, --scheduler) make --controllers a replay campaign on the
+campaign engine (rig/campaign/replay.py, docs/campaigns.md): one row per log, a summary,
+resume; exit 1 when a log's own gains do not reproduce it (without --gains/--params) or
+a log could not be replayed.
 """
 from __future__ import annotations
 
@@ -18,7 +23,8 @@ import sys
 
 def register(sub) -> None:
     p = sub.add_parser("replay", help="replay a log: controllers, plant model, or frames on a bus")
-    p.add_argument("log", help="MCAP log written by rig run")
+    p.add_argument("log", nargs="+", help="MCAP log written by rig run (--controllers: "
+                                          "several, a replay campaign)")
     mode = p.add_mutually_exclusive_group(required=True)
     mode.add_argument("--controllers", action="store_true",
                       help="feed the logged measurements and setpoints to the controllers")
@@ -41,6 +47,8 @@ def register(sub) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress display on stderr")
     p.add_argument("--one-process", action="store_true",
                    help="--controllers: read the log in this process, not a second one")
+    from rig.commands.campaign import add_engine_arguments
+    add_engine_arguments(p, "--controllers campaign: ", "logs/replay-HASH")
     p.set_defaults(func=run)
 
 
@@ -75,7 +83,13 @@ def run(args) -> int:
                            ("--all", args.all and not args.bus)) if v]
     if used:
         raise UserError(f"{used[0]} does not apply to this mode (see rig replay --help)")
-    log = ReplayLog(args.log)
+    campaign = len(args.log) > 1 or args.out or args.workers is not None or args.scheduler
+    if campaign:
+        if not args.controllers:
+            raise UserError("several logs, -o, --workers and --scheduler are for "
+                            "--controllers (a replay campaign)")
+        return _campaign(args)
+    log = ReplayLog(args.log[0])
     if args.controllers:
         return _controllers(args, log)
     if args.plant:
@@ -99,6 +113,42 @@ def _controllers(args, log) -> int:
                              parallel=False if args.one_process else None)
     emit("replay", rep, args.json, lambda rep: _controllers_text(rep, log))
     return 0 if rep["identical"] or args.gains or args.params else 1
+
+
+def _campaign(args) -> int:
+    from rig.campaign.replay import run_replays
+    from rig.commands.campaign import check_engine_arguments
+    from rig.errors import UserError
+
+    check_engine_arguments(args)
+    if args.one_process:
+        raise UserError("--one-process does not apply to a replay campaign (one process "
+                        "per worker)")
+    res = run_replays(args.log, args.out, gains=args.gains, params=args.params,
+                      workers=args.workers, scheduler=args.scheduler, quiet=args.quiet)
+    rows = res["rows"]
+    changed = [r for r in rows if not r.get("error") and not r.get("identical")]
+    errors = [r for r in rows if r.get("error")]
+    if args.json:
+        print(json.dumps({"logs": len(rows), "identical": len(rows) - len(changed) - len(errors),
+                          "different": [{"log": r["log"], "changed": r["changed"]}
+                                        for r in changed],
+                          "errors": [{"log": r["log"], "error": r["error"]} for r in errors],
+                          "dir": res["dir"], "markdown": res["markdown"],
+                          "html": res["html"]}, indent=2))
+    else:
+        print(f"rig replay --controllers: {len(rows)} logs: "
+              f"{len(rows) - len(changed) - len(errors)} identical, {len(changed)} different, "
+              f"{len(errors)} not replayed; gains: {args.gains or 'each log its own'}; "
+              f"params: {args.params or 'each log its own'}")
+        for r in changed:
+            print(f"  DIFFERENT {r['log']}: {r['failed']}")
+        for r in errors:
+            print(f"  ERROR {r['log']}: {r['error']}")
+        print(f"  results: {res['dir']}/results.parquet (and .csv); summary: {res['html']}")
+    if errors:
+        return 1
+    return 0 if not changed or args.gains or args.params else 1
 
 
 def _controllers_text(rep: dict, log) -> None:

@@ -1,0 +1,1 @@
+"""Campaigns: many simulated runs or log replays on the Dask engine (docs/campaigns.md)."""
