@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 import rig.campaign.engine
-from plant.config import ConfigError, loads_yaml
+from plant.config import loads_yaml
 from rig.campaign import paths as P
 from rig.campaign.spec import load_campaign
 from rig.cli import main
@@ -195,7 +195,8 @@ def test_random_and_lhs_designs_stay_in_their_ranges(drawn, design, n, seed, lo,
         strata = {min(int((v["plant.traction.scale"] - lo) / (hi - lo) * n), n - 1)
                   for v in vals}
         assert len(strata) >= n - 1          # 6-digit rounding may cross a boundary
-        assert len({v["sim.seed"] for v in vals}) == 4      # whole numbers: every one drawn
+        if n % 4 == 0:                          # 4 whole numbers over n strata
+            assert len({v["sim.seed"] for v in vals}) == 4
 
 
 def test_the_result_table_survives_a_cut_row_and_reads_back_its_types(tmp_path):

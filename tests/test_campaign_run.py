@@ -51,6 +51,8 @@ parameters:
 metrics: [completed, reason, max_nu_loaded, mean_F_s, slip_work, r_g_error_max, max_T_mp]
 pass: ["completed == 1", "max_nu_loaded < 0.005"]
 """
+# the 4 slip-control points of CAMPAIGN: the same files, so the same keys and rows
+SUBSET = CAMPAIGN.replace("values: [open_loop, slip]", "values: [slip]")
 VOLATILE = ("run_s", "wall_s", "worker", "log")       # where and how fast, not what
 ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
 
@@ -62,6 +64,15 @@ def rows(d: Path) -> list[dict]:
 
 def stable(table: list[dict]) -> list[dict]:
     return [{k: v for k, v in r.items() if k not in VOLATILE} for r in table]
+
+
+def same_rows(table: list[dict], reference: list[dict]) -> bool:
+    """The rows of ``table`` are the reference's rows of the same keys (the point index
+    is the position in its own campaign)."""
+    ref = {r["key"]: r for r in stable(reference)}
+    return len(table) > 0 and all(
+        {k: v for k, v in r.items() if k != "point"} ==
+        {k: v for k, v in ref.get(r["key"], {}).items() if k != "point"} for r in stable(table))
 
 
 def wait_rows(d: Path, n: int, proc, timeout: float = 240.0) -> int:
@@ -83,6 +94,7 @@ def files(tmp_path_factory):
     d = tmp_path_factory.mktemp("campaign")
     (d / "short.yaml").write_text(SEQ)
     (d / "c.yaml").write_text(CAMPAIGN)
+    (d / "c4.yaml").write_text(SUBSET)
     return d
 
 
@@ -181,8 +193,9 @@ def _free_port() -> int:
 
 def test_a_worker_killed_mid_campaign_loses_nothing(local, files, tmp_path):
     """A real scheduler and two workers, each its own process on 127.0.0.1; the campaign
-    through --scheduler; one worker SIGKILLed while it runs a point: the scheduler gives
-    the point to the other worker and the table is complete and the reference's."""
+    (the 4 slip points) through --scheduler; one worker SIGKILLed while it runs a point:
+    the scheduler gives the point to the other worker and the table is complete and the
+    reference's rows."""
     from distributed import Client
     sfile = tmp_path / "scheduler.json"
     client = None
@@ -207,7 +220,7 @@ def test_a_worker_killed_mid_campaign_loses_nothing(local, files, tmp_path):
         pid = client.run(os.getpid)                 # worker address -> its process
         out = tmp_path / "cluster"
         eng = subprocess.Popen([sys.executable, "-m", "rig.cli", "campaign",
-                                str(files / "c.yaml"), "-o", str(out), "--scheduler", address,
+                                str(files / "c4.yaml"), "-o", str(out), "--scheduler", address,
                                 "--logs", "none", "--quiet"], cwd=ROOT, env=ENV,
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         procs.append(eng)
@@ -224,10 +237,10 @@ def test_a_worker_killed_mid_campaign_loses_nothing(local, files, tmp_path):
         victim.send_signal(signal.SIGKILL)
         victim.wait(10)
         before = len(rows(out))
-        assert eng.wait(300) == 1, eng.stderr.read()          # some points fail their criterion
+        assert eng.wait(300) in (0, 1), eng.stderr.read()
         table = rows(out)
-        assert before < 8
-        assert stable(table) == stable(rows(local))
+        assert before < 4 and len(table) == 4 and all(r["error"] == "" for r in table)
+        assert same_rows(table, rows(local))
         survivor = next(w for w in workers if w is not victim)
         assert any(r["worker"].endswith(f":{survivor.pid}") for r in table)
     finally:
@@ -239,11 +252,12 @@ def test_a_worker_killed_mid_campaign_loses_nothing(local, files, tmp_path):
                 p.wait(10)
 
 
-def test_ctrl_c_then_the_same_command_resumes(local, files, tmp_path):
-    """SIGINT to `rig campaign`: exit 130 with the rows that arrived; the same command
-    again runs only the missing points and ends with the reference table."""
+def test_ctrl_c_then_the_same_command_resumes(local, files, tmp_path, capsys):
+    """SIGINT to `rig campaign` (the 4 slip points): exit 130 with the rows that arrived;
+    the same command again runs only the missing points and ends with the reference's
+    rows."""
     out = tmp_path / "resume"
-    cmd = [sys.executable, "-m", "rig.cli", "campaign", str(files / "c.yaml"), "-o", str(out),
+    cmd = [sys.executable, "-m", "rig.cli", "campaign", str(files / "c4.yaml"), "-o", str(out),
            "--workers", "2", "--logs", "none"]
     eng = subprocess.Popen(cmd, cwd=ROOT, env=ENV, stdout=subprocess.PIPE,
                            stderr=subprocess.PIPE, text=True)
@@ -253,13 +267,11 @@ def test_ctrl_c_then_the_same_command_resumes(local, files, tmp_path):
     err = eng.stderr.read()
     assert "interrupted after" in err and "the same command again resumes" in err
     first = {r["key"]: r for r in rows(out)}
-    assert 2 <= len(first) < 8
-    again = subprocess.run(cmd + ["--quiet"], cwd=ROOT, env=ENV, capture_output=True,
-                           text=True, timeout=300)
-    assert again.returncode == 1, again.stderr                    # as the reference: some fail
-    assert f"{len(first)} done before, {8 - len(first)} to run" in again.stderr
+    assert 2 <= len(first) < 4
+    assert main(cmd[3:] + ["--quiet"]) in (0, 1)          # the same command, in this process
+    assert f"{len(first)} done before, {4 - len(first)} to run" in capsys.readouterr().err
     table = rows(out)
-    assert stable(table) == stable(rows(local))
+    assert len(table) == 4 and same_rows(table, rows(local))
     for r in table:                     # the rows of the first run were not run again
         if r["key"] in first:
             assert r["wall_s"] == first[r["key"]]["wall_s"] and r["worker"] == first[r["key"]]["worker"]

@@ -57,11 +57,12 @@ def _say(stream, text: str) -> None:
 
 def drive(items: list[Item], fn: Callable, table: Table, to_row: Callable, *, label: str,
           workers: int | None = None, scheduler: str | None = None, quiet: bool = False,
-          stream=sys.stderr, before: Callable | None = None) -> dict:
+          stream=None, before: Callable | None = None) -> dict:
     """Run the items whose key has no row in ``table`` yet (rows of lost points are run
     again), appending ``to_row(item, result)`` as each result arrives. ``before(engine)``
     runs once the engine is up (e.g. the token file). Returns {"ran", "skipped",
     "interrupted"}; on Ctrl-C the table is finished before KeyboardInterrupt propagates."""
+    stream = sys.stderr if stream is None else stream
     keys = {it.key for it in items}
     done = table.load(keys)
     redo = {k for k, r in done.items() if str(r.get("error") or "").startswith("lost:")}
@@ -159,7 +160,7 @@ def campaign_columns(camp, points) -> list[tuple[str, str]]:
 
 def run_campaign(camp, out: str | Path, *, workers: int | None = None,
                  scheduler: str | None = None, logs: str | None = None, quiet: bool = False,
-                 stream=sys.stderr) -> dict:
+                 stream=None) -> dict:
     """Every point of ``camp`` (rig.campaign.spec.Campaign) into ``out`` (module
     docstring); returns the summary's counts, the table's rows and the paths."""
     out = Path(out).resolve()

@@ -69,10 +69,13 @@ from dataclasses import dataclass
 from typing import Any, Callable, Iterable, Iterator
 from urllib.parse import urlsplit
 
-from distributed import WorkerPlugin
-
 from rig.blas import blas_env, one_blas_thread
-from rig.errors import UserError, describe
+
+one_blas_thread()        # before distributed (numpy) is imported, as the rig command does
+
+from distributed import WorkerPlugin  # noqa: E402
+
+from rig.errors import UserError, describe  # noqa: E402
 
 __all__ = ["Task", "Result", "Engine", "run_tasks", "worker_name", "CONNECT_TIMEOUT_S",
            "WORKER_WAIT_S"]
@@ -202,7 +205,10 @@ class Engine:
             from distributed import LocalCluster
             n = self.workers or os.cpu_count() or 1
             self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                        dashboard_address=None, silence_logs=logging.ERROR,
+                                        # the cluster's own log off: what goes wrong in
+                                        # a task is its result; a closing worker's
+                                        # heartbeat error under load is no news
+                                        dashboard_address=None, silence_logs=logging.CRITICAL,
                                         env=blas_env(),
                                         # its HTTP server on a free port, not 8787
                                         scheduler_kwargs={"dashboard_address": ":0"})

@@ -22,7 +22,6 @@ import functools
 import hashlib
 import json
 import os
-import sys
 from pathlib import Path
 
 from rig.campaign.driver import Item, drive
@@ -109,7 +108,7 @@ def replay_one(payload: dict) -> dict:
 
 def run_replays(logs: list[str], out: str | Path | None, *, gains: str | None = None,
                 params: str | None = None, workers: int | None = None,
-                scheduler: str | None = None, quiet: bool = False, stream=sys.stderr) -> dict:
+                scheduler: str | None = None, quiet: bool = False, stream=None) -> dict:
     """Replay the controllers on every log of ``logs`` into ``out`` (module docstring).
     Every log must be a file and the candidate files must load: a UserError or
     ConfigError before any replay."""
