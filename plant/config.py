@@ -277,7 +277,7 @@ class Section:
 
 
 def _u(unit: str) -> str:
-    return f" {unit}" if unit and unit != "-" else ""
+    return f" {unit}" if unit and unit not in ("-", "1") else ""     # "1": dimensionless
 
 
 def _kind(value: Any) -> str:

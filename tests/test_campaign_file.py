@@ -64,7 +64,8 @@ def test_an_unknown_parameter_path_is_one_line_with_the_nearest_path(camp_dir, c
     f = write(camp_dir, "parameters:\n  sim.noise.seed: {values: [1, 2]}\n")
     err = refused(f, capsys)
     # the rig.yaml reader itself refuses the key (it takes no noise model 'seed')
-    assert "parameters.sim.noise.seed" in err and "seed" in err
+    assert "parameters.sim.noise.seed: 1: the rig configuration: sim.noise.seed: no noise " \
+           "model for 'seed'" in err and err.endswith("(did you mean 'sim.seed'?)")
     f = write(camp_dir, "parameters:\n  plant.traction.scal: {values: [1.0]}\n")
     assert "did you mean 'plant.traction.scale'" in refused(f, capsys)
     f = write(camp_dir, "parameters:\n  sequence.spin.omega_p: {values: [40]}\n")
@@ -75,7 +76,7 @@ def test_a_value_outside_its_bounds_is_refused_by_its_own_reader(camp_dir, capsy
     f = write(camp_dir, "parameters:\n  plant.traction.scale: {values: [0.8, 3.0]}\n")
     err = refused(f, capsys)
     assert f"{f}:4: parameters.plant.traction.scale: 3.0:" in err
-    assert "traction.scale.value: must be <= 2" in err
+    assert "traction.scale.value: must be <= 2, got 3" in err
     f = write(camp_dir, "design: lhs\npoints: 10\nparameters:\n"
                         "  sequence.T_load: {min: 10, max: 300}\n")
     err = refused(f, capsys)            # the range's end, against the rig's limits

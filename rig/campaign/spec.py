@@ -29,6 +29,7 @@ sequence against the limits, the bus load, the injections).
 """
 from __future__ import annotations
 
+import difflib
 import hashlib
 import itertools
 import json
@@ -488,20 +489,35 @@ class Checker:
             param = next((p for p in self.camp.params if p.path == alone), None)
             if param is not None and param.target.base is None and "unknown key" in exc.message:
                 # a key the file leaves out, and its reader does not take either
-                t = param.target
-                tree = self.camp.base[f"{t.file}_tree"]
-                leaves = P._leaves(tree, t.file, t.file == "plant")
-                if t.file == "rig":
-                    leaves += [x[len("rig."):] for x in leaves]
-                raise ConfigError(f"unknown parameter path '{alone}'{P._hint(alone, leaves)}",
+                raise ConfigError(f"unknown parameter path '{alone}'{self._near(param)}",
                                   self.camp.path, param.line, f"parameters.{alone}") from None
-            raise self._error(pt, alone, exc.file, f"{exc.key}: {exc.message}"
-                              if exc.key else exc.message) from None
+            err = self._error(pt, alone, exc.file, f"{exc.key}: {exc.message}"
+                              if exc.key else exc.message)
+            if param is not None and param.target.base is None:
+                err.message += self._near(param)     # a key the file leaves out
+            raise err from None
         except Exception as exc:        # UserError (bus load, injection): one line
             from rig.errors import UserError
             if not isinstance(exc, UserError):
                 raise
             raise self._error(pt, alone, None, str(exc)) from None
+
+    def _near(self, param: Param) -> str:
+        """' (did you mean ...?)' with the nearest path of the parameter's file, or ''."""
+        t = param.target
+        leaves = P._leaves(self.camp.base[f"{t.file}_tree"], t.file, t.file == "plant")
+        if t.file == "rig":
+            leaves += [x[len("rig."):] for x in leaves]
+        parent, _, last = param.path.rpartition(".")
+        names = {x.rpartition(".")[2]: x for x in leaves if x.rpartition(".")[0] == parent}
+        # in the same section: a key that begins with it (kp -> kp_rel), or a close one;
+        # then the same key in another section (sim.noise.seed -> sim.seed); then any
+        near = [n for n in names if n.startswith(last)] or \
+            difflib.get_close_matches(last, list(names), n=1, cutoff=0.6)
+        if near:
+            return f" (did you mean '{names[near[0]]}'?)"
+        same = [x for x in leaves if x.rpartition(".")[2] == last]
+        return P._hint(param.path, same) or P._hint(param.path, leaves)
 
     def _error(self, pt: Point, alone: str | None, file: str | None, what: str) -> ConfigError:
         camp = self.camp
