@@ -53,7 +53,7 @@ pass: ["completed == 1", "max_nu_loaded < 0.005"]
 """
 # the 4 slip-control points of CAMPAIGN: the same files, so the same keys and rows
 SUBSET = CAMPAIGN.replace("values: [open_loop, slip]", "values: [slip]")
-VOLATILE = ("run_s", "wall_s", "worker", "log")       # where and how fast, not what
+VOLATILE = ("run_s", "cpu_s", "wall_s", "worker", "log")   # where and how fast, not what
 ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
 
 

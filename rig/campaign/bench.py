@@ -17,6 +17,12 @@ then ``points`` timed points:
                                   own wall time (RunResult.wall_time), 1 worker: files,
                                   Session set-up, the log writer, metrics, the engine
   campaign_run_s                  mean wall time of one run (RunResult.wall_time), 1 worker
+  campaign_cpu_s_per_point        mean CPU seconds of a point on its worker (the worker
+                                  process and the run's log writer), 1 worker: what a
+                                  point costs whatever else the machine runs
+  campaign_cores_per_worker       campaign_cpu_s_per_point over the wall time per point
+                                  with 1 worker: the cores one worker keeps busy (2 free
+                                  cores take 2 / this workers at full speed)
   campaign_load_avg               the 1-minute load average at the end (a shared machine:
                                   the figures hold only for a quiet one)
 """
@@ -51,8 +57,8 @@ def _campaign(d: Path, n: int, first_seed: int) -> Path:
     return f
 
 
-def _timed(workers: int, points: int, d: Path) -> tuple[float, list[float]]:
-    """(wall seconds of the timed points, their runs' own wall times)."""
+def _timed(workers: int, points: int, d: Path) -> tuple[float, list[float], list[float]]:
+    """(wall seconds of the timed points, their runs' own wall times, their CPU times)."""
     from rig.campaign.driver import _warm_numba, campaign_columns
     from rig.campaign.engine import Engine, Task
     from rig.campaign.point import run_point
@@ -71,30 +77,34 @@ def _timed(workers: int, points: int, d: Path) -> tuple[float, list[float]]:
                                   "metrics": camp.metrics, "criteria": [], "logs": "none",
                                   "out": None}) for p in pts]
             t0 = time.perf_counter()
-            runs = []
+            runs, cpus = [], []
             for res in eng.run(tasks, run_point):
                 if res.error or res.value is None:
                     raise RuntimeError(f"campaign bench point failed: {res.error}")
                 runs.append(res.value["run_s"])
+                cpus.append(res.value["cpu_s"])
                 table.append({"point": 0, "key": res.key, **res.value["values"],
                               "pass": res.value["pass"], "run_s": res.value["run_s"],
                               "wall_s": res.wall_s, "worker": res.worker})
             table.finish()
             wall = time.perf_counter() - t0
-        return wall, runs
+        return wall, runs, cpus
 
 
 def run(points: int = 8) -> dict:
     with tempfile.TemporaryDirectory(prefix="rig-bench-campaign-") as tmp:
         d = Path(tmp)
-        w1, runs1 = _timed(1, points, d)
-        w2, _ = _timed(2, points, d)
+        w1, runs1, cpus1 = _timed(1, points, d)
+        w2, _, _ = _timed(2, points, d)
     ppm1, ppm2 = points / w1 * 60.0, points / w2 * 60.0
     run_s = statistics.mean(runs1)
+    cpu_s = statistics.mean(cpus1)
     return {"campaign_points_per_min_1": round(ppm1, 2),
             "campaign_points_per_min_2": round(ppm2, 2),
             "campaign_scaling_2_over_1": round(ppm2 / ppm1, 3),
             "campaign_overhead_s": round(w1 / points - run_s, 3),
             "campaign_run_s": round(run_s, 3),
+            "campaign_cpu_s_per_point": round(cpu_s, 3),
+            "campaign_cores_per_worker": round(cpu_s / (w1 / points), 3),
             "campaign_points": points,
             "campaign_load_avg": round(os.getloadavg()[0], 2)}

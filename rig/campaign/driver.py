@@ -147,14 +147,14 @@ def _kind(values: list) -> str:
 
 def campaign_columns(camp, points) -> list[tuple[str, str]]:
     """The result table's columns: point, key, sequence, each parameter, seed, inject,
-    each metric, pass, failed, error, log, run_s, wall_s, worker."""
+    each metric, pass, failed, error, log, run_s, cpu_s, wall_s, worker."""
     from rig.campaign.metrics import METRICS
     cols = [("point", "int"), ("key", "str"), ("sequence", "str")]
     cols += [(p.path, _kind([pt.values.get(p.path) for pt in points])) for p in camp.params]
     cols += [("seed", "int"), ("inject", "str")]
     cols += [(m, METRICS[m].kind) for m in camp.metrics]
     cols += [("pass", "bool"), ("failed", "str"), ("error", "str"), ("log", "str"),
-             ("run_s", "float"), ("wall_s", "float"), ("worker", "str")]
+             ("run_s", "float"), ("cpu_s", "float"), ("wall_s", "float"), ("worker", "str")]
     return cols
 
 
@@ -196,7 +196,7 @@ def run_campaign(camp, out: str | Path, *, workers: int | None = None,
             write_log(out, v["log"], v["log_bytes"])
         row.update(v["values"])
         row.update({"pass": v["pass"], "failed": v["failed"], "error": v["error"] or res.error,
-                    "log": v["log"], "run_s": v["run_s"]})
+                    "log": v["log"], "run_s": v["run_s"], "cpu_s": v.get("cpu_s")})
         return row
 
     try:

@@ -25,6 +25,7 @@ engine writes.
 from __future__ import annotations
 
 import os
+import resource
 import shutil
 import tempfile
 from multiprocessing.util import Finalize
@@ -95,12 +96,21 @@ def judge(criteria: list[str], values: dict) -> list[str]:
     return [c for c in criteria if not compile_condition(c, names=names)(signals, {})]
 
 
+def _cpu() -> float:
+    """CPU seconds of this process and of its children that ended (the runs' log
+    writers): what a point costs whatever else the machine runs."""
+    me = resource.getrusage(resource.RUSAGE_SELF)
+    ch = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + ch.ru_utime + ch.ru_stime
+
+
 def run_point(payload: dict) -> dict:
     """The row of one point (module docstring); an exception is the task's error."""
     from rig.campaign import metrics as M
     from rig.rigconfig import load_rig_config
     from rig.session import Session
 
+    cpu0 = _cpu()
     wd = _workdir()
     files = materialise(payload, wd)
     log = wd / payload["log_name"]
@@ -131,6 +141,7 @@ def run_point(payload: dict) -> dict:
         row = {"values": values, "pass": ok, "failed": "; ".join(failed),
                "error": "; ".join(problems) or None, "run_s": res.wall_time,
                "sim_time_s": res.sim_time, "log": ""}
+        row["cpu_s"] = _cpu() - cpu0
         policy = payload["logs"]
         if policy == "all" or (policy == "failed" and not ok):
             row["log"] = payload["log_name"]
