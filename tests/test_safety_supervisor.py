@@ -3,11 +3,11 @@ warn once, the safe stop's command profile, watchdogs firing at the right cycle,
 import pytest
 
 from plant.config import ConfigError, Section
-from rig.can.dbc import RIG_STATES
+from rig.can.dbc import load_dbc
 from rig.safety.settings import SafeStopConfig, WatchdogConfig
 from rig.safety.supervisor import State
 
-from test_safety_synth import DT, LIMIT_S, Synth, make
+from support.synth import DT, LIMIT_S, Synth, make
 
 THR = 5.0  # safe_stop.shaft_torque_zero_Nm in configs/rig.yaml
 
@@ -232,8 +232,9 @@ def test_timeout_releases_anyway_with_a_fault():
     s.to_running()
     s.over["T_ds"] = 50.0                    # the driveshaft never unloads
     s.step(stop=True)
+    t0 = s.log[-1][0]                        # the stop's first cycle
     d, _ = s.until(lambda d, c: d.phase == "release")
-    assert s.t - DT - s.sup.stop.t0 == pytest.approx(5.0, abs=1.5 * DT)
+    assert s.t - DT - t0 == pytest.approx(5.0, abs=1.5 * DT)
     assert d.state == State.FAULT
     assert any("fault: safe stop timeout after 5 s (T_in" in t for t in s.texts())
     d, _ = s.until(lambda d, c: d.finished)
@@ -405,26 +406,14 @@ def test_secondary_speed_plausibility_uses_the_load_ratio():
     assert "omega_s = 100 rad/s implausible" in transitions(s)[-1]
 
 
-def test_heartbeat_every_period_with_alive_counter_and_state():
-    s = Synth(make())
-    hbs = []
-    for i in range(3000):
-        d, _ = s.step(start=(i == 0))
-        if d.heartbeat is not None:
-            hbs.append((round(s.t - DT, 6), d.heartbeat))
-    assert [t for t, _ in hbs[:3]] == [0.0, 0.01, 0.02]
-    assert len(hbs) == 300
-    assert [hb[0] for _, hb in hbs[:3]] == [0, 1, 2] and hbs[16][1][0] == 0   # 4-bit, wraps
-    assert hbs[0][1][1] == RIG_STATES["RUN"]
-
-
 def test_rig_state_codes_follow_the_dbc():
     import cantools
     db = cantools.database.load_file("configs/empact.dbc")
     names = {v: str(k) for v, k in db.get_message_by_name("RIG_HEARTBEAT")
              .get_signal_by_name("rig_state").choices.items()}
     s = Synth(make())
-    codes = [s.step()[0].heartbeat[1]]                 # IDLE
+    s.step()
+    codes = [s.sup.rig_state()]                        # IDLE
     s.step(start=True)
     s.run(20)
     codes.append(s.sup.rig_state())                    # RUNNING
@@ -433,16 +422,6 @@ def test_rig_state_codes_follow_the_dbc():
     s.until(lambda d, c: d.finished)
     codes.append(s.sup.rig_state())                    # after the e-stop's stop
     assert [names[c] for c in codes] == ["IDLE", "RUN", "SAFE_STOP", "ESTOP"]
-
-
-def test_heartbeat_after_a_stall_does_not_burst():
-    s = Synth(make())
-    s.step()
-    s.t = 0.1
-    d, _ = s.step()
-    assert d.heartbeat is not None
-    d, _ = s.step()
-    assert d.heartbeat is None
 
 
 # -- e-stops ----------------------------------------------------------------------------
@@ -479,12 +458,12 @@ def test_fault_during_a_normal_stop_turns_it_into_a_fault_stop_without_a_step():
 def test_readers_of_watchdogs_and_safe_stop():
     rig = Section.load("configs/rig.yaml")
     w = WatchdogConfig.from_section(rig.section("watchdogs"))
-    assert (w.overrun_budget, w.stall_ms, w.heartbeat_period_ms) == (50, 50.0, 10.0)
+    assert (w.overrun_budget, w.stall_ms) == (50, 50.0)
     s = SafeStopConfig.from_section(rig.section("safe_stop"))
     assert (s.torque_ramp_Nm_per_s, s.shaft_torque_zero_Nm, s.hold_T_ms, s.timeout_s) == (400, 5, 0.3, 5)
     with pytest.raises(ConfigError, match=r"w.yaml:3: watchdogs.stall: unknown key"):
         WatchdogConfig.from_section(Section.from_text(
-            "watchdogs:\n  overrun_budget: 5\n  stall: 3\n  stall_ms: 50\n  heartbeat_period_ms: 10\n",
+            "watchdogs:\n  overrun_budget: 5\n  stall: 3\n  stall_ms: 50\n",
             "w.yaml").section("watchdogs"))
     with pytest.raises(ConfigError, match="safe_stop.timeout_s: must be > 0"):
         SafeStopConfig.from_section(Section.from_text(
@@ -501,42 +480,60 @@ def test_from_config_uses_the_dbc_frames():
 
 
 # -- property: the belt rule holds for any shaft torque trace ------------------------------
-from hypothesis import given, settings, strategies as st  # noqa: E402
+import itertools  # noqa: E402
+
+from hypothesis import HealthCheck, given, settings, strategies as st  # noqa: E402
+
+BELT_TIMEOUT_S = 1.5
+BELT_EXAMPLES: list = []      # per example: (cycles judged, T_ms decreases judged, timed out)
 
 
-@settings(max_examples=15, deadline=None)
+@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(st.tuples(st.integers(1, 400), st.floats(-40, 40)), min_size=1, max_size=12),
-       st.floats(0.0, 0.6), st.sampled_from([None, "Torques"]))
-def test_clamping_never_drops_while_a_shaft_carries_torque(trace, T_ms, stale):
+       st.floats(0.0, 0.6))
+def test_clamping_never_drops_while_a_shaft_carries_torque(trace, T_ms):
     """Whatever the measured shaft torques do during a stop (held segments of random
-    length and level), T_ms never decreases in a cycle with a fresh |T_in| or |T_ds| over
-    the threshold, and the stop ends (timeout at the latest)."""
-    s = Synth(make(safe_stop={"timeout_s": 1.5}))
+    length and level, repeated; every reading fresh), T_ms never decreases in a cycle with
+    |T_in| or |T_ds| over the threshold before the stop's timeout, and the stop ends
+    (timeout at the latest) with T_ms = 0. The timeout is read from the supervisor's own
+    events (its fault 'safe stop timeout'), the torques from what the synthetic rig fed it.
+    (Stale torque sensors in the stop: test_safety_supervisor_inputs.py.)"""
+    s = Synth(make(safe_stop={"timeout_s": BELT_TIMEOUT_S}))
     s.ctrl["T_ms"] = T_ms
     s.to_running()
-    segs = [(n, v) for n, v in trace]
-    s.step(stop=True)
-    if stale:
-        s.stale = {stale}
-    k = 0
-    prev = s.cmd["T_ms"]
-    for n, v in segs * 20:
+    d, cmd = s.step(stop=True)
+    assert d.state == State.STOPPING
+    prev, timed_out, judged, decreases = cmd["T_ms"], False, 0, 0
+    n_max = round((BELT_TIMEOUT_S + 2.0) / DT)             # the release takes < 0.5 s
+    for n, v in itertools.cycle(trace):
         for _ in range(n):
-            s.T_in = v
-            s.T_ds = -v / 2
+            s.T_in, s.T_ds = v, -v / 2
             d, cmd = s.step()
-            k += 1
-            fresh = not stale
-            if cmd["T_ms"] < prev and fresh and not s.sup.stop.forced:
-                assert abs(v) <= THR and abs(v / 2) <= THR
+            timed_out = timed_out or any("safe stop timeout" in e.text for e in d.events)
+            if not timed_out:
+                judged += 1
+                if cmd["T_ms"] < prev:
+                    decreases += 1
+                    assert abs(v) <= THR and abs(v / 2) <= THR, (s.t, v, prev, cmd["T_ms"])
             prev = cmd["T_ms"]
-            if d.finished:
+            if d.finished or len(s.log) > n_max + 600:
                 break
-        if s.log[-1][1].finished:
+        if d.finished or len(s.log) > n_max + 600:
             break
-    else:
-        d, _ = s.until(lambda d, c: d.finished, n_max=3000)
-    assert s.log[-1][1].finished and s.log[-1][2]["T_ms"] == 0.0
+    assert d.finished and cmd["T_ms"] == 0.0, (d.phase, cmd)
+    assert judged > 0
+    BELT_EXAMPLES.append((judged, decreases, timed_out))
+
+
+def test_the_belt_rule_property_saw_releases_and_timeouts():
+    """The property above must not pass by timing out in every example (then no decrease
+    of T_ms is ever judged) nor by never meeting a trace that keeps torque on."""
+    if len(BELT_EXAMPLES) < 100:
+        test_clamping_never_drops_while_a_shaft_carries_torque()
+    released = sum(1 for _, dec, out in BELT_EXAMPLES if dec > 0 and not out)
+    timeouts = sum(1 for *_, out in BELT_EXAMPLES if out)
+    assert len(BELT_EXAMPLES) >= 100
+    assert released >= 20 and timeouts >= 5, (released, timeouts, len(BELT_EXAMPLES))
 
 
 def test_a_nan_controller_command_is_held_and_faults():
@@ -591,11 +588,12 @@ def test_a_normal_stop_keeps_the_gentle_ramp_and_says_why_t_mp_froze():
 ])
 def test_a_protection_configured_away_is_refused(tmp_path, old, new, message):
     """A value that would switch a watchdog or the stop off while looking configured."""
-    from rig.can.dbc import DEFAULT_DBC
-    from rig.rigconfig import DEFAULT_PATH, load_rig_config
-    text = DEFAULT_PATH.read_text()
+    from rig.can.config import default_config_path
+    from rig.can.dbc import default_dbc_path
+    from rig.rigconfig import load_rig_config
+    text = default_config_path().read_text()
     assert old in text
-    (tmp_path / "empact.dbc").write_text(DEFAULT_DBC.read_text())
+    (tmp_path / "empact.dbc").write_text(default_dbc_path().read_text())
     bad = tmp_path / "rig.yaml"
     bad.write_text(text.replace(old, new))
     with pytest.raises(ConfigError, match=message.replace(".", r"\.")):

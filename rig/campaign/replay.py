@@ -24,13 +24,14 @@ import json
 import os
 from pathlib import Path
 
+from controllers.rig_controllers import COMMAND_KEYS
 from rig.campaign.driver import Item, drive
 from rig.campaign.results import Table
 from rig.campaign.summary import write_summary
 
 __all__ = ["replay_one", "run_replays", "CHANNELS", "columns"]
 
-CHANNELS = ("T_mp", "T_ms", "T_d", "T_l")     # controllers.rig_controllers.COMMAND_KEYS
+CHANNELS = COMMAND_KEYS         # the command channels rig.replay compares
 
 
 def columns() -> list[tuple[str, str]]:
@@ -128,9 +129,9 @@ def run_replays(logs: list[str], out: str | Path | None, *, gains: str | None = 
     gains_text = load_gains(gains).source_text if gains else None
     params_text = load_params(params).source_text if params else None
     if out is None:
-        from rig.session import REPO
+        from rig.session import log_dir
         tag = hashlib.sha256(json.dumps([paths, gains_text, params_text]).encode()).hexdigest()
-        out = REPO / "logs" / f"replay-{tag[:12]}"
+        out = log_dir() / f"replay-{tag[:12]}"
     out = Path(out).resolve()
     items = []
     stats = [_stat(p) for p in paths]

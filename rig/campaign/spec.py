@@ -222,9 +222,9 @@ def point_key(files: dict, inject: list, metrics: list, criteria: list) -> str:
 def load_campaign(path: str | Path, check: bool = True) -> Campaign:
     """Read and check a campaign file; ConfigError (one line) on any problem. ``check``:
     also every value and every point's configuration (before any run)."""
-    from rig.rigconfig import DEFAULT_PATH as RIG_DEFAULT
     from controllers.gains import default_path as gains_default
     from plant.params import default_path as plant_default
+    from rig.can.config import default_config_path as rig_default
 
     path = str(path)
     text = _read(path)
@@ -244,7 +244,7 @@ def load_campaign(path: str | Path, check: bool = True) -> Campaign:
         v = root.string(key, default="")
         return (here / v) if v else default
 
-    rig_path = file_key("config", RIG_DEFAULT)
+    rig_path = file_key("config", rig_default())
     gains_path = file_key("gains", gains_default())
     plant_path = file_key("params", plant_default())
     base, objs = _base(rig_path, gains_path, plant_path)
@@ -268,7 +268,7 @@ def load_campaign(path: str | Path, check: bool = True) -> Campaign:
         seq = load_sequence(str(spath), objs["rc"].limits, objs["params"], gains=objs["gains"])
         sequences.append((str(spath), stext, loads_yaml(stext, str(spath)), seq.name))
 
-    from rig.safety.faults import catalogue, parse_inject
+    from rig.faults.catalogue import catalogue, parse_inject
     rc = objs["rc"]
     faults = [f.name for f in catalogue(rc.can, rc.watchdogs, rc.sim.device_watchdog_s * 1e3)]
     inject = []
@@ -556,7 +556,8 @@ class Checker:
             self._seq[key] = True
         ikey = (f["rig.yaml"], tuple(pt.inject))
         if pt.inject and ikey not in self._inject:
-            from rig.safety.faults import Injector, catalogue, parse_inject
+            from rig.faults.catalogue import catalogue, parse_inject
+            from rig.faults.injector import Injector
             faults = catalogue(rc.can, rc.watchdogs, rc.sim.device_watchdog_s * 1e3)
             names = [x.name for x in faults]
             Injector([parse_inject(t, names) for t in pt.inject], rc.can.db, faults)

@@ -4,13 +4,14 @@
 relative to the YAML file), options (per python-can interface: extra Bus() keyword
 arguments, e.g. ``options: {udp_multicast: {port: 43114}}``).
 
-``frames:`` maps a DBC frame name to ``{rate_hz, stale_ms, phase}``; every key optional:
+``frames:`` maps a DBC frame name to ``{rate_hz, stale_ms, phase, bus}``; every key optional:
 rate_hz defaults to the DBC's GenMsgCycleTime, stale_ms (how old the last accepted frame
 may be before it is stale; 0 = not checked, for IfActive frames only: a cyclic frame is
 always aged) to 4 periods for cyclic frames and 0 for IfActive frames (the e-stop), phase
 (the loop cycle, modulo the frame's period in cycles, on which the frame goes out) to a
 spread chosen by ``schedule`` so that slow frames do not pile up on one cycle. A frame is
-due on cycles where ``cycle % period == phase``.
+due on cycles where ``cycle % period == phase``. ``bus`` names the rig.yaml ``buses:``
+entry the frame travels on (rig.canopen.config checks it; "" where there is one bus).
 """
 from __future__ import annotations
 
@@ -18,15 +19,18 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import can
+from plant.config import ConfigError, Section, config_path
+from rig.can.dbc import Database, default_dbc_path, load_dbc
+from rig.can.lockstep_bus import known_interfaces
 
-from plant.config import ConfigError, Section
-from rig.can.dbc import DEFAULT_DBC, Database, load_dbc
-
-__all__ = ["BusConfig", "FrameTiming", "CanConfig", "DEFAULT_CONFIG", "frame_bits",
+__all__ = ["BusConfig", "FrameTiming", "CanConfig", "default_config_path", "frame_bits",
            "DEFAULT_STALE_PERIODS"]
 
-DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "rig.yaml"
+def default_config_path() -> Path:
+    """rig.yaml of the configuration directory (plant.config.config_dir)."""
+    return config_path("rig.yaml")
+
+
 DEFAULT_STALE_PERIODS = 4
 
 
@@ -47,7 +51,7 @@ class BusConfig:
     fd: bool = False
     data_bitrate: int = 5_000_000
     max_load_pct: float = 80.0
-    dbc: str = str(DEFAULT_DBC)
+    dbc: str = field(default_factory=lambda: str(default_dbc_path()))
     options: dict = field(default_factory=dict)   # interface -> {kwarg: value}
 
     @classmethod
@@ -60,13 +64,14 @@ class BusConfig:
         max_load = sec.number("max_load_pct", unit="%", min=1, max=100, default=80.0)
         dbc = sec.string("dbc", default="")
         base = Path(sec.file).parent if sec.file and not sec.file.startswith("<") else Path.cwd()
-        dbc_path = str((base / dbc) if dbc else DEFAULT_DBC)
+        dbc_path = str((base / dbc) if dbc else default_dbc_path())
         options: dict = {}
         opt = sec.section("options", default_empty=True)
+        known = known_interfaces()
         for name in opt.keys():
-            if name not in can.interfaces.VALID_INTERFACES:
+            if name not in known:
                 raise opt.error(name, f"unknown python-can interface '{name}' (known: "
-                                f"{', '.join(sorted(can.interfaces.VALID_INTERFACES))})")
+                                f"{', '.join(sorted(known))})")
             kw = opt.section(name)
             values = {}
             for key in kw.keys():
@@ -89,6 +94,7 @@ class FrameTiming:
     stale_s: float            # 0: age not checked
     phase: int | None = None  # None: chosen by CanConfig.schedule
     where: str = ""           # "FILE:LINE" of its rig.yaml entry, for messages
+    bus: str = ""             # its `buses:` entry ("" : the only bus)
 
     @property
     def period_s(self) -> float:
@@ -111,11 +117,11 @@ class CanConfig:
 
     @classmethod
     def load(cls, path: str | Path | None = None) -> "CanConfig":
-        return cls.from_section(Section.load(path or DEFAULT_CONFIG))
+        return cls.from_section(Section.load(path or default_config_path()))
 
     @classmethod
     def default(cls) -> "CanConfig":
-        return cls.load(DEFAULT_CONFIG)
+        return cls.load(default_config_path())
 
     def schedule(self, dt: float = 1e-3) -> dict[str, tuple[int, int]]:
         """frame name -> (period in loop cycles, phase); see ``_plan``."""
@@ -203,8 +209,9 @@ def timings_from_section(sec: Section, db: Database) -> dict[str, FrameTiming]:
             raise entry.error("stale_ms", f"{stale_ms:g} ms is shorter than one period "
                               f"({1000 / rate:g} ms at {rate:g} Hz)")
         phase = entry.integer("phase", min=0, default=None)
+        bus = entry.string("bus", default="")
         entry.done()
         out[name] = FrameTiming(name, float(rate), stale_ms / 1000.0, phase,
-                                f"{sec.file}:{sec.line_of(name) or ''}")
+                                f"{sec.file}:{sec.line_of(name) or ''}", bus)
     sec.done()
     return out

@@ -24,7 +24,7 @@ def register(sub) -> None:
                                    "arrive, a summary at the end, resumable.",
                        epilog=EPILOG)
     p.add_argument("file", help="campaign YAML, e.g. configs/campaigns/slip_robustness.yaml")
-    add_engine_arguments(p, "", "logs/campaign-NAME")
+    add_engine_arguments(p, "", "campaign-NAME")
     p.add_argument("--logs", choices=("all", "failed", "none"),
                    help="MCAP logs to keep in DIR/logs (default: the file's logs:, failed)")
     p.add_argument("--check", action="store_true",
@@ -40,8 +40,8 @@ def register(sub) -> None:
 def add_engine_arguments(p, what: str, default_dir: str) -> None:
     """-o DIR, --workers N, --scheduler ADDRESS (rig campaign, rig replay --controllers)."""
     p.add_argument("-o", "--out", metavar="DIR",
-                   help=f"{what}results directory (default {default_dir} in the project); "
-                        f"the same DIR again resumes")
+                   help=f"{what}results directory (default LOGDIR/{default_dir}, LOGDIR: "
+                        f"$RIG_LOG_DIR, else ./logs); the same DIR again resumes")
     p.add_argument("--workers", type=int, metavar="N",
                    help=f"{what}local worker processes (default: one per core)")
     p.add_argument("--scheduler", metavar="ADDRESS",
@@ -59,8 +59,9 @@ def check_engine_arguments(args) -> None:
 
 
 def default_out(name: str):
-    from rig.session import REPO
-    return REPO / "logs" / f"campaign-{name}"
+    """LOGDIR/campaign-NAME (rig.session.log_dir: $RIG_LOG_DIR, else ./logs)."""
+    from rig.session import log_dir
+    return log_dir() / f"campaign-{name}"
 
 
 def run(args) -> int:

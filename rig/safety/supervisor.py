@@ -7,7 +7,7 @@ Pure and deterministic (no clock, no I/O): the integrator calls, once per cycle,
     # run the controllers if d.passthrough; while stopping, run the ratio controller with
     # setpoint r_g = d.r_g_hold (shift_rate 0) if d.override["T_mp"] is None
     cmd = sup.commands(d, ctrl_cmd, meas)                     # the dict to encode and send
-    publish d.events on /rig/events; send d.heartbeat (alive, state) when not None
+    publish d.events on /rig/events; the heartbeat carries sup.rig_state() at its DBC rate
 
 ``requests``: start, stop, reset [bool]; estop [reason text or bool: Ctrl-C, SIGTERM];
 abort [the sequence's abort reason or None]; done [bool: the sequence finished]; fault
@@ -28,11 +28,11 @@ import enum
 import math
 from dataclasses import dataclass, field
 
-from rig.can.dbc import RIG_STATES
+from rig.can.dbc import load_dbc
 from rig.safety.limits import Limits
 from rig.safety.safestop import SafeStop
 from rig.safety.settings import SafeStopConfig, WatchdogConfig
-from rig.safety.watchdogs import AMPS, Watchdogs, frame_signals, status_value
+from rig.safety.watchdogs import Watchdogs, frame_signals, status_value
 
 WARN_REARM_S = 1.0  # s: a warning condition absent this long ends its episode
 _ZERO = {"T_mp": 0.0, "T_ms": 0.0, "T_d": 0.0, "T_l": 0.0}
@@ -41,7 +41,7 @@ _INF = math.inf
 
 
 class State(enum.IntEnum):
-    """Rig states; the value is what the heartbeat carries."""
+    """Rig states (the heartbeat carries rig_state(): the DBC's state codes)."""
     IDLE = 0
     ARMED = 1
     RUNNING = 2
@@ -51,9 +51,6 @@ class State(enum.IntEnum):
 
 
 _LIVE = frozenset((State.ARMED, State.RUNNING, State.STOPPING))  # amplifiers (being) enabled
-# what the watchdogs are told is enabled (read only, shared by every cycle)
-_ENABLED_ALL = dict.fromkeys(AMPS, True)
-_ENABLED_NONE = dict.fromkeys(AMPS, False)
 
 
 @dataclass(frozen=True)
@@ -78,7 +75,6 @@ class Decision:
     override: dict | None = None       # STOPPING/FAULT: T_mp (None: ratio ctrl), T_ms, T_d, T_l
     r_g_hold: float | None = None      # ratio setpoint while stopping
     phase: str = ""                    # safe stop phase: ramp, hold, release, done
-    heartbeat: tuple[int, int] | None = None   # (alive 0..15, rig_state code) when due
     events: list[Event] = field(default_factory=list)
     finished: bool = False             # SAFE, or FAULT with its stop done
     ok: bool = False                   # finished in SAFE
@@ -105,16 +101,23 @@ class Supervisor:
     def __init__(self, limits: Limits, watchdog_cfg: WatchdogConfig,
                  safe_stop_cfg: SafeStopConfig, dt: float,
                  frame_signals: dict | None = None, load_ratio: float | None = None,
-                 status_bits: dict | None = None):
+                 status_bits: dict | None = None, state_codes: dict | None = None,
+                 amps: tuple | None = None):
         """dt [s]: the loop step. frame_signals {frame: measurement keys} tells which
         signals a stale frame takes away (rig/can's DBC view). load_ratio (omega_l per
         omega_s, plant gears) adds the omega_s plausibility check; omega_p is always
-        checked against omega_d (the drive motor turns the input shaft)."""
+        checked against omega_d (the drive motor turns the input shaft). state_codes:
+        the heartbeat's state codes, amps: the drives (default: configs/empact.dbc's)."""
         self.limits, self.wcfg, self.scfg, self.dt = limits, watchdog_cfg, safe_stop_cfg, dt
         plaus = [("omega_p", "omega_d", 1.0)]
         if load_ratio:
             plaus.append(("omega_s", "omega_l", float(load_ratio)))
-        self.watchdogs = Watchdogs(watchdog_cfg, limits, frame_signals, plaus, status_bits)
+        self.watchdogs = Watchdogs(watchdog_cfg, limits, frame_signals, plaus, status_bits, amps)
+        self.amps = self.watchdogs.amps
+        self.state_codes = dict(state_codes) if state_codes is not None else load_dbc().rig_states
+        # what the watchdogs are told is enabled (read only, shared by every cycle)
+        self._enabled_all = dict.fromkeys(self.amps, True)
+        self._enabled_none = dict.fromkeys(self.amps, False)
         self.state = State.IDLE
         self.stop: SafeStop | None = None
         self.last: dict = dict(_ZERO)
@@ -125,8 +128,6 @@ class Supervisor:
         self._t: float | None = None
         self._t_state = 0.0
         self._start_pending: float | None = None
-        self._hb_next: float | None = None
-        self._alive = 0
         self._decision: Decision | None = None
         self._not_finite: set[str] = set()   # command keys a controller gave as NaN/inf
 
@@ -134,11 +135,12 @@ class Supervisor:
     def from_config(cls, root, dt: float, db=None, load_ratio: float | None = None) -> "Supervisor":
         """From the whole rig.yaml Section (limits, watchdogs, safe_stop) and the DBC
         (rig.can.dbc.Database; default configs/empact.dbc) for the frame -> signals map."""
-        from rig.can.dbc import load_dbc
+        db = db or load_dbc()
         return cls(Limits.from_section(root.section("limits")),
                    WatchdogConfig.from_section(root.section("watchdogs")),
                    SafeStopConfig.from_section(root.section("safe_stop")), dt,
-                   frame_signals=frame_signals(db or load_dbc()), load_ratio=load_ratio)
+                   frame_signals=frame_signals(db), load_ratio=load_ratio,
+                   state_codes=db.rig_states, amps=db.keys.amps)
 
     # -- events and transitions --------------------------------------------------------
     def _emit(self, level: str, text: str) -> None:
@@ -297,7 +299,6 @@ class Supervisor:
                 self._goto(State.SAFE, f"safe stop complete ({self.stop.reason})")
 
         d = self._decide()
-        d.heartbeat = self._heartbeat(t)
         self._decision = d
         return d
 
@@ -321,12 +322,12 @@ class Supervisor:
 
     def _run_if_enabled(self, t: float, meas: dict) -> None:
         bit = self.watchdogs.bits["enabled"]
-        off = [a for a in AMPS if not (status_value(meas.get(f"{a}_status")) or 0) & bit]
+        off = [a for a in self.amps if not (status_value(meas.get(f"{a}_status")) or 0) & bit]
         if not off:   # (an amplifier that never enables is the watchdogs' fault)
             self._goto(State.RUNNING, "amplifiers enabled")
 
     def _enabled(self) -> dict[str, bool]:
-        return _ENABLED_ALL if self._live else _ENABLED_NONE
+        return self._enabled_all if self._live else self._enabled_none
 
     def _decide(self) -> Decision:
         st = self.state
@@ -341,7 +342,7 @@ class Supervisor:
         elif self.stop is not None:
             phase = "done"
         return Decision(st, on, on, on, on, st == State.RUNNING, override, r_g_hold, phase,
-                        None, self._events,
+                        self._events,
                         st == State.SAFE or (st == State.FAULT and not stopping),
                         st == State.SAFE)
 
@@ -349,26 +350,15 @@ class Supervisor:
         """RIG_HEARTBEAT.rig_state (DBC codes): RUN while armed or running, SAFE_STOP while
         any stop runs (the devices must keep following the commands), FAULT or ESTOP after
         a fault stop, IDLE otherwise."""
-        st = self.state
+        st, codes = self.state, self.state_codes
         if self.stop is not None and not self.stop.done:
-            return RIG_STATES["SAFE_STOP"]
+            return codes["SAFE_STOP"]
         if st in (State.ARMED, State.RUNNING):
-            return RIG_STATES["RUN"]
+            return codes["RUN"]
         if st == State.FAULT:
             estop = self._fault_keys & {"estop", "estop_frame"}
-            return RIG_STATES["ESTOP" if estop else "FAULT"]
-        return RIG_STATES["IDLE"]
-
-    def _heartbeat(self, t: float) -> tuple[int, int] | None:
-        """(alive, rig_state) every heartbeat_period_ms; alive counts mod 16 (4-bit)."""
-        period = self.wcfg.heartbeat_period_ms / 1000.0
-        if self._hb_next is not None and t < self._hb_next - 0.5 * self.dt:
-            return None
-        nxt = t + period if self._hb_next is None else self._hb_next + period
-        self._hb_next = nxt if nxt > t else t + period   # after a stall: no burst
-        hb = (self._alive, self.rig_state())
-        self._alive = (self._alive + 1) % 16
-        return hb
+            return codes["ESTOP" if estop else "FAULT"]
+        return codes["IDLE"]
 
     # -- commands ------------------------------------------------------------------------
     def commands(self, d: Decision, ctrl: dict | None = None, meas: dict | None = None) -> dict:

@@ -8,7 +8,8 @@ supervisor decides what a finding does in its current state.
 Inputs (all SI; counters are cumulative since start, the watchdog takes differences):
   ages    {frame_name: (age_s, limit_s)}  a frame older than its limit is stale
   health  {"rejected": {reason: n} or n, "unknown_ids": n, "bus_errors": n,
-           "bus_off": bool, "overruns": n, "stall_s": duration of the last stall [s]}
+           "bus_off": bool, "second_master": n, "kernel_drops": n, "overruns": n,
+           "stall_s": duration of the last stall [s]}
   meas    the shared measurement keys; <x>_status bits per AMP_STATUS_BITS
 """
 from __future__ import annotations
@@ -17,38 +18,31 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Iterable
 
-from rig.can.dbc import (RIG_NODE, STATUS_ENABLED, STATUS_FAULT, STATUS_TRIPPED,
-                        STATUS_WATCHDOG, Database)
+from rig.can.dbc import (STATUS_ENABLED, STATUS_FAULT, STATUS_TRIPPED, STATUS_WATCHDOG,
+                        Database, load_dbc)
 from rig.safety.limits import Limits
 from rig.safety.settings import WatchdogConfig
 
-AMPS = ("mp", "ms", "d", "l")
-# Bits of <x>_status (mp_status, ms_status, d_status, l_status): the DBC's status nibble.
+# Bits of <amp>_status (mp_status, ms_status, d_status, l_status): the DBC's status nibble.
 AMP_STATUS_BITS = {"enabled": STATUS_ENABLED, "fault": STATUS_FAULT, "tripped": STATUS_TRIPPED,
                    "watchdog": STATUS_WATCHDOG}
 DOWN_BITS = ("fault", "tripped", "watchdog")   # any of these: the amplifier gives no torque
-_TORQUE = {"mp": "T_mp", "ms": "T_ms", "d": "T_d", "l": "T_l"}
+
+
+def default_amps() -> tuple:
+    """The drives of the default DBC (configs/empact.dbc): mp, ms, d, l. A drive ``amp``
+    reports ``<amp>_status`` and its torque ``T_<amp>_act``; the rig commands ``T_<amp>``."""
+    return load_dbc().keys.amps
 
 
 def feedback_frames(db: Database) -> list:
     """The cyclic frames the devices send to the rig: each one is watched for staleness."""
-    return [f for f in db.received_by([RIG_NODE]) if f.send_type == "Cyclic"]
+    return [f for f in db.received_by([db.controller]) if f.send_type == "Cyclic"]
 
 
 def frame_signals(db: Database) -> dict[str, tuple[str, ...]]:
     """{feedback frame: the measurement keys it carries}, for Supervisor(frame_signals=)."""
     return {f.name: f.keys for f in feedback_frames(db)}
-
-
-def health_from(stats: dict, info=None, bus_off: bool = False, bus_errors: int = 0) -> dict:
-    """The ``health`` input from the rig Endpoint's ``stats`` and the loop's CycleInfo.
-    bus_errors: error frames counted by the endpoint plus any the interface reports."""
-    from rig.devices import REJECT_REASONS
-    return {"rejected": {r: stats.get(r, 0) for r in REJECT_REASONS},
-            "unknown_ids": stats.get("unknown_id", 0),
-            "bus_errors": stats.get("error_frames", 0) + bus_errors, "bus_off": bus_off,
-            "overruns": getattr(info, "overruns", 0),
-            "stall_s": getattr(info, "stall_us", 0.0) * 1e-6}
 
 
 @dataclass(frozen=True)
@@ -98,10 +92,11 @@ class Watchdogs:
     def __init__(self, cfg: WatchdogConfig, limits: Limits,
                  frame_signals: dict[str, Iterable[str]] | None = None,
                  plausibility: list[tuple[str, str, float]] | None = None,
-                 status_bits: dict[str, int] | None = None):
+                 status_bits: dict[str, int] | None = None, amps: tuple | None = None):
         """frame_signals: which measurement keys each frame carries (to tell which signals
         a stale frame takes away); plausibility: (shaft key, encoder key, encoder turns per
-        shaft turn) pairs; status_bits: overrides AMP_STATUS_BITS."""
+        shaft turn) pairs; status_bits: overrides AMP_STATUS_BITS; amps: the drives
+        (default_amps())."""
         self.cfg, self.limits = cfg, limits
         self.frame_signals = {k: frozenset(v) for k, v in (frame_signals or {}).items()}
         self.plausibility = list(plausibility or [])
@@ -119,15 +114,16 @@ class Watchdogs:
         self._aged: set[str] = set()        # every frame ``ages`` has named so far
         # per amplifier: (name, status key, torque key, measured torque key, tracking floor,
         # persistence keys of "not enabled" and "torque does not follow")
-        self._amps = tuple((a, f"{a}_status", _TORQUE[a], f"{_TORQUE[a]}_act",
-                            0.1 * limits.bands[_TORQUE[a]].soft, f"en:{a}", f"track:{a}")
-                           for a in AMPS)
+        self.amps = tuple(amps) if amps is not None else default_amps()
+        self._amps = tuple((a, f"{a}_status", f"T_{a}", f"T_{a}_act",
+                            0.1 * limits.bands[f"T_{a}"].soft, f"en:{a}", f"track:{a}")
+                           for a in self.amps)
         self._down_mask = sum(self.bits[k] for k in DOWN_BITS)
         # the windowed counters: (health key, window, budget, what)
         self._windowed = (("bus_errors", self._bus_errors, cfg.bus_error_budget, "bus errors"),
                           ("overruns", self._overruns, cfg.overrun_budget, "loop overruns"))
         self.counts = {"rejected": 0, "unknown_ids": 0, "bus_errors": 0, "overruns": 0,
-                       "stalls": 0}
+                       "stalls": 0, "second_master": 0, "kernel_drops": 0}
 
     # -- helpers -----------------------------------------------------------------------
     def _delta(self, key: str, health: dict) -> int:
@@ -220,6 +216,19 @@ class Watchdogs:
             self.counts["unknown_ids"] += n
             out.append(Finding("unknown_ids", "warning",
                                f"frames with unknown ids ignored; {self.counts['unknown_ids']} so far"))
+        n = self._delta("second_master", health)
+        if n:
+            self.counts["second_master"] += n
+            # another sender of the rig's own frames: the devices obey two masters
+            out.append(Finding("second_master", "fault" if active else "warning",
+                               f"{self.counts['second_master']} frame(s) with the rig's own "
+                               "IDs from another sender on the bus (a second controller?)"))
+        n = self._delta("kernel_drops", health)
+        if n:
+            self.counts["kernel_drops"] += n
+            out.append(Finding("kernel_drops", "warning",
+                               f"the kernel dropped {n} frame(s) for the rig's socket; "
+                               f"{self.counts['kernel_drops']} so far"))
         # staleness: which frames are stale now (kept up to date in every state)
         stale = set()
         for name, (age, limit) in ages.items():
