@@ -15,22 +15,9 @@ from plant.config import loads_yaml
 from rig.campaign import paths as P
 from rig.campaign.spec import load_campaign
 from rig.cli import main
+from support.campaign import SHORT_SEQ as SEQ
 
 ROOT = Path(__file__).resolve().parents[1]
-SEQ = """name: tiny
-initial: {r_g: 0.5, clamp_mode: open_loop}
-steps:
-  - name: clamp
-    ramp: {T_ms: 0.2, duration: 0.2}
-  - name: spin up
-    ramp: {omega_p: 50, rate: 50}
-  - name: load on
-    set: {T_load: 20}
-  - name: settle
-    hold: 0.4
-  - name: load off
-    ramp: {T_load: 0, duration: 0.2}
-"""
 
 
 @pytest.fixture
@@ -78,9 +65,9 @@ def test_a_value_outside_its_bounds_is_refused_by_its_own_reader(camp_dir, capsy
     assert f"{f}:4: parameters.plant.traction.scale: 3.0:" in err
     assert "traction.scale.value: must be <= 2, got 3" in err
     f = write(camp_dir, "design: lhs\npoints: 10\nparameters:\n"
-                        "  sequence.T_load: {min: 10, max: 300}\n")
+                        "  sequence.initial.T_load: {min: 0, max: 300}\n")
     err = refused(f, capsys)            # the range's end, against the rig's limits
-    assert "parameters.sequence.T_load: 300.0" in err and "limits.T_l.soft" in err
+    assert "parameters.sequence.initial.T_load: 300.0" in err and "limits.T_l.soft" in err
     f = write(camp_dir, "parameters:\n  gains.slip.g_min: {values: [0.06]}\n")
     assert "must be below g_max" in refused(f, capsys)      # a cross-check of the reader
 
@@ -125,7 +112,7 @@ def test_sequence_paths_name_one_value(tmp_path):
     smoke = loads_yaml((ROOT / "configs/sequences/smoke.yaml").read_text())
     tiny = loads_yaml(SEQ)
     # the one step that sets T_load other than its default, the named step, the index
-    assert P.sequence_keys("sequence.T_load", tiny) == ("steps", 2, "set", "T_load")
+    assert P.sequence_keys("sequence.T_load", tiny) == ("steps", 2, "ramp", "T_load")
     assert P.sequence_keys("sequence.load step.T_load", smoke) == ("steps", 8, "set", "T_load")
     assert P.sequence_keys("sequence.steps[4].duration", smoke) == ("steps", 4, "ramp", "duration")
     assert P.sequence_keys("sequence.settle.duration", smoke) == ("steps", 5, "hold")
@@ -161,7 +148,7 @@ def test_points_carry_their_values_and_keys(camp_dir):
     assert pts[0].inject == ["gross_slip@1.5"]
     plant = loads_yaml(pts[4].files["plant.yaml"])
     seq = loads_yaml(pts[4].files["sequence.yaml"])
-    assert plant["traction"]["scale"]["value"] == 1.0 and seq["steps"][2]["set"]["T_load"] == 20.0
+    assert plant["traction"]["scale"]["value"] == 1.0 and seq["steps"][2]["ramp"]["T_load"] == 20.0
     assert pts[0].files["rig.yaml"] == (ROOT / "configs/rig.yaml").read_text()   # untouched
     assert load_campaign(f).points()[3].key == pts[3].key        # the key is the content
 

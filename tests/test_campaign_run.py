@@ -24,24 +24,9 @@ from rig.campaign.engine import Task, run_tasks
 from rig.campaign.point import run_point
 from rig.campaign.spec import load_campaign
 from rig.cli import main
+from support.campaign import SHORT_SEQ as SEQ
 
 ROOT = Path(__file__).resolve().parents[1]
-SEQ = """name: short
-initial: {r_g: 0.5, clamp_mode: open_loop, omega_p: 0, T_load: 0, T_ms: 0}
-steps:
-  - name: clamp
-    ramp: {T_ms: 0.2, duration: 0.2}
-  - name: spin up
-    ramp: {omega_p: 50, rate: 50}
-  - name: load on
-    ramp: {T_load: 20, duration: 0.2}
-  - name: settle
-    hold: 0.4
-  - name: load off
-    ramp: {T_load: 0, duration: 0.2}
-  - name: spin down
-    ramp: {omega_p: 0, rate: 50}
-"""
 CAMPAIGN = """name: short
 sequence: short.yaml
 parameters:
@@ -191,6 +176,18 @@ def _free_port() -> int:
     return port
 
 
+def scheduler_address(sfile: Path, timeout: float = 60.0) -> str:
+    """The address in the scheduler's file once it is written whole (the file appears
+    before its text)."""
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        try:
+            return json.loads(sfile.read_text())["address"]
+        except (OSError, ValueError, KeyError):
+            time.sleep(0.1)
+    raise AssertionError(f"the scheduler wrote no address into {sfile} in {timeout} s")
+
+
 def test_a_worker_killed_mid_campaign_loses_nothing(local, files, tmp_path):
     """A real scheduler and two workers, each its own process on 127.0.0.1; the campaign
     (the 4 slip points) through --scheduler; one worker SIGKILLed while it runs a point:
@@ -205,10 +202,7 @@ def test_a_worker_killed_mid_campaign_loses_nothing(local, files, tmp_path):
                               cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL)]
     try:
-        t_end = time.monotonic() + 60
-        while not sfile.exists() and time.monotonic() < t_end:
-            time.sleep(0.1)
-        address = json.loads(sfile.read_text())["address"]
+        address = scheduler_address(sfile)
         workers = [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker",
                                      "--scheduler-file", str(sfile), "--nthreads", "1",
                                      "--no-nanny", "--no-dashboard", "--name", f"w{i}"],

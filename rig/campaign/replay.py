@@ -170,7 +170,7 @@ def _summary(out: Path, table: Table, gains: str | None, params: str | None) -> 
     what = (f"gains {gains}" if gains else "") + (" and " if gains and params else "") + \
         (f"plant parameters {params}" if params else "")
     notes = [f"candidate: {what or 'each log its own gains and parameters'}",
-             "passed: identical commands on every RUNNING cycle; failed: a command differs "
+             "passed: identical commands on every cycle compared; failed: a command differs "
              "(the row says which, from when)"]
     metrics = [(f"{ch}_max_abs", "N m") for ch in CHANNELS] + [
         (f"{ch}_mismatches", "cycles") for ch in CHANNELS]
