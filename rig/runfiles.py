@@ -15,7 +15,7 @@ from rig.can.busload import check_bus_load
 from rig.rigconfig import load_rig_config
 from rig.sequence import load_sequence
 
-__all__ = ["RunFiles", "load_run_files"]
+__all__ = ["RunFiles", "load_run_files", "check_run_files"]
 
 
 @dataclass(frozen=True)
@@ -38,7 +38,16 @@ def load_run_files(sequence: str | None = None, *, config: str | None = None,
     rc = load_rig_config(config)
     prm = load_params(params)
     gns = load_gains(gains) if with_gains or gains or sequence else None
-    seq = (load_sequence(sequence, rc.limits, prm, gains=gns) if sequence is not None
-           else None)
+    return check_run_files(rc, prm, gns, sequence)
+
+
+def check_run_files(rc, params, gains, sequence: str | None = None,
+                    text: str | None = None) -> RunFiles:
+    """The checks across loaded files: the sequence (at ``sequence``, or ``text`` under
+    that name) against the limits, the plant and the gains, and the bus load of the
+    configured frames. load_run_files and a campaign's check of its points
+    (rig/campaign/spec.py, each distinct file loaded once) both end here."""
+    seq = (load_sequence(sequence, rc.limits, params, gains=gains, text=text)
+           if sequence is not None else None)
     check_bus_load(rc.can, rc.loop.dt)
-    return RunFiles(rc, prm, gns, seq)
+    return RunFiles(rc, params, gains, seq)

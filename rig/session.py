@@ -32,8 +32,7 @@ from rig.can.bus import open_bus, parse_bus_spec
 from rig.can.endpoint import Endpoint
 from rig.cycle import REALTIME_WARMUP_S, RigCycle, RigUpdate
 from rig.errors import UserError
-from rig.faults.catalogue import catalogue, parse_inject
-from rig.faults.injector import FaultInjection, FaultyDevices, Injector
+from rig.faults.injector import FaultInjection, FaultyDevices, injector_for
 from rig.hardware.dbc import DbcHardware
 from rig.lockstep import LockstepScheduler
 from rig.log.runlog import log_problem, open_run_log, refuse_existing_log, utc_now
@@ -102,11 +101,8 @@ class Session:
         self.spec = parse_bus_spec(bus)
         self.fast = fast
         self.dt = self.rc.loop.dt
-        faults = catalogue(self.rc.can, self.rc.watchdogs, self.rc.sim.device_watchdog_s * 1e3)
-        names = [f.name for f in faults]
-        injections = [parse_inject(text, names) for text in inject]
-        self.injector = Injector(injections, self.rc.can.db, faults) if injections else None
-        if injections and not self.spec.is_sim:
+        self.injector = injector_for(self.rc, inject)
+        if self.injector is not None and not self.spec.is_sim:
             raise UserError("--inject works on the simulated rig only (--bus sim)")
         self.log_path = (None if no_log else Path(log) if log
                          else default_log_path(self.seq.name, log_dir))

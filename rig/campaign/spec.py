@@ -268,9 +268,8 @@ def load_campaign(path: str | Path, check: bool = True) -> Campaign:
         seq = load_sequence(str(spath), objs["rc"].limits, objs["params"], gains=objs["gains"])
         sequences.append((str(spath), stext, loads_yaml(stext, str(spath)), seq.name))
 
-    from rig.faults.catalogue import catalogue, parse_inject
-    rc = objs["rc"]
-    faults = [f.name for f in catalogue(rc.can, rc.watchdogs, rc.sim.device_watchdog_s * 1e3)]
+    from rig.faults.catalogue import parse_inject, rig_catalogue
+    faults = [f.name for f in rig_catalogue(objs["rc"])]
     inject = []
     for i, v, line in root.items("inject", default_empty=True):
         try:
@@ -542,7 +541,7 @@ class Checker:
     def _load(self, pt: Point) -> None:
         from controllers.gains import Gains
         from plant.params import load_params
-        from rig.sequence import load_sequence
+        from rig.runfiles import check_run_files
         f = pt.files
         rc = self._rig_config(f["rig.yaml"], self.camp.base["dbc_name"], self.camp.base["dbc"])
         params = _cached(self._plant, f["plant.yaml"],
@@ -551,16 +550,13 @@ class Checker:
                         lambda t: Gains.from_text(t, str(self._file("controllers.yaml"))))
         key = (f["sequence.yaml"], f["rig.yaml"], f["plant.yaml"], f["controllers.yaml"])
         if key not in self._seq:
-            load_sequence(self._file("sequence.yaml"), rc.limits, params, gains=gains,
-                          text=f["sequence.yaml"])
+            check_run_files(rc, params, gains, self._file("sequence.yaml"),
+                            text=f["sequence.yaml"])
             self._seq[key] = True
         ikey = (f["rig.yaml"], tuple(pt.inject))
         if pt.inject and ikey not in self._inject:
-            from rig.faults.catalogue import catalogue, parse_inject
-            from rig.faults.injector import Injector
-            faults = catalogue(rc.can, rc.watchdogs, rc.sim.device_watchdog_s * 1e3)
-            names = [x.name for x in faults]
-            Injector([parse_inject(t, names) for t in pt.inject], rc.can.db, faults)
+            from rig.faults.injector import injector_for
+            injector_for(rc, pt.inject)
             self._inject[ikey] = True
 
     def _file(self, name: str) -> Path:
@@ -568,15 +564,12 @@ class Checker:
 
     def _rig_config(self, text: str, dbc_name: str, dbc: str):
         if text not in self._rig:
-            from rig.can.busload import check_bus_load
             from rig.rigconfig import load_rig_config
             d = Path(self._tmp.name) / f"rig-{len(self._rig)}"
             d.mkdir()
             (d / dbc_name).write_text(dbc, encoding="utf-8")
             (d / "rig.yaml").write_text(text, encoding="utf-8")
-            rc = load_rig_config(d / "rig.yaml")
-            check_bus_load(rc.can, rc.loop.dt)
-            self._rig[text] = rc
+            self._rig[text] = load_rig_config(d / "rig.yaml")
         return self._rig[text]
 
 

@@ -41,6 +41,12 @@ class Fault:
         return {"name": self.name, "bound_ms": self.bound_ms, "outcome": self.outcome}
 
 
+def rig_catalogue(rc) -> list[Fault]:
+    """The catalogue of the rig configured by ``rc`` (rig.rigconfig.RigConfig): its
+    frames, watchdogs and simulated devices' watchdog."""
+    return catalogue(rc.can, rc.watchdogs, rc.sim.device_watchdog_s * 1e3)
+
+
 def catalogue(can_cfg: CanConfig | None = None, wd: WatchdogConfig | None = None,
               device_watchdog_ms: float = 20.0) -> list[Fault]:
     """Every fault with its bound, from the frames (DBC, rates and staleness limits of
@@ -162,4 +168,4 @@ def parse_inject(text: str, names: list[str] | None = None) -> Injection:
     return Injection(name, t)
 
 
-__all__ = ["Fault", "Injection", "catalogue", "parse_inject", "DT_MS", "MARGIN_MS"]
+__all__ = ["Fault", "Injection", "catalogue", "rig_catalogue", "parse_inject", "DT_MS", "MARGIN_MS"]

@@ -35,11 +35,20 @@ import copy
 from rig.can.dbc import Database, load_dbc
 from rig.errors import UserError
 from rig.faults.actions import FrameAction, Other
-from rig.faults.catalogue import Fault, Injection, catalogue
+from rig.faults.catalogue import Fault, Injection, catalogue, parse_inject, rig_catalogue
 from rig.hardware.base import HardwareInterface, Reading
 from rig.sim.node import DeviceCycle
 
 __all__ = ["Injector", "FaultyBus", "FaultInjection", "FaultyDevices"]
+
+
+def injector_for(rc, inject) -> "Injector | None":
+    """The Injector of ``inject`` (NAME@SECONDS texts, --inject) on the rig configured by
+    ``rc``; None without any. A bad text is a UserError naming it."""
+    faults = rig_catalogue(rc)
+    names = [f.name for f in faults]
+    injections = [parse_inject(text, names) for text in inject]
+    return Injector(injections, rc.can.db, faults) if injections else None
 
 
 class Injector:

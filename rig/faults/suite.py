@@ -52,9 +52,9 @@ AMP_KEYS = ("en_mp", "en_ms", "en_d", "en_l")
 
 def _faults(config: str | None):
     from rig.rigconfig import load_rig_config
-    from rig.faults.catalogue import catalogue
+    from rig.faults.catalogue import rig_catalogue
     rc = load_rig_config(config)
-    return rc, catalogue(rc.can, rc.watchdogs, rc.sim.device_watchdog_s * 1e3)
+    return rc, rig_catalogue(rc)
 
 
 def is_gross_slip(fault, db) -> bool:
