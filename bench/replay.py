@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import os
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -126,4 +127,7 @@ def run(repeats: int = 3) -> dict:
     }
     for key in steps[0]:
         out[f"replay_{key}_us_per_cycle"] = statistics.median(s[key] for s in steps)
+    print("replay split [us/cycle]: " + ", ".join(
+        f"{k} {out[f'replay_{k}_us_per_cycle']}" for k in ("read", "inflate", *steps[0])),
+        file=sys.stderr)
     return out

@@ -2,7 +2,18 @@
 (figures, not tests).
 
 lockstep: the smoke sequence on the simulated rig in lockstep, --fast, with logging:
-    lockstep_rt_factor = rig seconds per wall second (median of 3 runs).
+    lockstep_rt_factor = rig seconds per wall second (median of 3 runs). The split per
+    1 ms cycle [us] (lockstep_split(): ``repeats`` more runs with the methods timed by
+    bench.split, medians): ``lockstep_rig_cycle_us`` (RigCycle.cycle: the rig's read,
+    update, write and log tap), its parts ``lockstep_rig_read_us`` (DbcHardware.read:
+    bus and device layer), ``lockstep_rig_update_us`` (RigUpdate.update: estimates,
+    supervisor, sequence, controllers) and ``lockstep_rig_write_us`` (DbcHardware.write:
+    encoding and sending), ``lockstep_log_tick_us`` (LogTap.tick: batches handed to the
+    writer); ``lockstep_sim_node_us`` (the simulator node's publish, receive and
+    advance), its part ``lockstep_plant_step_us`` (the compiled plant step);
+    ``lockstep_writer_cpu_us`` (the log writer process's CPU per cycle, on the other
+    core when one is free); ``lockstep_rest_us`` (the loop and scheduler: the wall per
+    cycle less the rig cycle and the simulator node).
 loop: 60 s at 1 kHz against the simulator as a second process over udp_multicast in a
     private network namespace: the rig loop's lateness p50/p99/max, overruns, CPU per
     cycle, the simulator's own figures beside them, frames sent against received (the
@@ -41,8 +52,46 @@ def lockstep(repeats: int = 3) -> dict:
                 raise RuntimeError(f"lockstep bench run failed: {res.reason}")
             factors.append(res.sim_time / res.wall_time)
             walls.append(res.timing.get("wall_compute_us_mean", 0.0))
-    return {"lockstep_rt_factor": round(statistics.median(factors), 2),
-            "lockstep_us_per_cycle": round(statistics.median(walls), 1)}
+    out = {"lockstep_rt_factor": round(statistics.median(factors), 2),
+           "lockstep_us_per_cycle": round(statistics.median(walls), 1)}
+    out.update(lockstep_split(repeats))
+    print("lockstep split [us/cycle]: " + ", ".join(
+        f"{k[9:-3]} {v}" for k, v in out.items() if k.endswith("_us")), file=sys.stderr)
+    return out
+
+
+def lockstep_split(repeats: int = 3) -> dict:
+    """Where a lockstep cycle's time goes (see the module docstring), medians [us]."""
+    from bench.split import per_cycle_us, timed
+    from plant.model import Plant
+    from rig.cycle import RigCycle, RigUpdate
+    from rig.hardware.dbc import DbcHardware
+    from rig.log.tap import LogTap
+    from rig.session import Session
+    from rig.sim.node import SimNode
+    parts = {"rig_cycle": (RigCycle, "cycle"), "rig_read": (DbcHardware, "read"),
+             "rig_update": (RigUpdate, "update"), "rig_write": (DbcHardware, "write"),
+             "log_tick": (LogTap, "tick"), "sim_publish": (SimNode, "publish"),
+             "sim_receive": (SimNode, "receive"), "sim_advance": (SimNode, "advance"),
+             "plant_step": (Plant, "step")}
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(repeats):
+            s = Session(str(REPO / "configs/sequences/smoke.yaml"), fast=True,
+                        log=Path(tmp) / f"s{i}.mcap")
+            with timed(parts) as (acc, calls):
+                res = s.run()
+            if not res.ok:
+                raise RuntimeError(f"lockstep split run failed: {res.reason}")
+            us = per_cycle_us(acc, calls, res.cycles)
+            us["sim_node"] = round(us.pop("sim_publish") + us.pop("sim_receive")
+                                   + us.pop("sim_advance"), 2)
+            summary = res.rig.tap.summary or {}
+            us["writer_cpu"] = round(summary.get("writer_cpu_s", 0.0) / res.cycles * 1e6, 2)
+            wall = res.timing.get("wall_compute_us_mean", 0.0)
+            us["rest"] = round(max(0.0, wall - us["rig_cycle"] - us["sim_node"]), 2)
+            rows.append(us)
+    return {f"lockstep_{k}_us": statistics.median(r[k] for r in rows) for k in rows[0]}
 
 
 def loop(seconds: float = 60.0, sequence: str = "configs/sequences/steady_60s.yaml",
