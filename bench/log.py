@@ -61,7 +61,7 @@ def _cycle(ch, k: int) -> list:
 
 def _one_run(cycles: int) -> tuple[float, float]:
     """Writer-bound: the values are made before the clock starts, so the rig side
-    only puts, ticks and pickles."""
+    only puts, ticks and encodes the batches."""
     from rig.log.tap import LogTap
     with tempfile.TemporaryDirectory() as d:
         tap = LogTap(os.path.join(d, "bench.mcap"), blocking=True)
@@ -83,9 +83,9 @@ def _one_run(cycles: int) -> tuple[float, float]:
 
 def _put_cost(n: int = 200_000) -> tuple[float, float]:
     """Loop-side cost without a writer: put (append a tuple) and the handover's
-    pickling, per message."""
-    import pickle
+    encoding (rig.log.wire.batch_frame), per message."""
     from rig.log.tap import LogChannel
+    from rig.log.wire import batch_frame
     buf: list = []
     ch = LogChannel(1, "/x", (), buf.append)
     v = (1.0, 2.0, 3.0, 4.0, 5.0, 6.0)
@@ -97,7 +97,7 @@ def _put_cost(n: int = 200_000) -> tuple[float, float]:
     batch = buf[:650]                     # 50 cycles of 13 messages
     t0 = time.perf_counter_ns()
     for _ in range(200):
-        pickle.dumps(("m", batch), protocol=pickle.HIGHEST_PROTOCOL)
+        batch_frame(batch)
     pickle_us = (time.perf_counter_ns() - t0) / 200 / 650 / 1e3
     return put_us, pickle_us
 

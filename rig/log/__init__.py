@@ -1,5 +1,5 @@
 """MCAP logging off the real-time loop: ``LogTap`` (loop side: a tuple appended per
-message, pickled at the handover; `rig bench log` gives both costs, ``tap_put_us`` and
+message, encoded at the handover (rig/log/wire.py); `rig bench log` gives both costs, ``tap_put_us`` and
 ``tap_handover_us_per_msg``), a writer process (JSON, zstd chunks, summary), and a
 tolerant reader.
 

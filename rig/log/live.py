@@ -20,7 +20,6 @@ import json
 import math
 import mmap
 import os
-import pickle
 import select
 import socket
 import struct
@@ -34,6 +33,7 @@ from multiprocessing.connection import Connection
 from pathlib import Path
 
 from rig.errors import UserError
+from rig.log import wire
 
 __all__ = ["LiveOptions", "StopFlag", "LiveProcess", "DEFAULT_ADDRESS", "add_live_arguments",
            "live_from_args", "parse_address", "child_env", "is_loopback", "live_line",
@@ -273,7 +273,7 @@ class LiveProcess:
         self.info = reply[1]                     # {"url", "port", "host"}
 
     def forward(self, frame: bytes, messages: int = 0, droppable: bool = True) -> None:
-        """One frame (a pickled message of the writer's protocol) for the live view, after
+        """One frame (a message of the writer's protocol, rig/log/wire.py) for the live view, after
         one byte that says whether it is a message batch (b"m": the live process skips it
         unread while nobody watches) or anything else (b"c")."""
         if self._closed:
@@ -289,7 +289,7 @@ class LiveProcess:
 
     def send(self, obj) -> None:
         """A control message (replay: ("start", ...)), never dropped."""
-        self.forward(pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL), droppable=False)
+        self.forward(wire.frame(obj), droppable=False)
 
     @property
     def pending(self) -> int:

@@ -26,11 +26,11 @@ from __future__ import annotations
 
 import json
 import os
-import pickle
 import signal
 import sys
 import time
 
+from rig.log import wire
 from rig.log.decimate import MINMAX_SUFFIX, ChannelDecimator, decimated, minmax_fields
 from rig.log.live import STOP_SERVICE, LiveOptions, StopFlag, is_loopback
 from rig.log.liveproxy import ClientQueueProxy, listen_socket
@@ -235,10 +235,10 @@ def _feed_writer(feed, server: LiveServer) -> None:
         except (EOFError, OSError):
             break
         if data[:1] == b"m" and not server.watched():
-            server.unwatched += 1                    # nobody to serve: not even unpickled
+            server.unwatched += 1                    # nobody to serve: not even decoded
             continue
         try:
-            msg = pickle.loads(memoryview(data)[1:])
+            msg = wire.loads(memoryview(data)[1:])
         except Exception:  # noqa: BLE001 - a damaged frame: the next one
             continue
         if msg[0] == "m":
@@ -280,7 +280,7 @@ def _feed_replay(feed, server: LiveServer, path: str, topics: dict) -> None:
     stopped) ends this too."""
     from rig.log.reader import LogReader
     try:
-        start = pickle.loads(memoryview(feed.recv_bytes())[1:])
+        start = wire.loads(memoryview(feed.recv_bytes())[1:])
     except (EOFError, OSError):
         return                                      # the replay ended before its first frame
     _, start_ns, t_first, speed = start

@@ -1,6 +1,6 @@
 """The loop side of the logger: ``put`` appends a tuple, ``tick`` hands the batch to the
-writer process every ``batch_cycles`` cycles as one pickled frame (`rig bench log`:
-``tap_put_us`` per put, ``tap_handover_us_per_msg`` for the pickling).
+writer process every ``batch_cycles`` cycles as one frame (rig/log/wire.py: msgpack;
+`rig bench log`: ``tap_put_us`` per put, ``tap_handover_us_per_msg`` for the encoding).
 
     tap = LogTap("logs/run.mcap", blocking=lockstep)
     rx = tap.channel("/can/rx", CAN_FIELDS)
@@ -14,7 +14,7 @@ writer process every ``batch_cycles`` cycles as one pickled frame (`rig bench lo
     tap.close()                                # everything put is in the file
 
 Values are fixed-order tuples matching the channel's fields; keep no reference to a
-mutable object you change later (the tuple is pickled at the next handover, up to
+mutable object you change later (the tuple is encoded at the next handover, up to
 ``batch_cycles`` cycles later). Log time is the rig's clock in ns (CycleInfo.t_ns).
 
 ``blocking=True`` (lockstep): a handover waits for the pipe, so a fast run cannot
@@ -45,7 +45,6 @@ from __future__ import annotations
 import atexit
 import json
 import os
-import pickle
 import select
 import struct
 import subprocess
@@ -55,6 +54,7 @@ from rig import __version__
 from rig.errors import UserError
 from rig.log.live import LiveOptions, StopFlag, spawn, started, wait_reply
 from rig.log.schema import CAN_FIELDS, CAN_SCHEMA_NAME, parse_fields
+from rig.log.wire import batch_frame, frame
 
 __all__ = ["LogTap", "LogChannel"]
 
@@ -205,9 +205,9 @@ class LogTap:
             self.dropped += len(self._buf)
             self._buf.clear()
             return
-        frame = pickle.dumps(("m", self._buf), protocol=pickle.HIGHEST_PROTOCOL)
+        data = batch_frame(self._buf)
         self._buf.clear()
-        self._queue(frame)
+        self._queue(data)
 
     def stop_requested(self) -> str | None:
         """A stop the live view asked for: None (one shared byte read, ~0.1 us: call it
@@ -229,7 +229,7 @@ class LogTap:
 
     # -- transport ------------------------------------------------------------------
     def _send(self, msg) -> None:
-        self._queue(pickle.dumps(msg, protocol=pickle.HIGHEST_PROTOCOL))
+        self._queue(frame(msg))
 
     def _queue(self, payload: bytes) -> None:
         if self._closed or self.problem:

@@ -6,7 +6,8 @@ a session of its own (a fresh interpreter: nothing of the rig's process, its
 __main__ or its real-time settings comes along; Ctrl-C at the terminal does not
 reach it).
 
-Frames on the pipe are multiprocessing's length-prefixed bytes, each a pickled tuple:
+Frames on the pipe are multiprocessing's length-prefixed bytes, each a tuple (message
+batches in msgpack, the rest pickled: rig/log/wire.py):
 
     ("c", id, topic, fields, schema_name, digits, metadata)   declare a channel
     ("m", [(id, log_time_ns, values), ...])                    messages
@@ -31,12 +32,12 @@ from __future__ import annotations
 
 import json
 import os
-import pickle
 import signal
 import sys
 import time
 from multiprocessing.connection import Connection
 
+from rig.log import wire
 from rig.log.mcapfile import McapFile
 from rig.log.schema import Field, json_schema, make_formatter
 
@@ -170,7 +171,7 @@ def writer_main(conn, reply, path: str, opts: dict) -> None:
     truncated = False
 
     def take(data: bytes) -> None:
-        msg = pickle.loads(data)
+        msg = wire.loads(data)
         s.handle(msg, reply)
         if live is not None and msg[0] in ("m", "c"):
             live.forward(data, len(msg[1]) if msg[0] == "m" else 0, droppable=msg[0] == "m")
@@ -180,7 +181,7 @@ def writer_main(conn, reply, path: str, opts: dict) -> None:
                 while conn.poll(0):
                     try:
                         take(conn.recv_bytes())
-                    except (EOFError, pickle.UnpicklingError):
+                    except (EOFError, *wire.DAMAGED):
                         break
                 break
             if f.chunk_t0 is not None:
