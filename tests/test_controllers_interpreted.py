@@ -4,9 +4,10 @@ control engineer edits; what of the plant's code they call is compiled by numba
 (NUMBA_DISABLE_JIT=1, in a subprocess: the switch is read at import), the rig's update
 gives the very commands the compiled run logged, cycle by cycle: the replay of a log of
 the simulated rig (made with the JIT on) compares the four torque commands (logged with
-17 digits: exact) and the supervisor's state on every cycle. One log runs every
-controller; one has a lost torque sensor, so the supervisor faults and runs its safe
-stop."""
+17 digits: exact) and the supervisor's state on every cycle. The run clamps by slip
+control (controllers/slip.py: plant.traction's compiled curve tables on every cycle
+above its hand-back speed) and runs every other controller; a second run of it loses
+the torque sensor, so the supervisor faults and runs its safe stop."""
 from __future__ import annotations
 
 import json
@@ -17,7 +18,21 @@ from pathlib import Path
 
 import pytest
 
-from tests.support.replay import SEQUENCE, sim_log
+# about 5 s: clamp, spin-up past slip control's hand-back speed (30 rad/s), load on
+# and off, spin-down, standstill
+SEQUENCE = """\
+name: interpreted_test
+initial: {r_g: 0.5, shift_rate: 0.002, clamp_mode: slip, nu: 0.02, omega_p: 0, T_load: 0,
+          T_ms: 0}
+steps:
+  - {name: clamp, ramp: {T_ms: 0.2, duration: 0.3}}
+  - {name: spin up, ramp: {omega_p: 50, rate: 50}}
+  - {name: load on, ramp: {T_load: 10, duration: 0.3}}
+  - {name: hold, hold: 1.2}
+  - {name: load off, ramp: {T_load: 0, rate: 100}}
+  - {name: spin down, ramp: {omega_p: 0, rate: 50}}
+  - {name: standstill, wait: {until: "abs(omega_p) < 2", timeout: 0.8}}
+"""
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -48,22 +63,20 @@ def _replay_interpreted(log: Path) -> dict:
     return json.loads(p.stdout.strip().splitlines()[-1])
 
 
-def _fault_log(tmp_path_factory) -> Path:
-    """The replay test's sequence with the torque sensor lost at 2 s: the supervisor
-    faults on the stale frame and runs its safe stop."""
+def _log(tmp_path_factory, inject) -> tuple[Path, object]:
+    """A lockstep log of SEQUENCE (JIT on, this process) and the run's result."""
     from rig.session import Session
     d = tmp_path_factory.mktemp("interpreted")
-    seq = d / "replay_test.yaml"
+    seq = d / "interpreted_test.yaml"
     seq.write_text(SEQUENCE, encoding="utf-8")
-    res = Session(str(seq), fast=True, log=d / "lost_torque.mcap",
-                  inject=["loss_TORQUE@2.0"]).run()
-    assert not res.ok and "TORQUE stale" in res.reason, res.reason
-    return d / "lost_torque.mcap"
+    res = Session(str(seq), fast=True, log=d / "run.mcap", inject=list(inject)).run()
+    return d / "run.mcap", res
 
 
-@pytest.mark.parametrize("name, end", [("sim", "SAFE"), ("lost_torque", "FAULT")])
-def test_interpreted_update_gives_the_compiled_runs_commands(tmp_path_factory, name, end):
-    log = sim_log(tmp_path_factory) if name == "sim" else _fault_log(tmp_path_factory)
+@pytest.mark.parametrize("inject, end", [((), "SAFE"), (("loss_TORQUE@2.0",), "FAULT")])
+def test_interpreted_update_gives_the_compiled_runs_commands(tmp_path_factory, inject, end):
+    log, res = _log(tmp_path_factory, inject)
+    assert res.ok if not inject else "TORQUE stale" in res.reason, res.reason
     rep = _replay_interpreted(log)
     assert rep["jit_off"] and not rep["dispatcher"]       # plant code really interpreted
     assert rep["identical"] is True, rep["notes"]
