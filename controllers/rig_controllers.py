@@ -47,11 +47,13 @@ class RigControllers:
         self.ratio = RatioController(gains.ratio, dt)
         self.trim = RatioTrim.from_gains(gains.ratio, dt)
         self.clamp = ClampingController(gains.clamping, gains.slip, kin, params, dt)
-        self.speed = SpeedController(gains.speed, dt)
-        self.load = LoadController(gains.load, params.driveline.load_ratio, dt)
         # the rig's load side (load motor, fixed gear) at the secondary shaft
-        J_L = params.inertia.J_l * params.driveline.load_ratio ** 2
+        J = params.inertia
         lr = params.driveline.load_ratio
+        J_L = J.J_l * lr ** 2
+        # the driveline the driving motor accelerates: motor, primary | secondary, load
+        self.speed = SpeedController(gains.speed, dt, inertia=(J.J_d + J.J_p, J.J_s + J_L))
+        self.load = LoadController(gains.load, lr, dt)
         self.road = RoadLoad(J_L, gains.road_load, gains.load.T_l_max * lr, dt)
         self.driver = Driver(gains.driver, gains.speed.T_d_max, gains.road_load.v_eps, dt)
         self._driving = self._road = False     # drive_mode driver, load_mode road active
@@ -144,7 +146,7 @@ class RigControllers:
             1.0 if clamp.saturated else 0.0,
             clamp.nu_ref, sl.nu_f, slp.e, slp.p, slp.i, sl.u_n,
             1.0 if slp.saturated else 0.0, sl.T_ff, sl.T_base, sl.T_s_est, clamp.hold,
-            speed.ref.y, sp_pid.e, sp_pid.p, sp_pid.i, speed.T_ff,
+            speed.w_ref, sp_pid.e, sp_pid.p, sp_pid.i, speed.T_ff,
             1.0 if sp_pid.saturated else 0.0,
             load.ref.y, 1.0 if load.saturated else 0.0,
             drv.v if self._driving else road.v, drv.F, drv.F_ff, drv.F_brake, drv.pid.i,

@@ -551,6 +551,40 @@ def test_speed_pi_torque_limit_and_windup():
     assert max(T) < g.speed.T_d_max                    # at 50 rad/s^2 J = 15 Nm: no saturation
 
 
+
+def _spin_down(speed_gains, J):
+    """A rigid driveline of inertia J [kg m^2] at r_g = 1 spun down 150 -> 0 rad/s by the
+    setpoint ramp a sequence makes (30 rad/s^2), then 1 s at rest: (omega, T_d) per step."""
+    sc = SpeedController(speed_gains, DT, inertia=(J, 0.0))
+    w = 150.0
+    sc.reset(0.0, w, 1.0, 0.0)
+    out = []
+    for k in range(6000):
+        sp = max(0.0, 150.0 - 30.0 * (k + 1) * DT)
+        T_d = sc.update(sp, w, 1.0, 0.0)
+        w += DT * T_d / J
+        out.append((w, T_d))
+    return out
+
+
+def test_speed_ramp_ends_at_rest_without_overshoot_or_leftover_torque():
+    """The rounded reference and the inertia feed-forward (controllers/speed.py): a
+    spin-down ends at rest, the speed never runs through zero and the torque is gone once
+    the reference has arrived (0.5 s after the setpoint's ramp). The control: the same
+    loop without them (ref_tau 0, accel_ff 0) leaves the integrator holding the
+    deceleration torque at the ramp's end and the speed runs through zero."""
+    from dataclasses import replace
+    g = gains().speed
+    assert g.ref_tau > 0 and g.accel_ff == 1.0               # the shipped configuration
+    J = 0.36                                                  # the rig at r_g 0.5
+    quiet = _spin_down(g, J)
+    assert min(w for w, _ in quiet) > -0.05
+    assert max(abs(T) for _, T in quiet[5500:]) < 0.5         # 0.5 s after the ramp's end
+    bare = _spin_down(replace(g, ref_tau=0.0, accel_ff=0.0), J)
+    assert min(w for w, _ in bare) < -0.3
+    assert abs(bare[5000][1]) > 5.0                           # J a = 10.8 N m left over
+
+
 # -- composite ---------------------------------------------------------------------------
 def test_rig_controllers_bumpless_start_and_internals(kin):
     rc = RigControllers(gains(), plant_params(), DT)

@@ -170,8 +170,8 @@ def test_a_log_entry_that_is_no_can_frame_ends_the_cycles_with_a_line():
 
 
 def test_memory_stays_bounded(log, tmp_path):
-    # the first 40 % of the log (tracemalloc is slow); the peak is one chunk's worth
-    part = ReplayLog(truncated_copy(log, tmp_path / "part.mcap", 0.4))
+    # the first 55 % of the log (tracemalloc is slow); the peak is one chunk's worth
+    part = ReplayLog(truncated_copy(log, tmp_path / "part.mcap", 0.55))
     part.rig, part.gains, part.params, part.sequence()      # configuration loaded first
     n_msgs = sum(1 for _ in read_log(part.path, topics=["/can/rx", "/rig/setpoints",
                                                         "/rig/commands"], problems=[]))

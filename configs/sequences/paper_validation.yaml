@@ -67,5 +67,5 @@ steps:
     ramp: {T_load: 0, rate: 100}          # N m/s: 2 s
   - name: spin down
     ramp: {omega_p: 0, rate: 30}          # 5 s
-  - name: standstill
-    wait: {until: "abs(omega_p) < 2", timeout: 5}
+  - name: standstill                      # the speed reference arrives at rest 0.2 s after
+    wait: {until: "abs(omega_p) < 0.2", timeout: 5}   # the ramp; the rig's stop starts there

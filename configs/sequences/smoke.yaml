@@ -40,5 +40,5 @@ steps:
     ramp: {T_load: 0, rate: 100}
   - name: spin down
     ramp: {omega_p: 0, rate: 50}
-  - name: standstill
-    wait: {until: "abs(omega_p) < 2", timeout: 0.8}
+  - name: standstill                      # the speed reference arrives at rest 0.2 s after
+    wait: {until: "abs(omega_p) < 0.2", timeout: 1.0}   # the ramp; the rig's stop starts there

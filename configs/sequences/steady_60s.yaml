@@ -25,5 +25,5 @@ steps:
     ramp: {T_load: 0, rate: 60}
   - name: spin down
     ramp: {omega_p: 0, rate: 40}
-  - name: standstill
-    wait: {until: "abs(omega_p) < 2 and abs(omega_s) < 2", timeout: 5}
+  - name: standstill                      # the speed reference arrives at rest 0.2 s after
+    wait: {until: "abs(omega_p) < 0.2 and abs(omega_s) < 0.2", timeout: 5}   # the ramp

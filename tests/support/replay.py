@@ -18,13 +18,14 @@ steps:
   - {name: shift, shift: {r_g: 0.6, rate: 0.002, timeout: 3}}
   - {name: load off, ramp: {T_load: 0, rate: 100}}
   - {name: spin down, ramp: {omega_p: 0, rate: 50}}
-  - {name: standstill, wait: {until: "abs(omega_p) < 2", timeout: 0.8}}
+  - {name: standstill, wait: {until: "abs(omega_p) < 0.2", timeout: 1.0}}
 """
 
 
-def sim_log(tmp_path_factory, name: str = "sim", inject=()) -> Path:
+def sim_log(tmp_path_factory, name: str = "sim", inject=(), ok: bool = True) -> Path:
     """The session's log of the simulated rig (made once, reused by every test file);
-    ``inject``: faults to inject (rig run --inject NAME@SECONDS) into a log of that name."""
+    ``inject``: faults to inject (rig run --inject NAME@SECONDS) into a log of that name;
+    ``ok``: the run must complete (False: it must not, e.g. an e-stop injected)."""
     base = tmp_path_factory.getbasetemp() / "replay-log"
     log = base / f"{name}.mcap"
     if not log.exists():
@@ -34,7 +35,7 @@ def sim_log(tmp_path_factory, name: str = "sim", inject=()) -> Path:
         seq.write_text(SEQUENCE, encoding="utf-8")
         part = base / f"{name}.mcap.part"
         res = Session(str(seq), fast=True, log=part, inject=list(inject)).run()
-        assert res.ok, res.reason
+        assert res.ok == ok, res.reason
         part.rename(log)
     return log
 
