@@ -177,24 +177,32 @@ def test_abort_rule_on_a_setpoint():
 
 
 def test_status_progress_and_total():
+    """One total for the whole run, the nominal one (a wait ends at once as planned):
+    the bar's fraction is the position in that schedule, a wait that takes longer holds
+    it, and the total never moves."""
     run = runner("  - {name: a, hold: 2}\n  - {name: w, wait: {until: 'omega_p > 1', timeout: 10}}\n"
                  "  - {name: b, hold: 3}\n")
-    assert run.seq.total == 15
+    assert (run.seq.total, run.seq.longest, run.seq.schedule) == (5, 15, (0, 2, 2))
     _, _, st = run.update(0.0, {})
-    assert (st.index, st.count, st.name, st.total, st.progress) == (0, 3, "a", 15, 0)
+    assert (st.index, st.count, st.name, st.total, st.progress) == (0, 3, "a", 5, 0)
+    _, _, st = run.update(1.0, {})
+    assert st.progress == pytest.approx(0.2)
     _, _, st = run.update(3.0, {})
-    assert (st.name, st.step_elapsed, st.total) == ("w", 1.0, 15)
-    _, _, st = run.update(4.0, {"omega_p": 2.0})       # the wait ends early: total shrinks
-    assert (st.name, st.total) == ("b", 7.0)
+    assert (st.name, st.step_elapsed, st.total, st.progress) == ("w", 1.0, 5, 0.4)
+    _, _, st = run.update(4.0, {"omega_p": 2.0})       # the wait ends 2 s late
+    assert (st.name, st.total, st.progress) == ("b", 5, 0.4)
+    _, _, st = run.update(5.5, {})
+    assert (st.total, st.progress) == (5, 0.7)
     _, ev, st = run.update(7.0, {})
-    assert st.completed and st.index == 3 and st.progress == 1.0 and st.total == 7.0
+    assert st.completed and st.index == 3 and st.progress == 1.0 and st.total == 5
+    assert st.elapsed == 7.0
     assert ev[-1] == "sequence 't' completed in 7.000 s"
 
 
 def test_first_update_announces_the_sequence_and_time_may_start_anywhere():
     run = runner("  - {name: a, ramp: {T_load: 10, duration: 1}}\n")
     sp, ev, st = run.update(100.0, {})
-    assert ev == ["sequence 't' started: 1 steps, about 1.0 s", "step 1/1 'a' started"]
+    assert ev == ["sequence 't' started: 1 steps, nominal 1.0 s, at most 1.0 s", "step 1/1 'a' started"]
     sp, _, _ = run.update(100.5, {})
     assert sp["T_load"] == pytest.approx(5.0)
     sp, _, st = run.update(100.25, {})                  # time never runs backwards

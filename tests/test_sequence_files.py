@@ -77,7 +77,7 @@ def test_paper_validation_follows_section_5_2():
     i_200 = next(i for i, (_, t) in enumerate(order) if t.get("T_load") == 200)
     assert up.index < i_ms < i_90 < i_down < i_200
     assert seq.steps[i_200].start["r_g"] == 0.5
-    assert 50 < seq.total < 70
+    assert 45 < seq.total < 50 and seq.longest < 75     # nominal 47.1 s, at most 71.5 s
 
 
 def test_smoke_is_at_most_15_s():
@@ -113,14 +113,14 @@ steps:
     kinds = [s.kind for s in seq.steps]
     assert kinds == ["set", "ramp", "ramp", "hold", "hold", "wait", "shift"] + ["hold", "set"] * 3
     assert [s.duration for s in seq.steps[1:5]] == [2.0, 2.0, 1.5, 0.5]
-    assert seq.steps[5].on_timeout == "continue" and seq.steps[5].estimate == 3
+    assert seq.steps[5].on_timeout == "continue" and seq.steps[5].nominal == 0
     g = seq.steps[6]
     assert g.targets == {"r_g": 1.0, "shift_rate": 0.002}     # the current shift_rate
     assert g.name == "shift to 1"
     assert seq.steps[7].name == "h 1/3: hold" and seq.steps[8].name == "h 1/3: i"
     assert seq.initial["T_ms"] == 0.2 and seq.initial["r_g"] == 0.5
-    assert seq.total == pytest.approx(2 + 2 + 1.5 + 0.5 + 3 + g.duration + 3)
-    assert seq.longest == pytest.approx(seq.total - g.duration + g.timeout)
+    assert seq.total == pytest.approx(2 + 2 + 1.5 + 0.5 + 0 + g.duration + 3)
+    assert seq.longest == pytest.approx(seq.total + 3 - g.duration + g.timeout)
 
 
 def test_shift_as_set_r_g_and_shift_rate():
@@ -316,7 +316,7 @@ def test_rig_check_prints_steps_total_and_ok(capsys):
     assert main(["check", str(SEQ_DIR / "smoke.yaml")]) == 0
     out = capsys.readouterr().out.splitlines()
     assert out[-1] == "OK"
-    assert out[-2].startswith("total about 13.06 s")
+    assert out[-2].startswith("total 11.76 s nominal") and "at most 14.70 s" in out[-2]
     assert any("shift r_g 0.5 -> 0.8 at 2 mm/s, about 2.56 s" in line for line in out)
 
 

@@ -41,11 +41,15 @@ def report(seq) -> list[str]:
     for rule in seq.aborts:
         lines.append(f"  abort when {rule.condition.text}: {rule.reason}")
     width = min(40, max((len(s.name) for s in seq.steps), default=4))
-    t = 0.0
-    for s in seq.steps:
+    for s, t in zip(seq.steps, seq.schedule):
         dur = f"<= {s.timeout:.2f} s" if s.kind == "wait" else f"{s.duration:.2f} s"
         lines.append(f"  {s.index + 1:>4}  t={t:8.2f}  {s.name:<{width}}  {dur:>10}  {s.describe()}")
-        t += s.estimate
-    lines.append(f"total about {seq.total:.2f} s (waits at their timeouts; "
-                 f"at most {seq.longest:.2f} s if every shift takes its timeout)")
+    lines.append(total_line(seq))
     return lines
+
+
+def total_line(seq) -> str:
+    """The sequence's nominal total and worst case, as `rig check` and `rig run` say it."""
+    return (f"total {seq.total:.2f} s nominal (waits end when their condition holds, shifts "
+            f"take their expected time); at most {seq.longest:.2f} s if every wait and "
+            "shift takes its timeout")

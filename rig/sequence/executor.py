@@ -35,9 +35,10 @@ class Status(NamedTuple):
     name: str               # current step's name ('' when completed)
     elapsed: float          # since the sequence started (frozen at the end)
     step_elapsed: float     # since the current step started
-    total: float            # estimated total duration (refined as steps finish)
+    total: float            # the nominal total (Sequence.total: fixed for the whole run)
     done: bool              # completed or aborted
     abort_reason: str | None  # why it aborted; None while running or when completed
+    position: float = 0.0   # where the run is in the nominal schedule [s] (0 .. total)
 
     @property
     def completed(self) -> bool:
@@ -45,10 +46,12 @@ class Status(NamedTuple):
 
     @property
     def progress(self) -> float:
-        """Fraction 0..1 for a progress bar."""
+        """Fraction 0..1 of the nominal schedule for a progress bar: the current step's
+        nominal start plus its elapsed time up to its nominal duration (a wait that takes
+        longer holds the bar where it is; the total never moves)."""
         if self.done:
             return 1.0
-        return min(1.0, self.elapsed / self.total) if self.total > 0 else 0.0
+        return min(1.0, self.position / self.total) if self.total > 0 else 0.0
 
 
 class SequenceRunner:
@@ -70,12 +73,8 @@ class SequenceRunner:
         self._steps = seq.steps
         self._n = len(seq.steps)
         self._aborts = tuple((r.condition.test, r.reason, r.condition.text) for r in seq.aborts)
-        # estimate of what remains after step i (for the refined total)
-        rest, after = 0.0, [0.0] * self._n
-        for i in range(self._n - 1, -1, -1):
-            after[i] = rest
-            rest += seq.steps[i].estimate
-        self._after = after
+        self._total = seq.total
+        self._schedule = seq.schedule        # nominal start of each step
         self._sp = dict(seq.initial)
         self._t0: float | None = None
         self._t = 0.0
@@ -97,8 +96,8 @@ class SequenceRunner:
         events: list[str] = []
         if self._t0 is None:
             self._t0 = self._start = t
-            events.append(f"sequence '{self.seq.name}' started: {self._n} steps, about "
-                          f"{self.seq.total:.1f} s")
+            events.append(f"sequence '{self.seq.name}' started: {self._n} steps, nominal "
+                          f"{self._total:.1f} s, at most {self.seq.longest:.1f} s")
         if t < self._t:
             t = self._t              # time never runs backwards here
         self._t = t
@@ -290,18 +289,17 @@ class SequenceRunner:
         return False
 
     def _make_status(self, t: float) -> Status:
+        i = self._i
         if self._done:
-            i = self._i
             elapsed = self._t_end - self._t0
             st = Status(i, self._n, self._steps[i].name if i < self._n else "", elapsed,
-                        max(0.0, self._t_end - self._start), elapsed, True, self._reason)
+                        max(0.0, self._t_end - self._start), self._total, True, self._reason,
+                        self._total)
         else:
-            i = self._i
-            elapsed = t - self._t0
             step = self._steps[i]
             step_el = max(0.0, t - self._start)
-            est = step.estimate if step.estimate > step_el else step_el
-            st = Status(i, self._n, step.name, elapsed, step_el,
-                        (self._start - self._t0) + est + self._after[i], False, None)
+            at = self._schedule[i] + (step_el if step_el < step.nominal else step.nominal)
+            st = Status(i, self._n, step.name, t - self._t0, step_el, self._total, False,
+                        None, at)
         self._status = st
         return st

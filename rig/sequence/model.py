@@ -72,9 +72,11 @@ class Step:
         return out
 
     @property
-    def estimate(self) -> float:
-        """Duration for the progress bar: a wait's timeout (upper bound), else duration."""
-        return self.timeout if self.kind == "wait" else self.duration
+    def nominal(self) -> float:
+        """The step's nominal duration [s]: a time-bound step's own, a shift's kinematic
+        expectation, a steady step's window; a wait none (it ends when its condition
+        holds, as planned at once)."""
+        return 0.0 if self.kind == "wait" else self.duration
 
     @property
     def longest(self) -> float:
@@ -128,10 +130,21 @@ class Sequence:
 
     @property
     def total(self) -> float:
-        """Estimated duration [s]: exact parts, shift expectations, wait timeouts."""
-        return sum(s.estimate for s in self.steps)
+        """The nominal duration [s], the sum of the steps' nominal durations (Step.nominal).
+        The one total `rig check`, the progress bar and the run's summary show; ``longest``
+        is the worst case beside it."""
+        return sum(s.nominal for s in self.steps)
 
     @property
     def longest(self) -> float:
-        """Upper bound [s]: every wait and shift taking its full timeout."""
+        """The worst case [s]: every wait, shift and steady step taking its full timeout."""
         return sum(s.longest for s in self.steps)
+
+    @property
+    def schedule(self) -> tuple[float, ...]:
+        """The nominal start of every step [s from the sequence's start]."""
+        out, t = [], 0.0
+        for s in self.steps:
+            out.append(t)
+            t += s.nominal
+        return tuple(out)
