@@ -47,7 +47,7 @@ class LockstepScheduler:
             ri = self.rig_info           # the rig's view: its own cycle count, missed ticks
             ri.cycle = self.rig_cycles
             ri.t_ns, ri.t = info.t_ns, info.t
-            ri.lateness_us = ri.stall_us
+            ri.lateness_us = ri.stall_us + info.lateness_us   # (paced: the wall's lateness)
             ri.compute_us, ri.overrun, ri.overruns = info.compute_us, info.overrun, info.overruns
             ri.missed = self.missed
             go = self.rig.cycle(ri)

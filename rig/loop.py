@@ -8,9 +8,14 @@ Two clocks share one interface:
   deadline - spin_us (clock_nanosleep TIMER_ABSTIME) and spins the rest. Lateness is
   wake-up minus deadline.
 - ``LockstepClock``: simulated time t = k dt (ns integers, exact). ``fast=True``
-  never sleeps; otherwise it paces to wall time. Lateness, compute time and overruns
-  are those of the simulated clock (zero), so two lockstep runs report identical
-  CycleInfo; the wall compute time still goes into ``stats()``.
+  never sleeps and its lateness and compute time are those of the simulated clock
+  (zero), so two fast runs report identical CycleInfo (the wall compute time still goes
+  into ``stats()``). Paced (``fast=False``) it sleeps to the wall clock, and the
+  CycleInfo's lateness and compute time are the wall's (``paced``: what /rig/timing
+  logs, so a paced run's timing channel is not deterministic, every other channel is);
+  a paced run that cannot keep up re-anchors to the wall and counts how far it fell
+  behind (``behind_ns``). Overruns and missed deadlines stay the simulated clock's (none):
+  the supervisor judges them, and the run's course must not depend on the machine.
 
 A cycle whose work runs past the next deadline is an overrun (counted). A wake-up
 later than ``stall_resync_ms`` after its deadline (the VM was preempted, or a cycle
@@ -98,7 +103,9 @@ class RealClock:
 class LockstepClock:
     """Simulated time t = k dt from 0. ``fast``: never sleeps; else paces to wall time
     (and, paced, re-anchors to the wall after a stall instead of racing to catch up;
-    simulated time is never skipped, so the run stays deterministic)."""
+    simulated time is never skipped, so the run stays deterministic). Paced, ``late_ns``
+    is this cycle's wake-up minus its wall deadline and ``behind_ns`` the wall time lost
+    to re-anchoring so far."""
     deterministic = True
 
     def __init__(self, dt: float, fast: bool = True, stall_resync_ms: float = 5.0,
@@ -106,11 +113,14 @@ class LockstepClock:
                  wall_sleep_until: Callable[[int], None] = sleep_until_ns):
         self.dt_ns = round(dt * 1e9)
         self.fast = fast
+        self.paced = not fast
         self._t = 0
         self._resync_ns = round(stall_resync_ms * 1e6)
         self._wall_now = wall_now
         self._wall_sleep_until = wall_sleep_until
         self._wall0 = 0
+        self.late_ns = 0
+        self.behind_ns = 0
 
     def now_ns(self) -> int:
         return self._t
@@ -118,6 +128,7 @@ class LockstepClock:
     def start(self) -> int:
         self._t = 0
         self._wall0 = self._wall_now()
+        self.late_ns = self.behind_ns = 0
         return 0
 
     def wait_until(self, deadline_ns: int) -> int:
@@ -126,8 +137,11 @@ class LockstepClock:
             wall = self._wall_now()
             if wall - target > self._resync_ns:
                 self._wall0 += wall - target      # behind the wall: re-anchor, no burst
+                self.behind_ns += wall - target
             elif wall < target:
                 self._wall_sleep_until(target)
+                wall = self._wall_now()
+            self.late_ns = wall - target
         self._t = deadline_ns
         return deadline_ns
 
@@ -158,6 +172,7 @@ class Loop:
         self.max_compute_ns = 0
         self.max_stall_ns = 0
         self.wall_total_ns = 0
+        self.wall_start_ns = self.wall_end_ns = 0
 
     @classmethod
     def from_config(cls, cfg: LoopConfig, lockstep: bool = False, fast: bool = True,
@@ -175,7 +190,9 @@ class Loop:
         late_buf, comp_buf, wall_buf = self._late, self._comp, self._wall
         now, wall_ns, wait_until = clock.now_ns, self._wall_ns, clock.wait_until
         limit = -1 if max_cycles is None else int(max_cycles)
+        paced = getattr(clock, "paced", False)    # the wall's lateness and compute (above)
         self._stop = False
+        self.wall_start_ns = wall_ns()
         deadline = clock.start()
         t0 = deadline
         n = info.cycle = 0
@@ -199,6 +216,10 @@ class Loop:
                     info.stall_us = 0.0
                 if late > max_late:
                     max_late = late
+                if paced:
+                    late = clock.late_ns
+                    if late > max_late:
+                        max_late = late
                 info.cycle = n
                 info.t_ns = deadline
                 info.t = (deadline - t0) / 1e9
@@ -209,7 +230,7 @@ class Loop:
                 go = cycle(info)
                 end = now()
                 w1 = wall_ns()
-                comp = end - wake
+                comp = w1 - w0 if paced else end - wake
                 i = n % cap
                 late_buf[i] = late
                 comp_buf[i] = comp
@@ -218,7 +239,7 @@ class Loop:
                 if comp > max_comp:
                     max_comp = comp
                 deadline += dt
-                over = end > deadline
+                over = end > deadline        # on the loop's clock (paced lockstep: never)
                 if over:
                     overruns += 1
                 info.overrun = over
@@ -229,6 +250,7 @@ class Loop:
                     break
         finally:
             info.cycle = n                   # cycles run
+            self.wall_end_ns = wall_ns()
             self.max_lateness_ns, self.max_compute_ns = max_late, max_comp
             self.max_stall_ns, self.wall_total_ns = max_stall, wall_total
         return self.stats()
@@ -260,6 +282,9 @@ class Loop:
             "wall_compute_us_p50": pct(wall, 50),
             "wall_compute_us_p99": pct(wall, 99),
             "wall_compute_us_mean": self.wall_total_ns / 1e3 / info.cycle if info.cycle else 0.0,
+            "wall_s": (self.wall_end_ns - self.wall_start_ns) / 1e9,
+            "paced": bool(getattr(self.clock, "paced", False)),
+            "behind_s": getattr(self.clock, "behind_ns", 0) / 1e9,
         }
 
 

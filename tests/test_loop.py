@@ -175,6 +175,34 @@ def test_lockstep_paced_reanchors_after_a_wall_stall():
     assert len(ft.sleeps) >= 17
 
 
+def test_lockstep_paced_times_itself_on_the_wall_and_says_how_far_it_fell_behind():
+    """Paced, the cycle's lateness and compute are the wall's (what /rig/timing logs of a
+    paced run), and a run whose cycles take longer than dt falls behind, re-anchors and
+    counts it; overruns and missed deadlines stay the simulated clock's (none), as the
+    supervisor judges them and the run's course must not depend on the machine."""
+    ft = FakeTime()
+    clock = LockstepClock(1e-3, fast=False, stall_resync_ms=5,
+                          wall_now=ft.now, wall_sleep_until=ft.sleep_until)
+    loop = Loop(clock, stall_resync_ms=5, wall_ns=ft.now)
+    seen = []
+
+    def cycle(info):
+        seen.append((info.t_ns, info.lateness_us, info.compute_us, info.overruns, info.missed))
+        ft.work(300_000 if info.cycle < 10 else 1_500_000)    # 0.3 ms, then 1.5 ms a cycle
+        return True
+    stats = loop.run(cycle, max_cycles=40)
+    assert [x[0] for x in seen] == [k * MS for k in range(40)]   # simulated time exact
+    assert all(x[1] < 1 for x in seen[1:10])                     # on time while it keeps up
+    assert seen[5][2] == pytest.approx(300, abs=1)               # the wall's compute [us]
+    assert seen[20][2] == pytest.approx(1500, abs=1)
+    assert max(x[1] for x in seen[10:]) > 4000                   # up to 5 ms late, then ...
+    assert stats["behind_s"] > 0.01 and stats["paced"]           # ... re-anchored: behind
+    assert all(x[3] == 0 and x[4] == 0 for x in seen)
+    assert stats["overruns"] == 0 and stats["lateness_us_max"] > 4000
+    fast = Loop(LockstepClock(1e-3, fast=True)).run(lambda info: True, max_cycles=5)
+    assert fast["behind_s"] == 0 and not fast["paced"] and fast["lateness_us_max"] == 0
+
+
 def test_loop_config_from_rig_yaml_and_refusals():
     cfg = LoopConfig.from_section(Section.load(ROOT / "configs/rig.yaml").section("loop"))
     assert cfg == LoopConfig(dt=0.001, spin_us=200, sched_fifo_priority=80, cpu=1,

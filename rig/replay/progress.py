@@ -10,6 +10,8 @@ from __future__ import annotations
 import sys
 import time
 
+from rig.progress import CLEAR_EOL, fit, terminal_columns
+
 __all__ = ["Progress", "NoProgress"]
 
 
@@ -57,8 +59,9 @@ class Progress:
 
     def _draw(self, now: float) -> None:
         text = self._text(now)
-        if self.tty:
-            self.stream.write("\r" + text[:150].ljust(100))
+        if self.tty:   # fitted to the terminal, its tail cleared (rig/progress.py)
+            room = max(10, terminal_columns(self.stream) - 1)
+            self.stream.write("\r" + fit(text, room) + CLEAR_EOL)
         else:
             self.stream.write(text + "\n")
         self.stream.flush()

@@ -29,3 +29,48 @@ def run_and_act(args: list, act, timeout: float = 120.0) -> tuple[int, str, str]
             p.kill()
             p.wait()
     return p.returncode, out, "".join(seen) + err
+
+
+def run_in_terminal(args: list, columns: int, timeout: float = 120.0) -> tuple[int, str, str]:
+    """``python -m rig.cli ARGS`` with its stderr on a pseudo-terminal ``columns`` wide (and
+    24 lines; $COLUMNS unset, so the terminal's own size is what the rig reads). Returns
+    (exit status, stdout, everything the process wrote to the terminal, escape codes
+    included)."""
+    import fcntl
+    import os
+    import pty
+    import select
+    import struct
+    import termios
+    import time
+
+    master, slave = pty.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, columns, 0, 0))
+    env = {k: v for k, v in os.environ.items() if k not in ("COLUMNS", "LINES")}
+    env["TERM"] = "xterm"
+    p = subprocess.Popen([sys.executable, "-m", "rig.cli", *map(str, args)], cwd=ROOT,
+                         stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=slave,
+                         env=env)
+    os.close(slave)
+    chunks = []
+    deadline = time.monotonic() + timeout
+    try:
+        while time.monotonic() < deadline:
+            ready, _, _ = select.select([master], [], [], 0.2)
+            if ready:
+                try:
+                    data = os.read(master, 65536)
+                except OSError:              # EIO: every writer has closed the terminal
+                    break
+                if not data:
+                    break
+                chunks.append(data)
+            elif p.poll() is not None:
+                break
+        out = p.communicate(timeout=max(1.0, deadline - time.monotonic()))[0]
+    finally:
+        os.close(master)
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    return p.returncode, out.decode(), b"".join(chunks).decode(errors="replace")
