@@ -32,7 +32,7 @@ from typing import Any, Iterator
 import yaml
 
 __all__ = ["ConfigError", "Section", "load_yaml", "loads_yaml", "config_dir", "config_path",
-           "packaged_config_dir", "CONFIG_DIR_ENV"]
+           "packaged_config_dir", "close_match", "did_you_mean", "unknown", "CONFIG_DIR_ENV"]
 
 CONFIG_DIR_ENV = "RIG_CONFIG_DIR"
 
@@ -186,6 +186,7 @@ class Section:
         self.path = path
         self.line = getattr(data, "line", line)
         self._used: set = set()
+        self._asked: set = set()         # every key a reader asked for: what is allowed here
 
     # -- construction -----------------------------------------------------------------
     @classmethod
@@ -216,12 +217,18 @@ class Section:
         return list(self.data.keys())
 
     def raw(self, key: str, default: Any = ..., required: bool = True) -> Any:
+        self._asked.add(key)
         if key in self.data:
             self._used.add(key)
             return self.data[key]
         if default is not ...:
             return default
         if required:
+            # a misspelt required key: the key written is named, with its line
+            near = close_match(key, [k for k in self.data if k not in self._used])
+            if near is not None:
+                raise self.error(near, f"missing key '{self.key_path(key)}' (did you mean "
+                                       f"'{key}' where '{near}' is written?)")
             raise self.error(None, f"missing key '{self.key_path(key)}'")
         return None
 
@@ -297,13 +304,44 @@ class Section:
         return [(i, v, lines[i]) for i, v in enumerate(value)]
 
     def done(self) -> None:
-        """Refuse keys nobody read: a typo is an error, not a silent default."""
+        """Refuse keys nobody read: a typo is an error, not a silent default. The message
+        has the closest allowed key and every key allowed at that place (all a reader
+        asked for, present or not)."""
         unknown = [k for k in self.data if k not in self._used]
         if unknown:
             k = unknown[0]
-            known = sorted(str(x) for x in self._used)
-            hint = f" (known here: {', '.join(known)})" if known else ""
-            raise self.error(k, f"unknown key '{self.key_path(k)}'{hint}")
+            allowed = sorted(str(x) for x in self._asked)
+            near = close_match(k, allowed)
+            hint = f" (did you mean '{near}'?)" if near is not None else ""
+            where = f"{self.path} takes" if self.path else "allowed at the top:"
+            takes = f"; {where} {', '.join(allowed)}" if allowed else ""
+            raise self.error(k, f"unknown key '{self.key_path(k)}'{hint}{takes}")
+
+
+def unknown(what: str, word: Any, known) -> str:
+    """The one message for a name that is not known: "unknown WHAT 'WORD' (did you mean
+    'X'?); known: A, B, C" (every allowed name, the closest first in the hint)."""
+    known = [str(k) for k in known]
+    return f"unknown {what} '{word}'{did_you_mean(word, known)}; known: {', '.join(known)}"
+
+
+def did_you_mean(word: Any, candidates) -> str:
+    """" (did you mean 'X'?)" for the closest candidate, else ""."""
+    near = close_match(word, candidates)
+    return f" (did you mean '{near}'?)" if near is not None else ""
+
+
+def close_match(word: Any, candidates) -> str | None:
+    """The candidate closest to ``word`` (difflib, as every "did you mean" of the
+    project), or None."""
+    import difflib
+    candidates = [str(c) for c in candidates]
+    got = difflib.get_close_matches(str(word), candidates, n=1)
+    if got:
+        return got[0]
+    low = str(word).lower()           # a part of a longer name ('estop': 'estop_button')
+    part = [c for c in candidates if low and low in c.lower()]
+    return part[0] if part else None
 
 
 def _u(unit: str) -> str:

@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import re
 import sys
 import traceback
 
@@ -17,6 +18,7 @@ import traceback
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
+from plant.config import unknown
 from rig import __version__
 from rig.errors import ConfigError, UserError, describe
 
@@ -49,8 +51,46 @@ COMMAND_MODULES = [
 ]
 
 
+class RigParser(argparse.ArgumentParser):
+    """argparse with the project's refusals: one line (no usage block), and a name that is
+    not known (a subcommand, a choice, an option) with its closest known one and every
+    allowed name (plant.config.unknown)."""
+
+    _CHOICE = re.compile(r"invalid choice: '(.*)' \(choose from (.*)\)$")
+
+    def error(self, message: str):
+        m = self._CHOICE.search(message)
+        if m:
+            choices = [c.strip().strip("'") for c in m.group(2).split(",")]
+            message = (message[:m.start()]
+                       + unknown("choice", m.group(1), choices).replace("; known:", "; choose from"))
+        self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
+
+    def parse_args(self, args=None, namespace=None):
+        ns, extras = self.parse_known_args(args, namespace)
+        if extras:
+            parser = _chosen(self, ns)
+            options = sorted({o for a in parser._actions for o in a.option_strings
+                              if o.startswith("--")})
+            bad = next((e for e in extras if e.startswith("-")), extras[0])
+            if bad.startswith("-"):
+                parser.error(unknown("option", bad.split("=")[0], options))
+            parser.error(f"unexpected argument '{bad}'")
+        return ns
+
+
+def _chosen(parser: argparse.ArgumentParser, ns) -> argparse.ArgumentParser:
+    """The (sub)parser of the command the arguments chose (`rig plant locus`: locus's)."""
+    for act in parser._actions:
+        if isinstance(act, argparse._SubParsersAction):
+            sub = act.choices.get(getattr(ns, act.dest, None) or "")
+            if sub is not None:
+                return _chosen(sub, ns)
+    return parser
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = RigParser(
         prog="rig", description="Empact CVT test-rig controller and plant simulator.",
         epilog=EXIT_STATUS)
     parser.add_argument("--version", action="version", version=f"rig {__version__}")
@@ -69,7 +109,8 @@ def _describe(parser: argparse.ArgumentParser) -> None:
             for choice in act._choices_actions:
                 cmd = act.choices[choice.dest]
                 if not cmd.description and choice.help:
-                    cmd.description = choice.help[:1].upper() + choice.help[1:] + "."
+                    text = choice.help.replace("%%", "%")    # (help is %-formatted, this not)
+                    cmd.description = text[:1].upper() + text[1:] + "."
                 _describe(cmd)
 
 

@@ -210,7 +210,7 @@ class Session:
             self._progress_start(rig)
             rt = apply_realtime(self.rc.loop)
             for line in rt.messages:
-                print(line, file=sys.stderr)
+                print(f"rig: warning: {line}", file=sys.stderr)
             try:
                 hw.activate()
                 stats = loop.run(rig.cycle, max_cycles=max_cycles)

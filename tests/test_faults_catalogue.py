@@ -1,6 +1,7 @@
 """rig/faults/: the catalogue, `rig faults --json`, parse_inject, the injectors."""
 import json
 import math
+import re
 
 import can
 import pytest
@@ -136,14 +137,15 @@ def test_other_actions_times_and_durations():
 @pytest.mark.parametrize("text, msg", [
     ("loss_TORQUE", "--inject expects NAME@SECONDS"),
     ("a@b@c", "--inject expects NAME@SECONDS"),
-    ("loss_TORQE@1", "unknown fault 'loss_TORQE'; did you mean loss_TORQUE?"),
+    ("loss_TORQE@1", "unknown fault 'loss_TORQE' (did you mean 'loss_TORQUE'?); known: "
+                     "loss_AMP_P_FB"),
     ("zzz@1", "unknown fault 'zzz'; known: loss_AMP_P_FB"),
     ("bus_off@soon", "time 'soon' is not a number of seconds"),
     ("bus_off@-1", "time must be a finite number of seconds >= 0"),
     ("bus_off@nan", "time must be a finite number"),
 ])
 def test_parse_inject_errors(text, msg):
-    with pytest.raises(UserError, match=msg.replace("?", r"\?")):
+    with pytest.raises(UserError, match=re.escape(msg)):
         parse_inject(text)
 
 

@@ -321,4 +321,4 @@ def test_table_has_every_fault_with_bound_and_measurement(suite, judged, tmp_pat
 
 def test_suite_cli_refuses_unknown_names(capsys):
     assert main(["faults", "--suite", "--only", "loss_TORQE"]) == 2
-    assert "did you mean loss_TORQUE" in capsys.readouterr().err
+    assert "did you mean 'loss_TORQUE'?" in capsys.readouterr().err

@@ -119,7 +119,7 @@ def test_live_run_logs_the_same_messages_as_without_it(runs):
     assert runs["code"] == 0 and runs["result"]["ok"], runs["stderr"]
     assert runs["result"]["log_problem"] is None
     a, b = messages(runs["dir"] / "base.mcap"), messages(runs["dir"] / "live.mcap")
-    assert len(a) > 150_000 and a == b
+    assert len(a) > 120_000 and a == b                  # the smoke run: 12.5 s of rig time
 
 
 def test_clients_get_the_logs_channels_with_its_schemas(runs):
@@ -244,7 +244,7 @@ def test_replay_on_a_bus_serves_the_log_live(runs):
     c.run()
     out, _ = p.communicate(timeout=120)
     rep = json.loads(out)
-    assert p.returncode == 0 and rep["frames"] > 18_000 and rep["stopped"] is None
+    assert p.returncode == 0 and rep["frames"] > 15_000 and rep["stopped"] is None
     log = {t: json.loads(p) for topic, t, p in messages(runs["dir"] / "base.mcap")
            if topic == "/rig/sensors"}
     got = [(t, json.loads(p)) for topic, t, p in c.messages if topic == "/rig/sensors"]

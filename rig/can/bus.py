@@ -55,6 +55,7 @@ from dataclasses import dataclass
 
 import can
 
+from plant.config import unknown
 from rig.can.config import BusConfig
 from rig.can.error_frames import classify
 from rig.can.lockstep_bus import INTERFACE as LOCKSTEP, LockstepBus, known_interfaces
@@ -111,8 +112,8 @@ def parse_bus_spec(text: str) -> BusSpec:
                         "(socketcan:can0, udp_multicast:239.74.163.2)")
     known = known_interfaces()
     if interface not in known:
-        raise UserError(f"--bus {text!r}: unknown python-can interface '{interface}' (known: "
-                        f"{', '.join(sorted(known))})")
+        raise UserError(f"--bus {text!r}: "
+                        f"{unknown('python-can interface', interface, sorted(known))}")
     return BusSpec(text, interface, channel)
 
 

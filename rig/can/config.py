@@ -19,7 +19,7 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from plant.config import ConfigError, Section, config_path
+from plant.config import ConfigError, Section, config_path, unknown
 from rig.can.dbc import Database, default_dbc_path, load_dbc
 from rig.can.lockstep_bus import known_interfaces
 
@@ -70,8 +70,7 @@ class BusConfig:
         known = known_interfaces()
         for name in opt.keys():
             if name not in known:
-                raise opt.error(name, f"unknown python-can interface '{name}' (known: "
-                                f"{', '.join(sorted(known))})")
+                raise opt.error(name, unknown("python-can interface", name, sorted(known)))
             kw = opt.section(name)
             values = {}
             for key in kw.keys():

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import math
 
+from rig.outputs import wrote
+
 
 def register(sub) -> None:
     p = sub.add_parser("analyze", help="reduce a log's recorded windows (and drive cycle) to "
@@ -21,6 +23,8 @@ def register(sub) -> None:
                    help="folder for the tables and plots (default LOG without .mcap + "
                         "'-analysis')")
     p.add_argument("--no-plots", action="store_true", help="tables only")
+    p.add_argument("--force", action="store_true",
+                   help="write into an output folder that already holds files")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.set_defaults(func=run)
 
@@ -37,12 +41,17 @@ def _clean(x):
 
 
 def run(args) -> int:
+    from pathlib import Path
+
     from rig.commands.replay import emit
-    from rig.procedures.analysis import analyze
+    from rig.outputs import refuse_filled_folder
+    from rig.procedures.analysis import analyze, default_folder
+    refuse_filled_folder(args.output or default_folder(Path(args.log)), "-o", args.force)
     res = analyze(args.log, args.output, map_mode=args.map, plots=not args.no_plots)
     flagged = [r for r in res["windows"] if not r["valid"]]
     report = _clean({"windows": res["windows"], "cycle": res["cycle"], "files": res["files"],
-                     "notes": res["notes"], "flagged": len(flagged),
+                     "notes": res["notes"], "problems": res["problems"],
+                     "flagged": len(flagged),
                      "final_drive": res["final_drive"]})
     emit("analyze", report, args.json, lambda rep: _print(res))
     return 1 if flagged else 0
@@ -66,5 +75,5 @@ def _print(res: dict) -> None:
             v = row["value"]
             print(f"  {row['quantity']:<22} {v:12.5g} {row['unit']}")
     for f in res["files"]:
-        print(f"  wrote {f}")
+        print(wrote("analyze", f))
     return 1 if flagged else 0

@@ -18,18 +18,21 @@ def register(sub) -> None:
                         "topic for CSV (/rig/sensors, /rig/commands, ...)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress display on stderr")
+    p.add_argument("--force", action="store_true", help="overwrite an existing OUT")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     from rig.commands.replay import emit, progress_for
+    from rig.outputs import refuse_existing, wrote
     from rig.replay import ReplayLog
     from rig.replay.export import export
 
+    refuse_existing(args.output, "-o", args.force)
     log = ReplayLog(args.log)
     rep = export(log, args.format, args.output, topics=args.topic or None,
                  progress=progress_for(log, "export", args.quiet))
-    emit("export", rep, args.json, lambda rep: print(
-        f"rig export: {rep['messages']} messages of {', '.join(rep['topics'])} "
-        f"({rep['log_seconds']:.2f} s) -> {rep['output']} ({rep['format']})"))
+    emit("export", rep, args.json, lambda rep: print(wrote(
+        "export", rep["output"], f"{rep['format']}: {rep['messages']} messages of "
+        f"{', '.join(rep['topics'])}, {rep['log_seconds']:.2f} s")))
     return 0

@@ -12,11 +12,11 @@ the markdown table of docs/faults.md.
 """
 from __future__ import annotations
 
-import difflib
 import json
 import math
+import sys
 
-from plant.config import Section
+from plant.config import Section, unknown
 
 
 def register(sub) -> None:
@@ -42,6 +42,16 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    from rig.errors import UserError
+    needs_suite = [o for o, v in (("--only", args.only), ("--at", args.at is not None),
+                                  ("--sequence", args.sequence), ("--jobs", args.jobs is not None),
+                                  ("--logs", args.logs)) if v]
+    if args.table and (args.suite or needs_suite or args.config):
+        raise UserError(f"--table prints a saved suite's table: it takes no "
+                        f"{'--suite' if args.suite else (needs_suite or ['--config'])[0]}")
+    if needs_suite and not args.suite:
+        raise UserError(f"{needs_suite[0]} needs --suite (without it rig faults lists the "
+                        "catalogue)")
     if args.table:
         return _table(args.table)
     if args.suite:
@@ -66,23 +76,34 @@ def _table(path: str) -> int:
 
 def _suite(args) -> int:
     from rig.errors import UserError
+    from rig.faults.catalogue import Injection
+    from rig.faults.injector import check_reachable
     from rig.faults.suite import INJECT_AT_S, SEQUENCE, default_jobs, run_suite
+    from rig.runfiles import load_run_files
 
     at = INJECT_AT_S if args.at is None else args.at
     if not math.isfinite(at) or at < 0:
         raise UserError("--at must be a finite number of seconds >= 0")
     names = None
+    known = [f.name for f in _faults(args.config)]
     if args.only:
-        known = [f.name for f in _faults(args.config)]
         for n in args.only:
             if n not in known:
-                near = difflib.get_close_matches(n, known, n=1)
-                raise UserError(f"--only {n}: unknown fault" + (f"; did you mean {near[0]}?" if near
-                                else " (list: rig faults)"))
+                raise UserError(f"--only {n}: {unknown('fault', n, known)}")
         names = list(args.only)
+    files = load_run_files(args.sequence or SEQUENCE, config=args.config)
+    for line in check_reachable([Injection("", at)], files.seq, files.rc.safe_stop.timeout_s,
+                                option="--at", label=lambda inj: f"{inj.t:g}"):
+        print(f"rig faults: warning: {line}", file=sys.stderr)
     jobs = default_jobs() if args.jobs is None else args.jobs
     if jobs < 1:
         raise UserError("--jobs must be at least 1")
+    if args.logs:                           # each run's log is a record (rig/outputs.py)
+        from pathlib import Path
+
+        from rig.outputs import refuse_existing_record
+        for name in names or [f.name for f in _faults(args.config)]:
+            refuse_existing_record(Path(args.logs) / f"{name}.mcap", "--logs")
     records = run_suite(names, jobs=jobs, at=at, sequence=args.sequence or SEQUENCE,
                         log_dir=args.logs, config=args.config)
     bad = [r for r in records if r["problems"]]

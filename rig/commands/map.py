@@ -8,7 +8,6 @@ remains within the limits is refused before any frame (exit 2).
 """
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
@@ -36,11 +35,13 @@ def register(sub) -> None:
 def run(args) -> int:
     from controllers.gains import load_gains
     from plant.params import load_params
+    from rig.cli import build_parser
     from rig.commands import run as run_cmd
     from rig.errors import UserError
     from rig.procedures.map import generate, load_map
     from rig.rigconfig import load_rig_config
     from rig.sequence import parse_sequence
+    from rig.outputs import refuse_existing_record
     from rig.session import default_log_path, refuse_existing_log
 
     rc = load_rig_config(args.config)
@@ -52,25 +53,34 @@ def run(args) -> int:
     # the generated text is checked as the run will load it, before anything is written
     parse_sequence(text, str(seq_path), rc.limits, params, gains=gains)
     for note in spec.notes:
-        print(f"rig map: {note}", file=sys.stderr)
+        print(f"rig map: note: {note}", file=sys.stderr)
     if args.print_only:
+        runs = [o for o, v in (("--log", args.log), ("--fast", args.fast),
+                               ("--bus", args.bus != "sim"), ("--quiet", args.quiet),
+                               ("--json", args.json)) if v]
+        if runs:
+            raise UserError(f"{runs[0]} is for the run: with --print nothing runs")
         sys.stdout.write(text)
         return 0
     if args.fast and args.bus != "sim":
         raise UserError("--fast is for the simulated rig (--bus sim) only")
     refuse_existing_log(str(log))
-    if seq_path.exists():
-        raise UserError(f"{seq_path}: the file exists (an earlier map's sequence is not "
-                        "overwritten): give another --log")
+    refuse_existing_record(seq_path, "the sequence beside --log")
     try:
         seq_path.parent.mkdir(parents=True, exist_ok=True)
         seq_path.write_text(text, encoding="utf-8")
     except OSError as exc:
         raise UserError(f"cannot write {seq_path}: {exc.strerror or exc}") from None
     print(f"rig map {spec.name}: {len(points)} points, sequence {seq_path}", file=sys.stderr)
-    ns = argparse.Namespace(sequence=str(seq_path), bus=args.bus, fast=args.fast, log=str(log),
-                            config=args.config, gains=args.gains, params=args.params,
-                            inject=[], quiet=args.quiet, json=args.json, log_dir=None)
+    # `rig run`'s own arguments, parsed by its own parser (every option at its default)
+    argv = ["run", str(seq_path), "--bus", args.bus, "--log", str(log)]
+    for flag, value in (("--config", args.config), ("--gains", args.gains),
+                        ("--params", args.params)):
+        if value:
+            argv += [flag, value]
+    argv += [flag for flag, on in (("--fast", args.fast), ("--quiet", args.quiet),
+                                   ("--json", args.json)) if on]
+    ns = build_parser().parse_args(argv)
     status = run_cmd.run(ns)
     if not args.json:
         print(f"  analyze: rig analyze {log} --map")

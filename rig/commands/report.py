@@ -30,10 +30,9 @@ def beside(log) -> str:
 
 
 def refuse_existing(out, force: bool = False) -> None:
-    """An existing report file is not overwritten without --force (a device such as
-    /dev/null is not a report)."""
-    if not force and Path(out).is_file():
-        raise UserError(f"{out}: the file exists: remove it, give another -o, or --force")
+    """An existing report file is not overwritten without --force (rig/outputs.py)."""
+    from rig.outputs import refuse_existing as refuse
+    refuse(out, "-o", force)
 
 
 def after_run(log) -> str | None:
@@ -50,6 +49,7 @@ def after_run(log) -> str | None:
 
 
 def run(args) -> int:
+    from rig.outputs import wrote
     from rig.report import outcome_word, write_report
     out = args.output or beside(args.log)
     if Path(out).resolve() == Path(args.log).resolve():
@@ -59,5 +59,5 @@ def run(args) -> int:
     for p in summary["problems"]:
         print(f"rig report: warning: {p}", file=sys.stderr)
     o = summary["outcome"]
-    print(f"rig report: wrote {out} ({outcome_word(o)}: {o['reason']})")
+    print(wrote("report", out, f"{outcome_word(o)}: {o['reason']}"))
     return 0

@@ -10,7 +10,7 @@ import sys
 
 from rig.commands.report import after_run, beside, refuse_existing
 from rig.log.live import add_live_arguments, live_from_args, live_line
-from rig.progress import Progress
+from rig.progress import Progress, timing_lines
 
 EPILOG = ("exit status: 0 the sequence completed, the rig is SAFE and the log is complete; "
           "1 aborted, fault, e-stop (Ctrl-C and SIGTERM run the safe stop) or the log is "
@@ -53,20 +53,26 @@ def run(args) -> int:
 
     if args.fast and args.bus != "sim":
         raise UserError("--fast is for the simulated rig (--bus sim) only: a real rig runs in real time")
+    if args.log and args.log_dir:
+        raise UserError("--log-dir is where logs go without --log: it does nothing with --log")
     refuse_existing_log(args.log)
     live = live_from_args(args)
     if args.report and args.log:
         refuse_existing(beside(args.log))
-    if args.bus == "sim":
-        from plant import jit, stepkernel
-        if not jit.cached(stepkernel.step_kernel):
-            print("rig run: compiling the plant model (once after an install or an edit, "
-                  "about 20 s)", file=sys.stderr)
     session = Session(args.sequence, bus=args.bus, fast=args.fast, log=args.log,
                       config=args.config, gains=args.gains, params=args.params,
                       inject=args.inject, progress=None if args.quiet else Progress(),
                       log_dir=args.log_dir, live=live)
+    if session.injector is not None:      # an injection after the run's end: refused
+        from rig.faults.injector import check_reachable
+        for line in check_reachable([inj for inj, _ in session.injector.items], session.seq,
+                                    session.rc.safe_stop.timeout_s):
+            print(f"rig run: warning: {line}", file=sys.stderr)
+    compile_s = _compile_plant(session) if args.bus == "sim" else None
     res = session.run()
+    for inj in session.injector.not_injected() if session.injector is not None else ():
+        print(f"rig run: warning: --inject {inj.name}@{inj.t:g} was not injected: the run "
+              f"ended after {res.sim_time:.2f} s of rig time", file=sys.stderr)
     report = after_run(res.log) if args.report else None
     t = res.timing
     if args.json:
@@ -74,14 +80,14 @@ def run(args) -> int:
         print(json.dumps({"sequence": session.seq.name, "ok": res.ok, "reason": res.reason,
                           "rig_time_s": res.sim_time, "wall_time_s": res.wall_time,
                           "cycles": res.cycles, "faults": res.faults, "log": res.log,
+                          "compile_s": compile_s,
                           "log_problem": res.log_problem,
                           "timing": t, "live": res.live, "report": report,
                           "frames": dict(res.rig.hw.stats) if res.rig is not None else {}}))
         return 0 if res.ok and not res.log_problem else 1
     print(f"rig run {session.seq.name}: {'completed' if res.ok else 'FAILED'}: {res.reason}")
-    print(f"  {res.sim_time:.2f} s of rig time in {res.wall_time:.2f} s wall "
-          f"({res.sim_time / res.wall_time if res.wall_time > 0 else 0:.1f}x), "
-          f"{res.cycles} cycles, overruns {t.get('overruns', 0)}, missed {t.get('missed', 0)}")
+    for line in timing_lines(res, session.seq, compile_s):
+        print(f"  {line}")
     if res.log:
         print(f"  log: {res.log}")
     for text in res.faults[1:4]:
@@ -93,3 +99,20 @@ def run(args) -> int:
         print(f"rig run {session.seq.name}: log INCOMPLETE: {res.log_problem}")
         return 1
     return 0 if res.ok else 1
+
+
+def _compile_plant(session) -> float | None:
+    """The plant's compiled step built before the run when numba's cache does not hold it
+    (the first run after an install or an edit): its seconds, kept out of the run's speed
+    figure; None when it was cached."""
+    import time
+
+    from plant import jit, stepkernel
+    from plant.model import Plant
+    if jit.cached(stepkernel.step_kernel):
+        return None
+    print("rig run: compiling the plant model (once after an install or an edit, about "
+          "20 s)", file=sys.stderr, flush=True)
+    t0 = time.perf_counter()
+    Plant(session.params, dt=session.dt)
+    return time.perf_counter() - t0

@@ -28,6 +28,7 @@ def register(sub) -> None:
                    help="write a JSON report at exit: loop timing, missed cycles, frames "
                         "sent per ID, bus and kernel drop counts; with udp_multicast also "
                         "PATH.npz, every frame sent with its kernel stamp (rig bench loop)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing --report")
     p.add_argument("--no-rt", action="store_true", help="do not ask for SCHED_FIFO etc.")
     p.add_argument("--cpu", type=int, default=None,
                    help="CPU for the simulator's loop (default: another than the rig's "
@@ -45,11 +46,14 @@ def run(args) -> int:
     from rig.errors import UserError
     from rig.log.runlog import log_problem, open_run_log, refuse_existing_log
     from rig.loop import Loop
+    from rig.outputs import refuse_existing
     from rig.rt import apply_realtime
     from rig.runfiles import load_run_files
     from rig.signals import on_stop_signals
     from rig.sim.node import SimNode
 
+    if args.no_rt and args.cpu is not None:
+        raise UserError("--cpu pins the real-time loop: it does nothing with --no-rt")
     spec = parse_bus_spec(args.bus)
     if spec.is_sim:
         raise UserError("--bus sim is the in-process simulator of `rig run`; give `rig sim` "
@@ -64,6 +68,7 @@ def run(args) -> int:
         raise UserError(f"--ratio {args.ratio:g} is outside the plant's end stops "
                         f"r_g {lo:g}..{hi:g}")
     refuse_existing_log(args.log)
+    refuse_existing(args.report, "--report", args.force)
     live = live_from_args(args)
     if args.report:
         try:                            # refused now, not after the run
@@ -99,7 +104,7 @@ def run(args) -> int:
     if not args.no_rt:
         rt = apply_realtime(loop_cfg)
         for line in rt.messages:
-            print(line, file=sys.stderr)
+            print(f"rig sim: warning: {line}", file=sys.stderr)
     max_cycles = None if args.duration is None else int(round(args.duration / dt))
     print(f"rig sim: devices on {spec.text}, {1 / dt:.0f} Hz", file=sys.stderr, flush=True)
     stats = None
@@ -114,7 +119,9 @@ def run(args) -> int:
                 rt.restore()
             try:
                 if args.report:
-                    _report(args.report, stats or loop.stats(), node, bus, rc.can.db)
+                    for path in _report(args.report, stats or loop.stats(), node, bus,
+                                        rc.can.db):
+                        print(f"rig sim: wrote {path}", file=sys.stderr)
             except OSError as exc:          # the run's record is still closed below
                 print(f"rig sim: --report {args.report}: cannot write: {exc.strerror or exc}",
                       file=sys.stderr)
@@ -138,7 +145,7 @@ def run(args) -> int:
     return status
 
 
-def _report(path: str, stats: dict, node, bus, db) -> None:
+def _report(path: str, stats: dict, node, bus, db) -> list[str]:
     """What this node did, for a comparison with what the rig received: frames sent per
     frame name (what reached the bus: its own echoes where the interface gives them back,
     else what the interface accepted in total), missed cycles (a frame due on a missed
@@ -146,11 +153,13 @@ def _report(path: str, stats: dict, node, bus, db) -> None:
     import json
     import numpy as np
     sent = None
+    written = []
     if bus.echoes is not None and bus.echoes[0]:
         ids, stamps, data = bus.echoes
         np.savez(path + ".npz", ids=np.frombuffer(ids, dtype=np.uint16),
                  stamps=np.frombuffer(stamps, dtype=np.float64),
                  data=np.frombuffer(bytes(data), dtype=np.uint8).reshape(-1, 8))
+        written.append(path + ".npz")
         names = {i: f.name for i, f in db.by_id.items()}
         sent = {names.get(int(i), hex(int(i))): int(n)
                 for i, n in zip(*np.unique(np.frombuffer(ids, dtype=np.uint16),
@@ -160,6 +169,7 @@ def _report(path: str, stats: dict, node, bus, db) -> None:
            "device_rx_by_frame": node.ep.frame_stats(), "events": node.events[-20:]}
     with open(path, "w", encoding="utf-8") as f:
         json.dump(rep, f)
+    return [path] + written
 
 
 def _stoppable(cycle, tap, loop):

@@ -10,11 +10,11 @@ NAME@SECONDS`` names a fault of this list (``parse_inject``).
 """
 from __future__ import annotations
 
-import difflib
 import math
 from dataclasses import dataclass, field
 from typing import Callable
 
+from plant.config import unknown
 from rig.can.config import CanConfig
 from rig.can.dbc import Database
 from rig.errors import UserError
@@ -150,9 +150,7 @@ def parse_inject(text: str, names: list[str] | None = None) -> Injection:
         raise UserError(f"--inject expects NAME@SECONDS (e.g. {names[0]}@2.5), got {text!r}")
     name, when = (p.strip() for p in text.split("@"))
     if name not in names:
-        near = difflib.get_close_matches(name, names, n=1)
-        hint = f"; did you mean {near[0]}?" if near else f"; known: {', '.join(names)}"
-        raise UserError(f"--inject {text}: unknown fault {name!r}{hint} (list: rig faults)")
+        raise UserError(f"--inject {text}: {unknown('fault', name, names)}")
     try:
         t = float(when)
     except ValueError:

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import copy
 
+from plant.config import unknown
 from rig.can.dbc import Database, load_dbc
 from rig.errors import UserError
 from rig.faults.actions import FrameAction, Other
@@ -39,7 +40,28 @@ from rig.faults.catalogue import Fault, Injection, catalogue
 from rig.hardware.base import HardwareInterface, Reading
 from rig.sim.node import DeviceCycle
 
-__all__ = ["Injector", "FaultyBus", "FaultInjection", "FaultyDevices"]
+__all__ = ["Injector", "FaultyBus", "FaultInjection", "FaultyDevices", "check_reachable"]
+
+
+def check_reachable(injections, seq, stop_s: float, option: str = "--inject",
+                    label=lambda inj: f"{inj.name}@{inj.t:g}") -> list[str]:
+    """An injection the run cannot reach is refused before it starts (UserError, one
+    line naming the run's length): later than the sequence's worst case (every wait and
+    shift at its timeout, rig.sequence.Sequence.longest) plus the safe stop's time limit
+    ``stop_s``. One later than the nominal total gets a warning (returned, one line
+    each): it happens only if the run is still going then."""
+    warnings = []
+    for inj in injections:
+        if inj.t > seq.longest + stop_s:
+            raise UserError(f"{option} {label(inj)}: the run is over by then: "
+                            f"sequence '{seq.name}' takes {seq.total:.2f} s nominal, at "
+                            f"most {seq.longest:.2f} s, and its safe stop at most "
+                            f"{stop_s:g} s")
+        if inj.t > seq.total:
+            warnings.append(f"{option} {label(inj)} is after the sequence's nominal "
+                            f"total of {seq.total:.2f} s (at most {seq.longest:.2f} s): it "
+                            "is injected only if the run is still going then")
+    return warnings
 
 
 class Injector:
@@ -52,10 +74,14 @@ class Injector:
         self.items: list[tuple[Injection, list]] = []
         for inj in injections:
             if inj.name not in by_name:
-                raise UserError(f"unknown fault {inj.name!r} (list: rig faults)")
+                raise UserError(unknown("fault", inj.name, by_name))
             self.items.append((inj, by_name[inj.name].make(self.db)))
         self._announced: set[int] = set()
         self._stalled: set[int] = set()
+
+    def not_injected(self) -> list[Injection]:
+        """The injections whose time the run never reached (nothing of them was done)."""
+        return [inj for i, (inj, _) in enumerate(self.items) if i not in self._announced]
 
     def _active(self, t: float):
         for i, (inj, actions) in enumerate(self.items):

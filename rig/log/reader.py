@@ -61,6 +61,7 @@ __all__ = ["LogProblem", "Attachment", "LogReader", "Batch", "read_log", "read_a
 _HEAD = struct.Struct("<BQ")
 _MSG = struct.Struct("<HIQQ")
 _IDX = struct.Struct("<HI")                          # message index: channel id, bytes of pairs
+_SPAN = struct.Struct("<QQ")                         # a chunk's first and last log time
 _REC = struct.Struct("<BQHIQ")                       # message record: opcode, length, channel, seq, log time
 _loads = json.loads
 OWN_LIBRARY = "empact-rig"                          # rig/log/mcapfile.py: top-level channels only
@@ -114,6 +115,8 @@ class LogReader:
         self.problems: list[LogProblem] = []
         self.complete = False            # a footer was read: the writer closed the file
         self.messages_read = 0
+        self._t_first: int | None = None  # log time [ns] of the chunks' first message ...
+        self._t_last = 0                  # ... and of their last (_chunk_span)
         self.library: str | None = None  # the header's writer library
         self._chan: dict[int, Channel] = {}
         self._zstd = zstandard.ZstdDecompressor()
@@ -263,9 +266,11 @@ class LogReader:
                         f"({size} bytes)")
                     return
                 if op == Opcode.CHUNK and want is not None and not want:
-                    f.seek(length, io.SEEK_CUR)      # no topic wanted: skip the data
+                    self._chunk_span(f.read(min(16, length)))
+                    f.seek(end)                      # no topic wanted: skip the data
                 elif op == Opcode.CHUNK:
                     body = f.read(length)
+                    self._chunk_span(body)
                     index = None
                     if want is not None and self.library is not None \
                             and self.library.startswith(OWN_LIBRARY):
@@ -337,9 +342,21 @@ class LogReader:
             return None, start
         return found, pos
 
+    def _chunk_span(self, body: bytes) -> None:
+        """The log time the chunks hold (a chunk record begins with its messages' first
+        and last log time), whatever topics are read: the one figure of a cut-short
+        file that every command reading it gives alike."""
+        if len(body) >= 16:
+            start, end = _SPAN.unpack_from(body, 0)
+            if self._t_first is None or start < self._t_first:
+                self._t_first = start
+            if end > self._t_last:
+                self._t_last = end
+
     def _cut_message(self, what: str) -> str:
-        return (f"truncated: {what}; the writer did not finish the file (killed?); "
-                f"{self.messages_read} messages read before the cut")
+        held = ((self._t_last - self._t_first) / 1e9 if self._t_first is not None else 0.0)
+        return (f"truncated: {what}; the writer did not finish the file (killed?); the "
+                f"chunks before the cut hold {held:.3f} s of log")
 
     def _parse(self, pos: int, op: int, body: bytes, sink: list | None = None, at: int = -1):
         s = ReadDataStream(io.BytesIO(body))

@@ -39,11 +39,9 @@ def open_run_log(path, files, *, record: str, meta: dict, blocking: bool,
 
 def refuse_existing_log(path) -> None:
     """An explicit --log naming an existing file is refused: an earlier run's record is
-    never overwritten (a device or a pipe such as /dev/null is not a record)."""
-    from rig.errors import UserError
-    if path and Path(path).is_file():
-        raise UserError(f"--log {path}: the file exists (an earlier run's record is not "
-                        f"overwritten): remove it or give another path")
+    never overwritten (rig/outputs.py; a device such as /dev/null is not a record)."""
+    from rig.outputs import refuse_existing_record
+    refuse_existing_record(path, "--log")
 
 
 def log_problem(tap) -> str | None:

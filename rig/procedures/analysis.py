@@ -404,10 +404,17 @@ def cycle_plots(series: dict, out_dir: Path) -> list[Path]:
     return [p1, p2]
 
 
+def default_folder(log: Path) -> Path:
+    """Where the tables and plots go without -o: LOG without .mcap + '-analysis'."""
+    return log.with_name(log.stem + "-analysis")
+
+
 def analyze(log: str | Path, out_dir: str | Path | None = None, map_mode: bool = False,
             plots: bool = True) -> dict:
     """Reduce the log: the window table (and with ``map_mode`` its contour plots), the
-    cycle table for a drive-cycle log. Returns {"windows", "cycle", "files", "notes"}."""
+    cycle table for a drive-cycle log. Returns {"windows", "cycle", "files", "notes",
+    "problems"} (problems: the log's, one line each, as every command reading a log
+    reports them)."""
     from rig.replay.logfile import ReplayLog
     log = Path(log)
     rl = ReplayLog(log)                           # UserError: not there, not MCAP
@@ -422,8 +429,8 @@ def analyze(log: str | Path, out_dir: str | Path | None = None, map_mode: bool =
                          "/rig/commands": ("state",)})
     if not len(cols["/rig/sensors"]["t_ns"]):
         raise UserError(f"{log}: /rig/sensors has no message: nothing to analyze")
-    notes = list(rl.notes) + cols["_problems"]
-    out = Path(out_dir) if out_dir else log.with_name(log.stem + "-analysis")
+    notes = list(rl.notes)
+    out = Path(out_dir) if out_dir else default_folder(log)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -447,4 +454,4 @@ def analyze(log: str | Path, out_dir: str | Path | None = None, map_mode: bool =
     if not rows and cyc is None:
         notes.append("no record window and no drive cycle in the log: nothing to reduce")
     return {"windows": rows, "cycle": cyc[0] if cyc else None, "files": [str(f) for f in files],
-            "notes": notes, "final_drive": i_fd}
+            "notes": notes, "problems": cols["_problems"], "final_drive": i_fd}

@@ -33,7 +33,6 @@ point remains is refused (one line naming the file).
 """
 from __future__ import annotations
 
-import difflib
 import json
 import math
 from dataclasses import dataclass, field
@@ -41,7 +40,7 @@ from pathlib import Path
 
 from controllers.estimate import clamp_for_torque
 from plant import traction
-from plant.config import ConfigError, Section, load_yaml
+from plant.config import ConfigError, Section, did_you_mean, load_yaml
 from plant.kinematics import Kinematics
 from rig.sequence.bounds import Bounds
 from rig.sequence.setpoints import SIGNALS, defaults
@@ -85,9 +84,7 @@ class MapSpec:
     notes: list = field(default_factory=list)
 
 
-def _hint(word, known) -> str:
-    close = difflib.get_close_matches(str(word), list(known), n=1)
-    return f" (did you mean '{close[0]}'?)" if close else ""
+_hint = did_you_mean
 
 
 def _numbers(sec: Section, key: str, unit: str, positive: bool = True) -> tuple:
@@ -308,7 +305,7 @@ def generate(spec: MapSpec, limits, params, gains) -> tuple[str, list[Point]]:
         steps.append((p.name, f"record: {{name: {_q(p.name)}, duration: {spec.record!r}}}"))
     steps += [("load off", _ramp("T_load", 0.0, spec.load_rate)),
               ("spin down", _ramp("omega_p", 0.0, spec.speed_rate)),
-              ("standstill", "wait: {until: \"abs(omega_p) < 2\", timeout: 2.0}")]
+              ("standstill", "wait: {until: \"abs(omega_p) < 0.2\", timeout: 2.0}")]
     for name, body in steps:
         lines.append(f"  - name: {_q(name)}")
         lines.append(f"    {body}")

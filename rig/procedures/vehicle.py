@@ -13,10 +13,9 @@ here by plant.params.param (unit text, finite numbers).
 """
 from __future__ import annotations
 
-import difflib
 from pathlib import Path
 
-from plant.config import config_path, Section, load_yaml
+from plant.config import Section, config_path, did_you_mean, load_yaml
 from plant.params import param
 from rig.sequence.setpoints import SETPOINTS, VEHICLE
 
@@ -47,9 +46,8 @@ def load_vehicle(path: str | Path) -> tuple[str, dict]:
     veh = root.section("vehicle")
     for key in veh.keys():
         if key not in _UNITS:
-            close = difflib.get_close_matches(str(key), list(_UNITS), n=1)
-            hint = f" (did you mean '{close[0]}'?)" if close else ""
-            raise veh.error(key, f"unknown vehicle parameter '{key}'{hint}; a vehicle has "
+            raise veh.error(key, f"unknown vehicle parameter '{key}'"
+                                 f"{did_you_mean(key, _UNITS)}; a vehicle has "
                                  f"{', '.join(_UNITS)}")
     out = {}
     for key in VEHICLE:

@@ -14,6 +14,7 @@ import csv
 import datetime as _dt
 from pathlib import Path
 
+from plant.config import unknown
 from rig.errors import UserError
 from rig.replay.logfile import ReplayLog, message_of
 from rig.replay.progress import NoProgress
@@ -53,8 +54,8 @@ def export(log: ReplayLog | str, fmt: str, out: str | Path, topics=None,
         if len(topics) != 1:
             raise UserError("--format csv: one decoded topic per file (--topic once)")
         if topics[0] not in log.channels:
-            known = ", ".join(sorted(log.channels)) or "none"
-            raise UserError(f"{log.path}: no topic {topics[0]!r} in the log (topics: {known})")
+            raise UserError(f"{log.path}: {unknown('topic', topics[0], sorted(log.channels))}"
+                            " (not in the log)")
     elif not any(t in log.channels for t in topics):
         known = ", ".join(sorted(log.channels)) or "none"
         raise UserError(f"{log.path}: no raw frames in the log (none of {', '.join(topics)}; "

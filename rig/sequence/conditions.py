@@ -21,13 +21,12 @@ waiting (until its timeout), an abort rule does not fire on a signal the rig lac
 """
 from __future__ import annotations
 
-import difflib
 import math
 import re
 from dataclasses import dataclass
 from typing import Callable
 
-from plant.config import ConfigError, _kind
+from plant.config import ConfigError, _kind, close_match
 from rig.sequence.setpoints import SETPOINTS, SIGNALS, numeric_setpoints
 
 __all__ = ["Condition", "compile_condition", "arrived", "MAX_LENGTH", "MAX_COMPARISONS", "MAX_DEPTH"]
@@ -252,8 +251,8 @@ def _resolve(name: str, fail, text: str) -> tuple[str, str]:
         return "setpoint", name
     if name in SETPOINTS:
         raise fail(f"setpoint '{name}' is text, not a number, and cannot be compared in '{text}'")
-    close = difflib.get_close_matches(name, sorted(SIGNALS) + list(numeric), n=1)
-    hint = (f"did you mean '{close[0]}'?" if close else
+    close = close_match(name, sorted(SIGNALS) + list(numeric))
+    hint = (f"did you mean '{close}'?" if close else
             "a measurement, estimate or setpoint name, see docs/sequences.md")
     raise fail(f"unknown signal '{name}' in '{text}' ({hint})")
 

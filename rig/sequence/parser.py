@@ -10,13 +10,12 @@ The file format is described in docs/sequences.md.
 """
 from __future__ import annotations
 
-import difflib
 import math
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from plant.config import ConfigError, Section, loads_yaml
+from plant.config import ConfigError, Section, did_you_mean, loads_yaml
 from rig.sequence.bounds import Bounds
 from rig.sequence.conditions import arrived, compile_condition
 from rig.sequence.model import KINDS, AbortRule, Sequence, Step
@@ -111,9 +110,7 @@ def _number_hint(message: str) -> str:
     return f" (YAML reads {text} as text: write it with a dot, e.g. {float(text)!r})"
 
 
-def _hint(word: str, known) -> str:
-    close = difflib.get_close_matches(str(word), list(known), n=1)
-    return f" (did you mean '{close[0]}'?)" if close else ""
+_hint = did_you_mean
 
 
 class _Spec:
@@ -320,6 +317,7 @@ class _Reader:
 
     def read_wait(self, spec: _Spec, body: Any, line: int) -> None:
         sec = self.body(spec, body, line, "{until: CONDITION, timeout: S, on_timeout: abort|continue}")
+        self.only(spec, sec, _PARAMS["wait"])         # a misspelt key first, by its name
         if not sec.has("until"):
             raise self.err(line, spec.label, "wait needs 'until: CONDITION'")
         spec.until = compile_condition(sec.raw("until"), self.file, sec.line_of("until"), spec.label)
@@ -329,6 +327,7 @@ class _Reader:
 
     def read_shift(self, spec: _Spec, body: Any, line: int) -> None:
         sec = self.body(spec, body, line, "{r_g: TARGET, rate: M_PER_S}")
+        self.only(spec, sec, _PARAMS["shift"])
         if not sec.has("r_g"):
             raise self.err(line, spec.label, "shift needs 'r_g: TARGET'")
         with _within(spec.label):
@@ -468,6 +467,7 @@ class _Reader:
 
     def read_repeat(self, spec: _Spec, body: Any, line: int) -> None:
         sec = self.body(spec, body, line, "{count: N, steps: [...]}")
+        self.only(spec, sec, _PARAMS["repeat"], ("count", "steps"))
         with _within(spec.label):
             spec.count = sec.integer("count", min=1, max=MAX_STEPS)
             items = sec.items("steps")

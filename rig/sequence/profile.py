@@ -20,14 +20,13 @@ at its first sample (elapsed 0 = the first row's time).
 from __future__ import annotations
 
 import csv
-import difflib
 import io
 import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from plant.config import ConfigError
+from plant.config import ConfigError, did_you_mean
 
 __all__ = ["Series", "read_csv", "parse_csv", "MAX_ROWS", "MAX_BYTES", "TIME"]
 
@@ -77,9 +76,7 @@ class Series:
         return {k: v[lo] + (v[hi] - v[lo]) * f for k, v in self.columns.items()}
 
 
-def _close(word: str, known) -> str:
-    close = difflib.get_close_matches(str(word), [str(k) for k in known], n=1)
-    return f" (did you mean '{close[0]}'?)" if close else ""
+_close = did_you_mean
 
 
 def read_csv(path: str | Path, columns: dict, scale: dict | None = None,
