@@ -67,7 +67,7 @@ def test_plot_to_an_unwritable_path_is_one_line(tmp_path, capsys):
                  "--log", str(log)]) == 0
     capsys.readouterr()
     out = tmp_path / "no such dir" / "p.png"
-    assert main(["plot", str(log), "-o", str(out)]) == 2
+    assert main(["plot", str(log), "-o", str(out), "--quiet"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "cannot write" in err[0] and str(out) in err[0]
 
@@ -94,3 +94,107 @@ def test_sim_without_a_bus_it_can_open_is_one_line(tmp_path):
     assert p.returncode == 2
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("rig sim: --bus socketcan:can0"), p.stderr
+
+
+# -- names that are not known, options without their mode --------------------------------
+def _refused(argv, capsys) -> str:
+    """The one line `rig ARGV` is refused with (exit 2), whether argparse or the command
+    refuses it."""
+    try:
+        status = main(argv)
+    except SystemExit as exc:
+        status = exc.code
+    cap = capsys.readouterr()
+    err = cap.err.strip().splitlines()
+    assert status == 2 and len(err) == 1, (status, cap.err)
+    return err[0]
+
+
+TYPO_SEQUENCE = """name: typo
+initial: {r_g: 0.5, shift_rate: 0.002, clamp_mode: open_loop, omega_p: 0, T_load: 0, T_ms: 0}
+steps:
+  - {name: w, wait: {until: "omega_p > 1", timout: 3}}
+"""
+
+
+@pytest.mark.parametrize("argv,words", [
+    (["plant", "locus", "--omega_p", "100"],
+     ["unknown option '--omega_p' (did you mean '--omega-p'?); known: ", "--torque"]),
+    (["plant", "modez"], ["unknown choice 'modez' (did you mean 'modes'?); choose from modes, "
+                          "locus, traction"]),
+    (["export", "x.mcap", "--format", "csvv", "-o", "x.csv"],
+     ["unknown choice 'csvv' (did you mean 'csv'?); choose from csv, blf, asc"]),
+    (["bench", "plott"], ["unknown benchmark 'plott' (did you mean 'plot'?); known: ",
+                          "replay"]),
+    (["faults", "--suite", "--only", "estop"],
+     ["unknown fault 'estop' (did you mean 'estop_button'?); known: ", "loss_TORQUE"]),
+    (["run", "configs/sequences/smoke.yaml", "--inject", "estop@3"],
+     ["--inject estop@3: unknown fault 'estop' (did you mean 'estop_button'?); known: "]),
+], ids=lambda v: " ".join(v[:2]) if isinstance(v, list) and isinstance(v[0], str) and
+   not v[0].startswith("unknown") else None)
+def test_a_name_not_known_gets_the_closest_and_every_known_one(argv, words, capsys):
+    line = _refused(argv, capsys)
+    assert all(w in line for w in words), line
+
+
+@pytest.mark.parametrize("argv,start", [
+    (["faults", "--only", "loss_TORQUE"], "rig faults: --only needs --suite"),
+    (["faults", "--table", "t.json", "--suite"], "rig faults: --table prints a saved suite's"),
+    (["replay", "x.mcap", "--plant", "--speed", "2"], "rig replay: --speed does not apply"),
+    (["replay", "x.mcap", "--plant", "--one-process"], "rig replay: --one-process does not"),
+    (["map", "configs/maps/efficiency_3x3x3.yaml", "--print", "--fast"],
+     "rig map: --fast is for the run: with --print nothing runs"),
+    (["sim", "--bus", "socketcan:can0", "--no-rt", "--cpu", "1"],
+     "rig sim: --cpu pins the real-time loop"),
+    (["run", "configs/sequences/smoke.yaml", "--log", "x.mcap", "--log-dir", "d"],
+     "rig run: --log-dir is where logs go without --log"),
+    (["plant", "modes", "--force"], "rig plant: --force overwrites a --plot PNG"),
+    (["run", "configs/sequences/smoke.yaml", "--inject", "loss_TORQUE@100"],
+     "rig run: --inject loss_TORQUE@100: the run is over by then: sequence 'smoke' takes "
+     "11.76 s nominal, at most 14.70 s, and its safe stop at most 5 s"),
+    (["faults", "--suite", "--at", "99"], "rig faults: --at 99: the run is over by then"),
+])
+def test_an_option_that_cannot_take_effect_is_refused(argv, start, capsys):
+    assert _refused(argv, capsys).startswith(start)
+
+
+def test_a_misspelt_key_is_named_with_the_keys_allowed_there(tmp_path, capsys):
+    """In a sequence (a misspelt required key is the unknown key, not a missing one) and
+    in a configuration file (every key allowed at that place, not only those written)."""
+    seq = tmp_path / "typo.yaml"
+    seq.write_text(TYPO_SEQUENCE)
+    assert _refused(["check", str(seq)], capsys) == (
+        f"rig check: {seq}:4: steps[0] 'w': unknown key 'timout' in wait (did you mean "
+        "'timeout'?); wait takes until, timeout, on_timeout")
+    gains = tmp_path / "gains.yaml"
+    text = (ROOT / "configs/controllers.yaml").read_text()
+    gains.write_text(text.replace("  ref_tau: 0.1 ", "  ref_tua: 0.1 ", 1))
+    line = _refused(["check", "configs/sequences/smoke.yaml", "--gains", str(gains)], capsys)
+    assert "speed.ref_tua: unknown key 'speed.ref_tua' (did you mean 'ref_tau'?); speed " \
+           "takes T_d_max, T_d_rate, accel_ff, ki, kp, load_ff, omega_p_rate, ref_tau" in line
+
+
+def test_help_shows_percent_signs_as_such(capsys):
+    with pytest.raises(SystemExit):
+        main(["plant", "locus", "--help"])
+    out = capsys.readouterr().out
+    assert "4 % -> 0 %" in out and "%%" not in out
+
+
+def test_map_runs_its_sequence_with_every_option_of_rig_run(tmp_path, monkeypatch, capsys):
+    """`rig map` hands its generated sequence to `rig run` with rig run's own parsed
+    arguments (every option at its default: it once crashed on the live view's), and its
+    sequence beside the log is a record: never overwritten."""
+    import rig.commands.run as run_cmd
+    seen = []
+    monkeypatch.setattr(run_cmd, "run", lambda ns: seen.append(ns) or 0)
+    log = tmp_path / "m.mcap"
+    argv = ["map", "configs/maps/efficiency_3x3x3.yaml", "--fast", "--quiet", "--log", str(log)]
+    assert main(argv) == 0
+    ns = seen[0]
+    assert (ns.sequence, ns.log, ns.fast, ns.quiet) == (str(tmp_path / "m.sequence.yaml"),
+                                                        str(log), True, True)
+    assert ns.live is None and ns.report is False and ns.inject == []
+    capsys.readouterr()
+    assert _refused(argv, capsys).startswith(
+        f"rig map: the sequence beside --log {tmp_path / 'm.sequence.yaml'}: the file exists")

@@ -10,6 +10,7 @@ import importlib
 import json
 import sys
 
+from plant.config import unknown as unknown_name
 from rig.errors import UserError
 
 # NAME -> "module:function"; the function takes no argument and returns {figure: value}.
@@ -27,6 +28,7 @@ BENCHES: dict[str, str] = {
     "loop": "bench.rig:loop",
     "live": "bench.rig:live",
     "replay": "bench.replay:run",
+    "plot": "bench.plot:run",
     "controllers": "bench.controllers:run",
 }
 
@@ -43,7 +45,7 @@ def run(args) -> int:
     names = args.names or list(BENCHES)
     unknown = [n for n in names if n not in BENCHES]
     if unknown:
-        raise UserError(f"unknown benchmark {unknown[0]!r}; known: {', '.join(BENCHES)}")
+        raise UserError(unknown_name("benchmark", unknown[0], BENCHES))
     figures: dict = {}
     for name in names:
         module, func = BENCHES[name].split(":")

@@ -16,6 +16,7 @@ import json
 import sys
 
 from rig.log.live import add_live_arguments, live_from_args, live_line
+from rig.outputs import refuse_existing, wrote
 
 
 def register(sub) -> None:
@@ -35,6 +36,7 @@ def register(sub) -> None:
                    help="plant parameters instead of the log's (--plant: the model; "
                         "--controllers: their kinematics and estimates)")
     p.add_argument("--plot", metavar="PNG", help="--plant: Figure 8, simulation dashed")
+    p.add_argument("--force", action="store_true", help="--plot: overwrite an existing PNG")
     p.add_argument("--speed", type=float, default=1.0, metavar="X",
                    help="--bus: time factor (2 = twice as fast; 0 = no waiting)")
     p.add_argument("--all", action="store_true",
@@ -75,11 +77,15 @@ def run(args) -> int:
     used = [o for o, v in (("--gains", args.gains and not args.controllers),
                            ("--params", args.params and args.bus),
                            ("--plot", args.plot and not args.plant),
+                           ("--force", args.force and not args.plot),
                            ("--all", args.all and not args.bus),
+                           ("--speed", args.speed != 1.0 and not args.bus),
+                           ("--one-process", args.one_process and not args.controllers),
                            ("--live", args.live and not args.bus)) if v]
     if used:
         raise UserError(f"{used[0]} does not apply to this mode (see rig replay --help)")
     args.live_options = live_from_args(args)
+    refuse_existing(args.plot, "--plot", args.force)
     log = ReplayLog(args.log)
     if args.controllers:
         return _controllers(args, log)
@@ -113,7 +119,8 @@ def _controllers_text(rep: dict, log) -> None:
     print(f"rig replay --controllers {log.path}: {verdict}: {rep['cycles_compared']} "
           f"RUNNING cycles of {rep['cycles']} compared ({span}); gains: {rep['gains']}; "
           f"params: {rep['params']}; setpoints: {rep['setpoints']}")
-    print(f"  {'command':8} {'max |diff|':>12} {'rms':>12} {'mismatches':>11}  first at")
+    print(f"  {'command':8} {'max |diff|':>12} {'rms':>12} {'mismatches':>11}  first at"
+          "   (differences in N m)")
     for name, c in rep["channels"].items():
         first = f"{c['first_mismatch_t']:.3f} s" if c["first_mismatch_t"] is not None else "-"
         print(f"  {name:8} {_g(c['max_abs']):>12} {_g(c['rms']):>12} "
@@ -138,12 +145,15 @@ def _plant_text(rep: dict, log) -> None:
     print(f"rig replay --plant {log.path}: {rep['cycles']} cycles ({rep['log_seconds']:.2f} s "
           f"in {rep['wall_seconds']:.2f} s); params: {rep['params']}; start r_g = "
           f"{st['r_g']:.4g}, omega_p = {st['omega_p']:.4g} rad/s ({st['from']})")
-    print(f"  {'channel':8} {'rms':>11} {'max |err|':>11} {'nrms':>9} {'corr':>9} {'samples':>8}")
+    print(f"  {'channel':8} {'unit':>5} {'rms':>11} {'max |err|':>11} {'nrms [-]':>9} "
+          f"{'corr [-]':>9} {'samples':>8}")
     for name, c in rep["channels"].items():
-        print(f"  {name:8} {_g(c['rms']):>11} {_g(c['max_abs']):>11} {_g(c['nrms']):>9} "
+        unit, scale = PLANT_UNITS.get(name, ("", 1.0))
+        print(f"  {name:8} {unit:>5} {_g(_scaled(c['rms'], scale)):>11} "
+              f"{_g(_scaled(c['max_abs'], scale)):>11} {_g(c['nrms']):>9} "
               f"{'-' if c['corr'] is None else format(c['corr'], '.6f'):>9} {c['samples']:>8}")
     if rep.get("plot"):
-        print(f"  wrote {rep['plot']}")
+        print(wrote("replay", rep["plot"], "Figure 8, simulation dashed"))
 
 
 def _bus(args, log) -> int:
@@ -166,6 +176,18 @@ def _bus_text(rep: dict) -> None:
         print(f"  {live_line(rep['live'])}")
     if rep["stopped"]:
         print(f"  stopped: {rep['stopped']}")
+
+
+# the plant replay's channels in the units the status line and the plots use (the
+# report's --json keeps the log's SI units: nu as a fraction)
+PLANT_UNITS = {"r_g": ("-", 1.0), "nu": ("%", 100.0), "omega_p": ("rad/s", 1.0),
+               "omega_s": ("rad/s", 1.0), "T_mp": ("N m", 1.0), "T_ms": ("N m", 1.0),
+               "T_in": ("N m", 1.0), "T_ds": ("N m", 1.0), "T_d": ("N m", 1.0),
+               "T_l": ("N m", 1.0)}
+
+
+def _scaled(x, scale: float):
+    return None if x is None else x * scale
 
 
 def _g(x, digits: int = 4) -> str:
