@@ -65,8 +65,10 @@ def state_label(rig) -> str:
 
 
 class Progress:
-    def __init__(self, stream=None, period_s: float = 0.25, plain_period_s: float = 5.0):
+    def __init__(self, stream=None, period_s: float = 0.25, plain_period_s: float = 5.0,
+                 clock=time.monotonic):
         self.stream = stream or sys.stderr
+        self._clock = clock             # the wall clock the run's speed is measured on
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
         self.period = period_s if self.tty else 0.5
         self.plain_period = plain_period_s
@@ -110,7 +112,7 @@ class Progress:
         is not measured: before the sequence's clock runs, on the real-time loop)."""
         if not self.lockstep or st is None or st.done:
             return ""
-        now = time.monotonic()
+        now = self._clock()
         pace = self._pace
         pace.append((now, st.elapsed))
         while len(pace) > 2 and now - pace[1][0] >= _PACE_WINDOW_S:

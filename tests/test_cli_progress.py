@@ -166,3 +166,28 @@ def test_a_log_pass_draws_its_bar_to_the_terminals_width(monkeypatch):
     q = LogProgress("replay", 48.0, stream=pipe)
     q._draw(0.0)
     assert "\x1b" not in pipe.getvalue() and "\r" not in pipe.getvalue()
+
+
+def test_a_paced_run_behind_the_wall_clock_says_so_while_it_runs():
+    """The speed of the sequence's clock against the wall over the last seconds: a paced
+    run at 0.7x shows BEHIND 0.7x (and keeps it in mind for the summary), one that keeps
+    up shows nothing, a --fast run its speed."""
+    from rig.safety.supervisor import State
+    from rig.sequence import Status
+
+    def head(paced, rate):
+        wall = [0.0]
+        p = Progress(io.StringIO(), clock=lambda: wall[0])
+        p.total, p.omega_min, p.lockstep, p.paced = 10.0, 10.0, True, paced
+        shown = ""
+        for k in range(12):
+            wall[0] = 0.25 * k
+            st = Status(0, 1, "hold", rate * wall[0], rate * wall[0], 10.0, False, None, 0.0)
+            p.rig = SimpleNamespace(decision=SimpleNamespace(state=State.RUNNING), status=st,
+                                    est=SimpleNamespace(r_g=0.5, nu=0.0, F_s=1e4),
+                                    meas={"omega_p": 0.0}, requests={})
+            shown = p.fields()[0]
+        return shown, p.behind
+    assert head(True, 0.7)[0].endswith("BEHIND 0.7x") and head(True, 0.7)[1]
+    assert "BEHIND" not in head(True, 1.0)[0] and not head(True, 1.0)[1]
+    assert head(False, 2.0)[0].endswith("  2.0x")
