@@ -8,6 +8,7 @@ remains within the limits is refused before any frame (exit 2).
 """
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 
@@ -32,10 +33,20 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+def run_arguments(run_cmd, **given) -> argparse.Namespace:
+    """`rig run`'s arguments with every option at its default but those ``given`` (the run
+    command's own parser: an option it gains needs no change here)."""
+    parser = argparse.ArgumentParser(add_help=False)
+    run_cmd.register(parser.add_subparsers(dest="command"))
+    ns = parser.parse_args(["run", given["sequence"]])
+    for k, v in given.items():
+        setattr(ns, k, v)
+    return ns
+
+
 def run(args) -> int:
     from controllers.gains import load_gains
     from plant.params import load_params
-    from rig.cli import build_parser
     from rig.commands import run as run_cmd
     from rig.errors import UserError
     from rig.procedures.map import generate, load_map
@@ -72,15 +83,9 @@ def run(args) -> int:
     except OSError as exc:
         raise UserError(f"cannot write {seq_path}: {exc.strerror or exc}") from None
     print(f"rig map {spec.name}: {len(points)} points, sequence {seq_path}", file=sys.stderr)
-    # `rig run`'s own arguments, parsed by its own parser (every option at its default)
-    argv = ["run", str(seq_path), "--bus", args.bus, "--log", str(log)]
-    for flag, value in (("--config", args.config), ("--gains", args.gains),
-                        ("--params", args.params)):
-        if value:
-            argv += [flag, value]
-    argv += [flag for flag, on in (("--fast", args.fast), ("--quiet", args.quiet),
-                                   ("--json", args.json)) if on]
-    ns = build_parser().parse_args(argv)
+    ns = run_arguments(run_cmd, sequence=str(seq_path), bus=args.bus, fast=args.fast,
+                       log=str(log), config=args.config, gains=args.gains, params=args.params,
+                       quiet=args.quiet, json=args.json)
     status = run_cmd.run(ns)
     if not args.json:
         print(f"  analyze: rig analyze {log} --map")
