@@ -119,9 +119,6 @@ speed:                       # controllers/speed.py: PI omega_p -> T_d (paper 5.
   T_d_max: 267               # N m, driving motor maximum (paper section 2)
   T_d_rate: 5000             # N m/s
   omega_p_rate: 50           # rad/s^2, ramp of the speed setpoint (0 -> 150 rad/s in 3 s)
-  ref_tau: 0.1               # s, each of two low-passes rounding the ramp: the acceleration
-                             # fades in and out over ~0.3 s (3 % left at the 9 Hz driveshaft
-                             # mode: a spin-down ends without ringing), 0.2 s of lag
   accel_ff: 1.0              # -, T_d += accel_ff J(r_g) domega_ref/dt with J from the plant
                              # parameters (0.36 kg m^2 at r_g 0.5): the integrator does not
                              # carry the acceleration torque, so a ramp ends on its setpoint

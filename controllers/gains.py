@@ -211,7 +211,6 @@ class SpeedGains:
     T_d_rate: float      # N m/s
     omega_p_rate: float  # rad/s^2, ramp of the speed reference
     load_ff: float       # -, T_d += load_ff r_g T_load (eq 17 with the ramped load)
-    ref_tau: float = 0.0  # s, each of the two low-passes that round the reference (0: off)
     accel_ff: float = 0.0  # -, T_d += accel_ff J(r_g) domega_ref/dt (0: off)
 
     @classmethod
@@ -222,7 +221,6 @@ class SpeedGains:
                 T_d_rate=sec.number("T_d_rate", unit="N m/s", positive=True),
                 omega_p_rate=sec.number("omega_p_rate", unit="rad/s^2", positive=True),
                 load_ff=sec.number("load_ff", unit="-", min=0.0, max=1.5),
-                ref_tau=sec.number("ref_tau", unit="s", min=0.0, max=2.0, default=0.0),
                 accel_ff=sec.number("accel_ff", unit="-", min=0.0, max=1.5, default=0.0))
         sec.done()
         return g

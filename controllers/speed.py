@@ -1,15 +1,15 @@
 """Driveline loops: primary shaft speed with the driving motor, load torque with the load
 motor (paper 5.1: "the primary shaft velocity is controlled using a PI controller").
 
-Speed: the setpoint omega_p is ramped (omega_p_rate) and rounded by two first-order
-low-passes of time constant ref_tau (critically damped: the reference omega_ref never
-overshoots its setpoint, and its acceleration a_ref changes smoothly). T_d within
-+-T_d_max (conditional anti-windup) is a PI split over two sensors plus two
+Speed: the setpoint omega_p is ramped (omega_p_rate) into the reference omega_ref. T_d
+within +-T_d_max (conditional anti-windup) is a PI split over two sensors plus two
 feed-forwards:
 
     T_d = kp (omega_ref - omega_d) + ki int(omega_ref - omega_p)
           + load_ff r_g T_load + accel_ff J(r_g) a_ref,
     J(r_g) = J_primary + r_g^2 J_secondary   (the driveline at the primary shaft)
+
+with a_ref the reference's acceleration (its slope per cycle).
 
 Why the split: T_d acts on the motor, and the primary shaft sits behind the torque
 converter spring (the 24.9 Hz mode, paper 3.3). Proportional action on omega_p is
@@ -20,17 +20,16 @@ primary shaft speed is what is held (paper 5.1). The load feed-forward (eq 17, l
 the primary torque that holds the speed against the ramped load) makes a load step
 hardly move the speed.
 
-Why the rounding and the inertia feed-forward: without them the integrator carries the
-torque that accelerates the driveline (about 10 N m at 30 rad/s^2 and r_g 0.5). When a
-ramp ends, that torque is still there: the speed runs through the setpoint (through
-zero at the end of a spin-down) while the integrator unwinds, and the acceleration
-stepping to zero releases the driveshaft's wind-up (the load motor's inertia torque,
-15 N m at the driveshaft) into its 9 Hz mode, which the speed loop does not damp. With
-the inertia feed-forward the integrator holds only what the model does not know
-(friction, small rotating parts); with the rounded reference the acceleration, and so
-every shaft's inertia torque, fades out over a few ref_tau instead of in one step
-(0.1 s: 3 % of the step left at 9 Hz). The reference lags the ramped setpoint by
-2 ref_tau (0.2 s) in time.
+Why the inertia feed-forward: without it the integrator carries the torque that
+accelerates the driveline (J a, about 10 N m at 30 rad/s^2 and r_g 0.5). When a ramp
+ends, that torque is still there: the speed runs through the setpoint (through zero at
+the end of a spin-down) while the integrator unwinds. With the feed-forward the
+integrator holds only what the model does not know (friction, small rotating parts), and
+the torque goes with the acceleration. How the acceleration ends is the setpoint's
+shape: a sequence's ramp with `round` fades it out before its target is reached
+(rig/sequence/model.py ramp_fraction), so the shafts' inertia torques do too and the
+driveshaft's 9 Hz mode is not set ringing (docs/sequences.md, "Ending a run quietly").
+A filter here could only round a ramp's end after the setpoint has arrived, lagging it.
 
 Load: the setpoint T_load is the load torque at the SECONDARY shaft (the paper's T_sec),
 ramped at T_load_rate. The load motor sits behind the final drive and the fixed gear:
@@ -41,7 +40,7 @@ conventions: theta_l positive in the driving sense).
 """
 from __future__ import annotations
 
-from controllers.filters import LowPass, RateLimiter
+from controllers.filters import RateLimiter
 from controllers.gains import LoadGains, SpeedGains
 from controllers.pid import PID
 
@@ -52,8 +51,7 @@ class SpeedController:
     """The primary speed loop. ``inertia`` = (J_primary, J_secondary) [kg m^2]: the
     driveline's inertia at the primary and at the secondary shaft, J(r_g) = J_primary +
     r_g^2 J_secondary for the acceleration feed-forward (None: no such feed-forward)."""
-    __slots__ = ("g", "pid", "ref", "round1", "round2", "w_ref", "a_ref", "J_p", "J_s",
-                 "T_ff", "dt")
+    __slots__ = ("g", "pid", "ref", "w_ref", "a_ref", "J_p", "J_s", "T_ff", "dt")
 
     def __init__(self, gains: SpeedGains, dt: float,
                  inertia: tuple[float, float] | None = None):
@@ -61,8 +59,6 @@ class SpeedController:
         self.dt = float(dt)
         self.pid = PID(gains.pid(), dt)
         self.ref = RateLimiter(gains.omega_p_rate, None, dt)    # the ramp
-        self.round1 = LowPass(gains.ref_tau, dt)                 # the rounding, twice
-        self.round2 = LowPass(gains.ref_tau, dt)
         self.w_ref = 0.0        # rad/s, the reference the loop follows
         self.a_ref = 0.0        # rad/s^2, its acceleration
         self.J_p, self.J_s = (0.0, 0.0) if inertia is None else map(float, inertia)
@@ -78,8 +74,6 @@ class SpeedController:
               omega_d: float | None = None) -> None:
         """Bumpless start at rest on the reference: omega_ref = omega_p, no acceleration."""
         self.ref.reset(omega_p)
-        self.round1.reset(omega_p)
-        self.round2.reset(omega_p)
         self.w_ref, self.a_ref = float(omega_p), 0.0
         w_d = omega_p if omega_d is None else omega_d
         self.T_ff = ff = self.feed_forward(r_g, T_load) + self.g.kp * (omega_p - w_d)
@@ -91,26 +85,14 @@ class SpeedController:
         T_load [N m, ramped] -> T_d [N m]."""
         if omega_p_sp == omega_p_sp:                 # a NaN setpoint holds the ramp
             self.ref.update(omega_p_sp)
-        self._reference()
-        w_ref = self.w_ref
+        w_ref = self.ref.y
+        self.a_ref = (w_ref - self.w_ref) / self.dt
+        self.w_ref = w_ref
         w_d = omega_p if omega_d is None else omega_d
         self.T_ff = ff = self.feed_forward(r_g, T_load)
         # the PID carries the integral (on omega_p); the proportional part on omega_d
         # enters as a feed-forward so that limits and anti-windup see the whole output
         return self.pid.update(w_ref, omega_p, ff=ff + self.g.kp * (w_ref - w_d))
-
-    def _reference(self) -> None:
-        """omega_ref and a_ref from the ramp: rounded (ref_tau > 0: a_ref is the second
-        low-pass's derivative, (y1 - y2) / ref_tau) or the ramp itself (a_ref its slope)."""
-        tau = self.g.ref_tau
-        if tau > 0.0:
-            y1 = self.round1.update(self.ref.y)
-            w = self.round2.update(y1)
-            self.a_ref = (y1 - w) / tau
-        else:
-            w = self.ref.y
-            self.a_ref = (w - self.w_ref) / self.dt
-        self.w_ref = w
 
 
 class LoadController:

@@ -151,7 +151,7 @@ def test_a_name_not_known_gets_the_closest_and_every_known_one(argv, words, caps
     (["plant", "modes", "--force"], "rig plant: --force overwrites a --plot PNG"),
     (["run", "configs/sequences/smoke.yaml", "--inject", "loss_TORQUE@100"],
      "rig run: --inject loss_TORQUE@100: the run is over by then: sequence 'smoke' takes "
-     "11.76 s nominal, at most 14.70 s, and its safe stop at most 5 s"),
+     "12.36 s nominal, at most 14.80 s, and its safe stop at most 5 s"),
     (["faults", "--suite", "--at", "99"], "rig faults: --at 99: the run is over by then"),
 ])
 def test_an_option_that_cannot_take_effect_is_refused(argv, start, capsys):
@@ -168,10 +168,10 @@ def test_a_misspelt_key_is_named_with_the_keys_allowed_there(tmp_path, capsys):
         "'timeout'?); wait takes until, timeout, on_timeout")
     gains = tmp_path / "gains.yaml"
     text = (ROOT / "configs/controllers.yaml").read_text()
-    gains.write_text(text.replace("  ref_tau: 0.1 ", "  ref_tua: 0.1 ", 1))
+    gains.write_text(text.replace("  accel_ff: 1.0 ", "  accel_fff: 1.0 ", 1))
     line = _refused(["check", "configs/sequences/smoke.yaml", "--gains", str(gains)], capsys)
-    assert "speed.ref_tua: unknown key 'speed.ref_tua' (did you mean 'ref_tau'?); speed " \
-           "takes T_d_max, T_d_rate, accel_ff, ki, kp, load_ff, omega_p_rate, ref_tau" in line
+    assert "speed.accel_fff: unknown key 'speed.accel_fff' (did you mean 'accel_ff'?); speed " \
+           "takes T_d_max, T_d_rate, accel_ff, ki, kp, load_ff, omega_p_rate" in line
 
 
 def test_help_shows_percent_signs_as_such(capsys):

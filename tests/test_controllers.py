@@ -552,37 +552,43 @@ def test_speed_pi_torque_limit_and_windup():
 
 
 
-def _spin_down(speed_gains, J):
-    """A rigid driveline of inertia J [kg m^2] at r_g = 1 spun down 150 -> 0 rad/s by the
-    setpoint ramp a sequence makes (30 rad/s^2), then 1 s at rest: (omega, T_d) per step."""
+def _spin_down(speed_gains, J, rounded):
+    """A rigid driveline of inertia J [kg m^2] at r_g = 1 spun down 150 -> 0 rad/s by a
+    sequence's ramp at 30 rad/s^2 (its corners rounded over ``rounded`` s, the ramp that
+    much longer: rig.sequence.model.ramp_fraction), then 1 s at rest: the ramp's length
+    [s] and (omega, T_d) per step."""
+    from rig.sequence.model import ramp_fraction
     sc = SpeedController(speed_gains, DT, inertia=(J, 0.0))
     w = 150.0
     sc.reset(0.0, w, 1.0, 0.0)
+    D = 5.0 + rounded
     out = []
-    for k in range(6000):
-        sp = max(0.0, 150.0 - 30.0 * (k + 1) * DT)
+    for k in range(int(round((D + 1.0) / DT))):
+        sp = 150.0 * (1.0 - ramp_fraction((k + 1) * DT, D, rounded))
         T_d = sc.update(sp, w, 1.0, 0.0)
         w += DT * T_d / J
         out.append((w, T_d))
-    return out
+    return D, out
 
 
 def test_speed_ramp_ends_at_rest_without_overshoot_or_leftover_torque():
-    """The rounded reference and the inertia feed-forward (controllers/speed.py): a
-    spin-down ends at rest, the speed never runs through zero and the torque is gone once
-    the reference has arrived (0.5 s after the setpoint's ramp). The control: the same
-    loop without them (ref_tau 0, accel_ff 0) leaves the integrator holding the
-    deceleration torque at the ramp's end and the speed runs through zero."""
+    """The inertia feed-forward (controllers/speed.py) with a rounded ramp: the spin-down
+    ends at rest with no torque at the ramp's end, and the speed never runs through zero.
+    The controls: a linear ramp still brakes at J a = 10.8 N m when it ends (physics);
+    without the feed-forward the integrator carries that torque past the end and the
+    speed runs through zero."""
     from dataclasses import replace
     g = gains().speed
-    assert g.ref_tau > 0 and g.accel_ff == 1.0               # the shipped configuration
+    assert g.accel_ff == 1.0                                  # the shipped configuration
     J = 0.36                                                  # the rig at r_g 0.5
-    quiet = _spin_down(g, J)
+    D, quiet = _spin_down(g, J, 0.5)
+    end = int(round(D / DT)) - 1                              # the ramp's last cycle
     assert min(w for w, _ in quiet) > -0.05
-    assert max(abs(T) for _, T in quiet[5500:]) < 0.5         # 0.5 s after the ramp's end
-    bare = _spin_down(replace(g, ref_tau=0.0, accel_ff=0.0), J)
+    assert abs(quiet[end][1]) < 0.5 and max(abs(T) for _, T in quiet[end:]) < 0.5
+    D, linear = _spin_down(g, J, 0.0)
+    assert abs(linear[int(round(D / DT)) - 2][1]) > 10.0      # J a until the last cycle
+    D, bare = _spin_down(replace(g, accel_ff=0.0), J, 0.5)
     assert min(w for w, _ in bare) < -0.3
-    assert abs(bare[5000][1]) > 5.0                           # J a = 10.8 N m left over
 
 
 # -- composite ---------------------------------------------------------------------------

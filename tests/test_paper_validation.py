@@ -232,31 +232,32 @@ def test_slip_control_steady_state_within_a_fifth_of_a_point(slip_run):
         assert err < SLIP_HOLD_TOL, (name, err)
 
 
-# the end of the run (controllers/speed.py: the rounded reference and the inertia
-# feed-forward; the sequence's standstill wait): the model reaches 0.20 N m, -0.003 rad/s,
-# 0.47 / 0.80 N m (T_in / T_ds, with their sensor noise of 0.2 / 0.3 N m)
+# the end of the run (the spin-down's ramp rounded at its corners, round: 0.5 s; the speed
+# loop's inertia feed-forward, controllers/speed.py): the model reaches T_d 0.52 N m at
+# the ramp's end, omega_p >= -0.004 rad/s, |T_in| 0.53 and |T_ds| 0.85 N m peak (with their
+# sensor noise of 0.2 / 0.3 N m)
 T_D_AT_REST, OMEGA_P_FLOOR, SHAFT_PEAK = 1.0, -0.1, 2.0
 
 
 def test_the_spin_down_ends_quietly(run):
-    """When the spin-down has brought the rig to rest (the sequence's last step, the
-    standstill wait, ends and the rig's stop begins) the driving motor applies no torque
-    (|T_d| < 1 N m), the primary shaft never turned backwards (omega_p >= -0.1 rad/s), and
-    the shafts carry no ringing torque until the clamping is released (|T_in|, |T_ds|
-    < 2 N m peak, sensor noise included): read from /rig/commands, /plant/truth,
-    /rig/sensors and /rig/events."""
+    """When the spin-down's ramp ends (its step completes) the driving motor applies no
+    torque (|T_d| < 1 N m: the rig is at rest, no braking torque left), the primary shaft
+    never turned backwards (omega_p >= -0.1 rad/s from the spin-down's start), and from
+    the ramp's end until the clamping is released the shafts carry no ringing torque
+    (|T_in|, |T_ds| < 2 N m peak, sensor noise included): read from /rig/commands,
+    /plant/truth, /rig/sensors and /rig/events."""
     res, steps, s = run
     events = [(m["t"], m["text"]) for _, _, m in read_log(res.log, topics=("/rig/events",))]
-    t_done = next(t for t, text in events if text.startswith("sequence ") and " completed in " in text)
+    t_ramp = next(t for t, text in events if "'spin down' completed" in text)
     t_release = next(t for t, text in events if "releasing clamping" in text)
     t_spin = steps["spin down"]
     cmd = [(t_ns * 1e-9, m["T_d"]) for _, t_ns, m in read_log(res.log, topics=("/rig/commands",))]
-    T_d_done = next(T for t, T in cmd if t >= t_done - 1e-9)
-    assert abs(T_d_done) < T_D_AT_REST, T_d_done
+    T_d_end = next(T for t, T in cmd if t >= t_ramp - 1e-9)
+    assert abs(T_d_end) < T_D_AT_REST, T_d_end
     tr = s["/plant/truth"]
     assert tr["omega_p"][tr["log_t"] >= t_spin].min() > OMEGA_P_FLOOR
     sen = s["/rig/sensors"]
-    m = (sen["log_t"] >= t_done) & (sen["log_t"] <= t_release)
-    assert m.sum() >= 10, (t_done, t_release)
+    m = (sen["log_t"] >= t_ramp) & (sen["log_t"] <= t_release)
+    assert m.sum() >= 10, (t_ramp, t_release)
     peak = max(np.abs(sen["T_in"][m]).max(), np.abs(sen["T_ds"][m]).max())
     assert peak < SHAFT_PEAK, peak

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from controllers.gains import load_gains
-from plant.config import Section
+from plant.config import ConfigError, Section
 from plant.params import load_params
 from rig.safety.limits import Limits
 from rig.sequence import SequenceRunner, parse_sequence
@@ -54,6 +54,38 @@ def test_ramp_by_duration_of_two_setpoints_after_a_hold():
     assert sp[1.0]["omega_p"] == 0.0 and sp[1.0]["T_ms"] == 0.3
     assert sp[3.0]["omega_p"] == pytest.approx(60.0) and sp[3.0]["T_ms"] == pytest.approx(0.38)
     assert sp[6.0]["omega_p"] == 150.0 and sp[6.0]["T_ms"] == 0.5
+
+
+def test_a_rounded_ramp_fades_its_rate_in_and_out_and_takes_round_longer():
+    """`round: S` (rig.sequence.model.ramp_fraction): the ramp lasts its linear time plus
+    S, its rate rises from 0 to the written rate and falls back to 0 at the end (the
+    slope is continuous, its peak the rate), the path is the linear one's. The control:
+    without `round` the rate is the written one up to the last cycle."""
+    import numpy as np
+    from rig.sequence import load_sequence
+    seq = parse_sequence("name: t\ninitial: {T_ms: 0.3}\nsteps:\n"
+                         "  - {name: down, ramp: {omega_p: 100, rate: 50, round: 0.5}}\n"
+                         "  - {hold: 0.5}\n", "x.yaml", LIMITS, PARAMS, gains=GAINS)
+    assert seq.steps[0].duration == pytest.approx(2.5) and seq.total == pytest.approx(3.0)
+    assert "corners rounded over 0.5 s" in seq.steps[0].describe()
+
+    def slopes(rounded: str):
+        run = runner("  - {ramp: {omega_p: 100, rate: 50" + rounded + "}}\n  - {hold: 0.5}\n")
+        sp, _, _ = run_until(run, 3.0)
+        t = np.array(sorted(sp))
+        w = np.array([sp[k]["omega_p"] for k in t])
+        return t, w, np.diff(w) / DT
+    t, w, a = slopes(", round: 0.5")
+    assert w[0] == 0.0 and w[-1] == 100.0 and np.all(np.diff(w) >= 0)
+    assert a.max() == pytest.approx(50.0, rel=1e-3)                  # the written rate
+    assert a[0] < 0.1 and a[2499] < 0.1 and a[2500:].max() == 0.0   # fades in and out
+    assert np.abs(np.diff(a)).max() < 0.5                             # no step in the rate
+    assert w[np.searchsorted(t, 1.25)] == pytest.approx(50.0, abs=1e-6)  # symmetric
+    _, _, a_lin = slopes("")
+    assert a_lin[1999] == pytest.approx(50.0) and a_lin[2000:].max() == 0.0
+    with pytest.raises(ConfigError, match=r"round: must be >= 0"):
+        load_sequence("x.yaml", LIMITS, PARAMS, gains=GAINS,
+                      text="name: t\nsteps:\n  - {ramp: {omega_p: 10, rate: 5, round: -1}}\n")
 
 
 def test_set_is_immediate_and_all_setpoints_are_always_given():

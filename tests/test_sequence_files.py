@@ -159,7 +159,8 @@ steps:
     (HEAD + "steps:\n  - name: s\n    ramp: {T_lod: 1, rate: 1}\n",
      "x.yaml:5: steps[0] 's': unknown setpoint 'T_lod' in ramp (did you mean 'T_load'?); "
      "setpoints: r_g, shift_rate, omega_p, T_load, T_ms, clamp_mode, nu, load_mode, "
-     "drive_mode, v_vehicle, a_vehicle, grade, m_vehicle, f0, f1, f2, r_wheel, i_final"),
+     "drive_mode, v_vehicle, a_vehicle, grade, m_vehicle, f0, f1, f2, r_wheel, i_final; "
+     "ramp also takes rate, duration, round"),
     (HEAD + "steps:\n  - name: s\n    ramp: {T_load: 1}\n    rate: 1\n",
      "x.yaml:6: steps[0] 's': unknown key 'rate' (a step has 'name' and one kind); "
      "'rate' belongs inside 'ramp: {...}'"),
@@ -316,7 +317,7 @@ def test_rig_check_prints_steps_total_and_ok(capsys):
     assert main(["check", str(SEQ_DIR / "smoke.yaml")]) == 0
     out = capsys.readouterr().out.splitlines()
     assert out[-1] == "OK"
-    assert out[-2].startswith("total 11.76 s nominal") and "at most 14.70 s" in out[-2]
+    assert out[-2].startswith("total 12.36 s nominal") and "at most 14.80 s" in out[-2]
     assert any("shift r_g 0.5 -> 0.8 at 2 mm/s, about 2.56 s" in line for line in out)
 
 

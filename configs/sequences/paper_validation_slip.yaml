@@ -37,7 +37,7 @@ steps:
   - name: clamp settle
     hold: 1.0
   - name: spin up
-    ramp: {omega_p: 150, rate: 30}        # rad/s^2: 5 s to 150 rad/s
+    ramp: {omega_p: 150, rate: 30, round: 0.5}   # rad/s^2: 5.5 s to 150 rad/s
   - name: reach speed
     wait: {until: "omega_p > 145", timeout: 3}
   - name: load on
@@ -70,6 +70,6 @@ steps:
   - name: load off
     ramp: {T_load: 0, rate: 100}          # N m/s: 2 s
   - name: spin down
-    ramp: {omega_p: 0, rate: 30}          # 5 s
-  - name: standstill                      # the speed reference arrives at rest 0.2 s after
-    wait: {until: "abs(omega_p) < 0.2", timeout: 5}   # the ramp; the rig's stop starts there
+    ramp: {omega_p: 0, rate: 30, round: 0.5}   # 5.5 s, at rest at its end
+  - name: standstill                      # the rounded ramp ends at rest: the rig's stop
+    wait: {until: "abs(omega_p) < 0.2", timeout: 5}   # starts once the rig is there

@@ -22,7 +22,7 @@ steps:
   - name: clamp settle
     hold: 1.0
   - name: spin up
-    ramp: {omega_p: 150, rate: 30}
+    ramp: {omega_p: 150, rate: 30, round: 0.5}
   - name: load on
     ramp: {T_load: 20, rate: 20}
   - name: settle
@@ -42,6 +42,6 @@ steps:
   - name: load off
     ramp: {T_load: 0, rate: 50}
   - name: spin down
-    ramp: {omega_p: 0, rate: 30}
-  - name: standstill                      # the speed reference arrives at rest 0.2 s after
-    wait: {until: "abs(omega_p) < 0.2", timeout: 5}   # the ramp; the rig's stop starts there
+    ramp: {omega_p: 0, rate: 30, round: 0.5}
+  - name: standstill                      # the rounded ramp ends at rest: the rig's stop
+    wait: {until: "abs(omega_p) < 0.2", timeout: 5}   # starts once the rig is there

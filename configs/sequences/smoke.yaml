@@ -23,7 +23,7 @@ steps:
   - name: clamp settle
     hold: 0.5
   - name: spin up
-    ramp: {omega_p: 100, rate: 50}        # 2 s
+    ramp: {omega_p: 100, rate: 50, round: 0.3}   # 2.3 s
   - name: load on
     ramp: {T_load: 20, duration: 0.5}
   - name: settle
@@ -39,6 +39,6 @@ steps:
   - name: load off
     ramp: {T_load: 0, rate: 100}
   - name: spin down
-    ramp: {omega_p: 0, rate: 50}
-  - name: standstill                      # the speed reference arrives at rest 0.2 s after
-    wait: {until: "abs(omega_p) < 0.2", timeout: 1.0}   # the ramp; the rig's stop starts there
+    ramp: {omega_p: 0, rate: 50, round: 0.3}
+  - name: standstill                      # the rounded ramp ends at rest: the rig's stop
+    wait: {until: "abs(omega_p) < 0.2", timeout: 0.5}   # starts once the rig is there

@@ -16,7 +16,7 @@ steps:
   - name: clamp
     ramp: {T_ms: 0.3, duration: 0.5}
   - name: spin up
-    ramp: {omega_p: 120, rate: 40}
+    ramp: {omega_p: 120, rate: 40, round: 0.5}
   - name: load on
     ramp: {T_load: 30, duration: 1.0}
   - name: steady
@@ -24,6 +24,6 @@ steps:
   - name: load off
     ramp: {T_load: 0, rate: 60}
   - name: spin down
-    ramp: {omega_p: 0, rate: 40}
-  - name: standstill                      # the speed reference arrives at rest 0.2 s after
-    wait: {until: "abs(omega_p) < 0.2 and abs(omega_s) < 0.2", timeout: 5}   # the ramp
+    ramp: {omega_p: 0, rate: 40, round: 0.5}
+  - name: standstill                      # the rounded ramp ends at rest: the rig's stop
+    wait: {until: "abs(omega_p) < 0.2 and abs(omega_s) < 0.2", timeout: 5}   # starts there

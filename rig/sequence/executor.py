@@ -4,7 +4,8 @@ Why no clock: the rig's loop owns time (simulated in lockstep, monotonic on the 
 rig) and passes it in; the same t and signals always give the same setpoints, so two
 lockstep runs log the same messages and tests need no sleeping.
 
-Time-bound steps (set, ramp, hold, record, profile) end exactly at start + duration and
+A ramp is linear, or rounded at its corners (model.ramp_fraction). Time-bound steps
+(set, ramp, hold, record, profile) end exactly at start + duration and
 the next step starts there, even inside a cycle, so the schedule does not drift with dt.
 Condition-bound steps (wait, shift, steady) end at the cycle that sees the condition.
 
@@ -23,7 +24,7 @@ import math
 from collections import deque
 from typing import NamedTuple
 
-from rig.sequence.model import Sequence, Step, record_event
+from rig.sequence.model import Sequence, Step, ramp_fraction, record_event
 
 __all__ = ["SequenceRunner", "Status"]
 
@@ -202,7 +203,7 @@ class SequenceRunner:
                 self._finish(step, self._start + step.duration, events)
                 return True
             if kind == "ramp":
-                frac = elapsed / step.duration if elapsed > 0 else 0.0
+                frac = ramp_fraction(elapsed, step.duration, step.rounded)
                 sp = self._sp
                 for key, a, b, lo, hi in self._ramp:
                     v = a + (b - a) * frac

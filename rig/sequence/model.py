@@ -17,11 +17,13 @@ sequence ended inside the window.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field
 
 from rig.sequence.conditions import Condition
 
-__all__ = ["Step", "AbortRule", "Sequence", "KINDS", "record_event", "parse_record_event"]
+__all__ = ["Step", "AbortRule", "Sequence", "KINDS", "record_event", "parse_record_event",
+           "ramp_fraction"]
 
 KINDS = ("set", "ramp", "hold", "wait", "shift", "steady", "record", "profile", "drive_cycle",
          "repeat")
@@ -46,6 +48,31 @@ def parse_record_event(text: str) -> tuple[str, dict] | None:
     return None
 
 
+def ramp_fraction(elapsed: float, duration: float, rounded: float) -> float:
+    """How far (0..1) a ramp of ``duration`` [s] is after ``elapsed`` [s]: linear, or with
+    its corners rounded over ``rounded`` [s] (at most half the ramp) by a raised-cosine
+    blend of the rate, w(s) = (1 - cos(pi s / rounded)) / 2 at each end and 1 between
+    (the rate fades in at the start and out at the end, so the setpoint's slope and its
+    change are continuous: a speed ramp ends with no acceleration and so no inertia
+    torque left). The rate's peak is the ramp's mean over ``duration - rounded``."""
+    if elapsed <= 0.0:
+        return 0.0
+    if elapsed >= duration:
+        return 1.0
+    tr = min(rounded, 0.5 * duration)
+    if tr <= 0.0:
+        return elapsed / duration
+
+    def area(s: float) -> float:          # the integral of w from 0 to s (s <= ramp end)
+        if s <= tr:
+            return 0.5 * s - tr / (2.0 * math.pi) * math.sin(math.pi * s / tr)
+        return 0.5 * tr + (s - tr)
+    whole = duration - tr
+    if elapsed <= duration - tr:
+        return area(elapsed) / whole
+    return 1.0 - area(duration - elapsed) / whole
+
+
 @dataclass(frozen=True)
 class Step:
     """One step as it runs. Times in s; setpoint values in the units of SETPOINTS."""
@@ -64,6 +91,7 @@ class Step:
     steady: tuple = ()            # steady: ((signal, largest spread), ...) [signal's unit]
     record: str = ""              # record: the window's name
     series: object = None         # profile: rig.sequence.profile.Series (times from 0)
+    rounded: float = 0.0          # ramp: its corners rounded over this [s] (ramp_fraction)
 
     @property
     def end(self) -> dict:
@@ -90,7 +118,8 @@ class Step:
         if self.kind == "set":
             return f"set {vals(self.targets)}"
         if self.kind == "ramp":
-            return f"ramp {vals(self.targets)} over {self.duration:.3g} s"
+            rounded = f", corners rounded over {self.rounded:.3g} s" if self.rounded else ""
+            return f"ramp {vals(self.targets)} over {self.duration:.3g} s{rounded}"
         if self.kind == "hold":
             return f"hold {self.duration:.3g} s"
         if self.kind == "wait":

@@ -37,7 +37,7 @@ def shift_timeout(expected: float) -> float:
 
 _TOP = ("name", "description", "initial", "abort", "steps")
 # parameters each kind takes besides setpoints (for the "belongs inside" hint)
-_PARAMS = {"set": (), "ramp": ("rate", "duration"), "hold": ("duration",),
+_PARAMS = {"set": (), "ramp": ("rate", "duration", "round"), "hold": ("duration",),
            "wait": ("until", "timeout", "on_timeout"),
            "shift": ("r_g", "rate", "tolerance", "timeout", "on_timeout"),
            "steady": ("until", "for", "timeout", "on_timeout"),
@@ -121,6 +121,7 @@ class _Spec:
         self.targets: dict[str, tuple[Any, int]] = {}   # setpoint -> (value, line)
         self.rate: float | None = None
         self.duration: float | None = None
+        self.rounded = 0.0                   # ramp: its corners rounded over [s]
         self.until = None
         self.timeout: float | None = None
         self.on_timeout = "abort"
@@ -254,7 +255,8 @@ class _Reader:
                 known = list(SETPOINTS) + list(params)
                 raise self.err(sec.line_of(key), label,
                                f"unknown setpoint '{key}' in {what}{_hint(key, known)}; "
-                               f"setpoints: {', '.join(SETPOINTS)}")
+                               f"setpoints: {', '.join(SETPOINTS)}"
+                               + (f"; {what} also takes {', '.join(params)}" if params else ""))
             row = SETPOINTS[key]
             with _within(label):
                 if row.numeric:
@@ -273,7 +275,7 @@ class _Reader:
     def read_ramp(self, spec: _Spec, body: Any, line: int) -> None:
         sec = self.body(spec, body, line, "{SETPOINT: TARGET, rate: PER_S} or "
                                           "{SETPOINT: TARGET, ..., duration: S}")
-        spec.targets = self.setpoint_map(sec, spec.label, "ramp", ("rate", "duration"))
+        spec.targets = self.setpoint_map(sec, spec.label, "ramp", _PARAMS["ramp"])
         if not spec.targets:
             raise self.err(line, spec.label, "ramp needs a setpoint and its target")
         for key, (_, kline) in spec.targets.items():
@@ -295,6 +297,7 @@ class _Reader:
                                    "use 'duration' to ramp several together")
                 row = SETPOINTS[next(iter(spec.targets))]
                 spec.rate = sec.number("rate", unit=row.rate_unit, positive=True)
+            spec.rounded = sec.number("round", unit="s", min=0, max=MAX_TIME, default=0.0)
             sec.done()
 
     def read_hold(self, spec: _Spec, body: Any, line: int) -> None:
@@ -526,11 +529,13 @@ class _Reader:
         elif kind == "ramp":
             if spec.duration is not None:
                 kw["duration"] = spec.duration
-            else:
+            else:          # at its rate between the rounded corners, which add their time
                 (key, target), = targets.items()
-                kw["duration"] = abs(float(target) - float(start[key])) / spec.rate
+                linear = abs(float(target) - float(start[key])) / spec.rate
+                kw["duration"] = linear + spec.rounded if linear > 0 else 0.0
                 self.check_time(spec, kw["duration"], f"ramp of {key} at rate {spec.rate:g}",
                                 lines[key])
+            kw["rounded"] = min(spec.rounded, 0.5 * kw["duration"])   # at most half
             self.check_rate(spec, start, targets, lines, kw["duration"])
         elif spec.kind == "hold":
             kw["duration"] = spec.duration
@@ -563,8 +568,9 @@ class _Reader:
         """No ramp faster than the controllers follow its setpoint (bounds.rate_problem)."""
         for key, target in targets.items():
             delta = abs(float(target) - float(start[key]))
+            linear = duration - min(spec.rounded, 0.5 * duration)    # at the peak rate
             rate = spec.rate if spec.rate is not None else (
-                delta / duration if duration > 0 else float("inf"))
+                delta / linear if linear > 0 else float("inf"))
             problem = self.bounds.rate_problem(key, float(start[key]), float(target), rate)
             if problem:
                 raise self.err(lines[key], spec.label, problem)
