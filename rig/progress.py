@@ -107,10 +107,12 @@ class Progress:
             self._draw()
 
     # -- what is shown ---------------------------------------------------------------
-    def _speed(self, st) -> str:
+    def _speed(self, st, running: bool) -> str:
         """The run's speed against the wall clock over the last few seconds ('' where it
-        is not measured: before the sequence's clock runs, on the real-time loop)."""
-        if not self.lockstep or st is None or st.done:
+        is not measured: while the sequence's clock does not run, i.e. before the rig
+        runs and once it stops, and on the real-time loop)."""
+        if not self.lockstep or st is None or st.done or not running:
+            self._pace.clear()
             return ""
         now = self._clock()
         pace = self._pace
@@ -140,7 +142,7 @@ class Progress:
         else:
             step = f"{min(st.index + 1, st.count)}/{st.count} {st.name or 'done'}"
             elapsed, frac = st.elapsed, st.progress
-        speed = self._speed(st)
+        speed = self._speed(st, state == "RUNNING")
         fill = int(round(frac * 20))
         head = (f"[{'#' * fill}{'-' * (20 - fill)}] {elapsed:5.1f}/{self.total:.1f} s  "
                 f"{state:<8} step {step}")

@@ -130,6 +130,8 @@ steps:
      ["unknown fault 'estop' (did you mean 'estop_button'?); known: ", "loss_TORQUE"]),
     (["run", "configs/sequences/smoke.yaml", "--inject", "estop@3"],
      ["--inject estop@3: unknown fault 'estop' (did you mean 'estop_button'?); known: "]),
+    (["check", "smoke.yaml"],
+     ["smoke.yaml: file not found (did you mean 'configs/sequences/smoke.yaml'?)"]),
 ], ids=lambda v: " ".join(v[:2]) if isinstance(v, list) and isinstance(v[0], str) and
    not v[0].startswith("unknown") else None)
 def test_a_name_not_known_gets_the_closest_and_every_known_one(argv, words, capsys):
@@ -183,7 +185,7 @@ def test_help_shows_percent_signs_as_such(capsys):
 
 def test_map_runs_its_sequence_with_every_option_of_rig_run(tmp_path, monkeypatch, capsys):
     """`rig map` hands its generated sequence to `rig run` with rig run's own parsed
-    arguments (every option at its default: it once crashed on the live view's), and its
+    arguments (every option at its default, the live view's too), and its
     sequence beside the log is a record: never overwritten."""
     import rig.commands.run as run_cmd
     seen = []

@@ -171,23 +171,31 @@ def test_a_log_pass_draws_its_bar_to_the_terminals_width(monkeypatch):
 def test_a_paced_run_behind_the_wall_clock_says_so_while_it_runs():
     """The speed of the sequence's clock against the wall over the last seconds: a paced
     run at 0.7x shows BEHIND 0.7x (and keeps it in mind for the summary), one that keeps
-    up shows nothing, a --fast run its speed."""
+    up shows nothing, a --fast run its speed; once the rig has stopped (the sequence's
+    clock stands still) nothing."""
     from rig.safety.supervisor import State
     from rig.sequence import Status
 
-    def head(paced, rate):
+    def head(paced, rate, stop_after=None):
         wall = [0.0]
         p = Progress(io.StringIO(), clock=lambda: wall[0])
         p.total, p.omega_min, p.lockstep, p.paced = 10.0, 10.0, True, paced
         shown = ""
-        for k in range(12):
+        for k in range(24 if stop_after else 12):
             wall[0] = 0.25 * k
-            st = Status(0, 1, "hold", rate * wall[0], rate * wall[0], 10.0, False, None, 0.0)
-            p.rig = SimpleNamespace(decision=SimpleNamespace(state=State.RUNNING), status=st,
+            # an e-stop at stop_after [s of wall]: the sequence's clock stops (not done)
+            state = State.FAULT if stop_after and wall[0] >= stop_after else State.RUNNING
+            seq_t = rate * min(wall[0], stop_after or wall[0])
+            st = Status(0, 1, "hold", seq_t, seq_t, 10.0, False, None, 0.0)
+            p.rig = SimpleNamespace(decision=SimpleNamespace(state=state), status=st,
                                     est=SimpleNamespace(r_g=0.5, nu=0.0, F_s=1e4),
-                                    meas={"omega_p": 0.0}, requests={})
+                                    meas={"omega_p": 0.0, "estop": state == State.FAULT},
+                                    requests={})
             shown = p.fields()[0]
         return shown, p.behind
     assert head(True, 0.7)[0].endswith("BEHIND 0.7x") and head(True, 0.7)[1]
     assert "BEHIND" not in head(True, 1.0)[0] and not head(True, 1.0)[1]
     assert head(False, 2.0)[0].endswith("  2.0x")
+    # stopped, the sequence's clock stands still: that is not falling behind
+    shown, behind = head(True, 1.0, stop_after=2.0)
+    assert "E-STOP" in shown and "BEHIND" not in shown and not behind

@@ -15,7 +15,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from plant.config import ConfigError, Section, did_you_mean, loads_yaml
+from plant.config import ConfigError, Section, close_match, config_path, did_you_mean, loads_yaml
 from rig.sequence.bounds import Bounds
 from rig.sequence.conditions import arrived, compile_condition
 from rig.sequence.model import KINDS, AbortRule, Sequence, Step
@@ -64,10 +64,29 @@ def load_sequence(path: str | Path, limits, params=None, text: str | None = None
         try:
             text = Path(path).read_text(encoding="utf-8")
         except FileNotFoundError:
-            raise ConfigError("file not found", path) from None
+            raise ConfigError("file not found" + _nearest_sequence(Path(path)), path) from None
         except (OSError, UnicodeDecodeError) as exc:
             raise ConfigError(f"cannot read: {exc}", path) from None
     return parse_sequence(text, path, limits, params, gains)
+
+
+def _nearest_sequence(path: Path) -> str:
+    """" (did you mean 'FILE'?)" for the sequence file closest to a missing one's name:
+    beside it, else among the configuration's sequences (``rig run smoke.yaml``)."""
+    files: dict[str, Path] = {}
+    for folder in (path.parent, config_path("sequences")):
+        if folder.is_dir():
+            for f in sorted(folder.glob("*.yaml")):
+                files.setdefault(f.stem, f)
+    near = close_match(path.stem, list(files))
+    if near is None:
+        return ""
+    found = files[near]
+    try:
+        found = found.resolve().relative_to(Path.cwd())
+    except ValueError:
+        pass
+    return f" (did you mean '{found}'?)"
 
 
 def parse_sequence(text: str, file: str, limits, params=None, gains=None) -> Sequence:
