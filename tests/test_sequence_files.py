@@ -77,7 +77,7 @@ def test_paper_validation_follows_section_5_2():
     i_200 = next(i for i, (_, t) in enumerate(order) if t.get("T_load") == 200)
     assert up.index < i_ms < i_90 < i_down < i_200
     assert seq.steps[i_200].start["r_g"] == 0.5
-    assert 45 < seq.total < 50 and seq.longest < 75     # nominal 47.1 s, at most 71.5 s
+    assert 45 < seq.total < 50 and seq.longest < 75     # nominal 48.1 s, at most 72.5 s
 
 
 def test_smoke_is_at_most_15_s():
