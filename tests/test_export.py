@@ -90,7 +90,7 @@ def test_refusals(log, tmp_path, capsys):
     assert main(["export", str(log), "--format", "csv", "--topic", "/nope",
                  "-o", str(tmp_path / "x.csv")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "no topic '/nope'" in err[0]
+    assert len(err) == 1 and "unknown topic '/nope'; known: /can/events, /can/rx" in err[0]
     assert main(["export", str(log), "--format", "csv", "-o",
                  str(tmp_path / "missing-dir" / "x.csv")]) == 2
     assert "cannot write" in capsys.readouterr().err

@@ -54,8 +54,7 @@ def export(log: ReplayLog | str, fmt: str, out: str | Path, topics=None,
         if len(topics) != 1:
             raise UserError("--format csv: one decoded topic per file (--topic once)")
         if topics[0] not in log.channels:
-            raise UserError(f"{log.path}: {unknown('topic', topics[0], sorted(log.channels))}"
-                            " (not in the log)")
+            raise UserError(f"{log.path}: {unknown('topic', topics[0], sorted(log.channels))}")
     elif not any(t in log.channels for t in topics):
         known = ", ".join(sorted(log.channels)) or "none"
         raise UserError(f"{log.path}: no raw frames in the log (none of {', '.join(topics)}; "
