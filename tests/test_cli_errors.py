@@ -200,3 +200,19 @@ def test_map_runs_its_sequence_with_every_option_of_rig_run(tmp_path, monkeypatc
     capsys.readouterr()
     assert _refused(argv, capsys).startswith(
         f"rig map: the sequence beside --log {tmp_path / 'm.sequence.yaml'}: the file exists")
+
+
+def test_an_injection_the_run_never_reached_is_said_after_the_summary(tmp_path, capsys):
+    """`--inject NAME@T` after the sequence's nominal total but within its worst case plus
+    its safe stop: a warning before the run, and after it one that nothing was injected
+    (the run completed, exit 0, and no inject event is in its log)."""
+    from rig.log import read_log
+    log = tmp_path / "r.mcap"
+    assert main(["run", "configs/sequences/smoke.yaml", "--fast", "--quiet", "--log", str(log),
+                 "--inject", "loss_TORQUE@19"]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert any(ln.startswith("rig run: warning: --inject loss_TORQUE@19 is after the "
+                             "sequence's nominal total of 12.36 s") for ln in err), err
+    assert err[-1].startswith("rig run: warning: --inject loss_TORQUE@19 was not injected: "
+                              "the run ended after "), err
+    assert not any(m["level"] == "inject" for _, _, m in read_log(log, topics=("/rig/events",)))
