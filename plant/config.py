@@ -47,9 +47,13 @@ class ConfigError(Exception):
 
 
 class LineDict(dict):
-    """A mapping that remembers the line (1-based) of each key and of itself."""
+    """A mapping that remembers the line (1-based) of each key and of itself; ``file``
+    and ``key_files`` name the file a mapping or one of its keys came from where that is
+    not the file being read (a parameter overlay merged into its base, plant/params.py)."""
     line: int = 0
     key_lines: dict
+    file: str | None = None
+    key_files: dict | None = None
 
 
 class LineList(list):
@@ -152,7 +156,7 @@ class Section:
         if not isinstance(data, dict):
             raise ConfigError(f"expected a mapping, got {_kind(data)}", file, line, path or None)
         self.data = data
-        self.file = file
+        self.file = getattr(data, "file", None) or file
         self.path = path
         self.line = getattr(data, "line", line)
         self._used: set = set()
@@ -177,7 +181,8 @@ class Section:
     def error(self, key: str | None, message: str) -> ConfigError:
         if key is None:
             return ConfigError(message, self.file, self.line, self.path or None)
-        return ConfigError(message, self.file, self.line_of(key), self.key_path(key))
+        file = (getattr(self.data, "key_files", None) or {}).get(key, self.file)
+        return ConfigError(message, file, self.line_of(key), self.key_path(key))
 
     def has(self, key: str) -> bool:
         return key in self.data

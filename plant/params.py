@@ -11,21 +11,48 @@ paper|derived|estimate, ``value`` is in range, and nothing else is in the mappin
 Modules that own a section (plant/traction.py, plant/variator.py, plant/friction.py)
 provide ``XParams.from_section(sec)`` and use the same :func:`param`; :func:`load_params`
 calls them when their section is in the file.
+
+Overlays. A file with a top-level ``overlay:`` section holds only some entries; the rest
+come from the file its ``overlay.base`` names (``default``: configs/plant/empact.yaml; a
+relative path is relative to the overlay; the base may itself be an overlay)::
+
+    overlay:
+      base: default
+      note: "rig identify ... (what made these values)"
+    traction:
+      curves:
+        MED:
+          mu_max: {value: 0.052, unit: "1", source: fitted, note: "..."}
+
+An overlay replaces whole entries and adds none (a key the base lacks is an error naming
+the overlay's line); the merged tree is then read like any parameter file, so a value out
+of range is refused with the overlay's FILE:LINE. ``source_text`` of parameters read from
+an overlay is the merged file (plant/config.py's reader gives the same parameters from
+it alone), so a log that attaches it replays without the base. :func:`with_values`
+replaces entries of loaded parameters (a fit's trial values); :func:`overlay_text` writes
+an overlay.
 """
 from __future__ import annotations
 
+import functools
 import importlib
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from plant.config import Section, load_yaml, loads_yaml
+import yaml
+
+from plant.config import ConfigError, LineDict, LineList, Section, load_yaml, loads_yaml
 
 __all__ = ["SOURCES", "param", "Geometry", "Actuation", "Driveline", "Inertia", "Stiffness",
-           "Damping", "PlantParams", "load_params", "default_path"]
+           "Damping", "PlantParams", "load_params", "default_path", "with_values", "entries",
+           "overlay_text", "OVERLAY"]
 
-SOURCES = ("paper", "derived", "estimate")
+# fitted = identified from rig logs (rig identify, docs/identification.md)
+SOURCES = ("paper", "derived", "estimate", "fitted")
+OVERLAY = "overlay"          # the top-level section that makes a file an overlay
+_OVERLAY_DEPTH = 8           # overlays on overlays: more is a cycle
 
 
 def default_path() -> Path:
@@ -307,7 +334,8 @@ def _owned_section(root: Section, key: str) -> Any:
 
 
 def load_params(path: str | Path | None = None, text: str | None = None) -> PlantParams:
-    """Read and validate the plant parameters (default: configs/plant/empact.yaml).
+    """Read and validate the plant parameters (default: configs/plant/empact.yaml), or an
+    overlay of them (module docstring).
 
     ``text`` replaces the file content (tests, logs replayed with their embedded YAML);
     ``path`` then only names it in messages. Raises ConfigError naming FILE:LINE: KEY.
@@ -318,6 +346,12 @@ def load_params(path: str | Path | None = None, text: str | None = None) -> Plan
         text = path.read_text(encoding="utf-8")
     else:
         data = loads_yaml(text, str(path))
+    if isinstance(data, dict) and OVERLAY in data:
+        data, text = _overlaid(data, path, 0)
+    return _from_data(data, path, text)
+
+
+def _from_data(data, path: Path, text: str) -> PlantParams:
     root = Section(data, str(path))
     parts: dict = {
         "geometry": Geometry.from_section(root.section("geometry")),
@@ -332,3 +366,149 @@ def load_params(path: str | Path | None = None, text: str | None = None) -> Plan
     parts["stops"] = Stops.from_section(root.section("stops")) if root.has("stops") else None
     root.done()
     return PlantParams(**parts, source_text=text, path=str(path))
+
+
+# -- overlays ---------------------------------------------------------------------------
+
+def _overlaid(data, path: Path, depth: int) -> tuple:
+    """(merged data, merged text) of the overlay ``data`` read from ``path``."""
+    ov = Section(data, str(path)).section(OVERLAY)
+    base = ov.string("base")
+    note = ov.string("note", default="")
+    ov.done()
+    if depth >= _OVERLAY_DEPTH:
+        raise ov.error("base", f"overlays nested more than {_OVERLAY_DEPTH} deep (does one "
+                               "name itself?)")
+    base_path = default_path() if base == "default" else Path(base)
+    if not base_path.is_absolute():
+        base_path = path.parent / base_path
+    if not base_path.is_file():
+        raise ov.error("base", f"no parameter file {base_path}")
+    base_data = load_yaml(base_path)
+    if isinstance(base_data, dict) and OVERLAY in base_data:
+        base_data, _ = _overlaid(base_data, base_path, depth + 1)
+    if not isinstance(base_data, dict):
+        raise ov.error("base", f"{base_path} holds no mapping of parameters")
+    merged = _tree_copy(base_data, default=str(base_path))
+    _merge(merged, {k: v for k, v in data.items() if k != OVERLAY}, data, str(path),
+           str(base_path), "")
+    header = [f"plant parameters: {base_path} with the overlay {path} merged "
+              "(plant/params.py)"] + ([note] if note else [])
+    return merged, _dump(merged, header)
+
+
+def _merge(base, over: dict, over_node, file: str, base_file: str, where: str) -> None:
+    """Replace the entries of ``base`` that ``over`` (keys and lines of ``over_node``)
+    names; a parameter mapping ({value: ...}) or any non-mapping is replaced whole."""
+    lines = getattr(over_node, "key_lines", {})
+    for key, value in over.items():
+        kp = f"{where}.{key}" if where else str(key)
+        line = lines.get(key, getattr(over_node, "line", None))
+        if not isinstance(base, dict) or key not in base:
+            raise ConfigError(f"not in the base file {base_file}: an overlay replaces "
+                              "entries and adds none", file, line, kp)
+        old = base[key]
+        if (isinstance(value, dict) and isinstance(old, dict) and "value" not in value
+                and "value" not in old):
+            _merge(old, value, value, file, base_file, kp)
+            continue
+        base[key] = _tree_copy(value, file)
+        if isinstance(base, LineDict):
+            base.key_lines = {**getattr(base, "key_lines", {}), key: line}
+            base.key_files = {**(base.key_files or {}), key: file}
+
+
+def _tree_copy(node, file: str | None = None, default: str | None = None):
+    """A copy of a loaded YAML tree with its lines, every mapping its own (a YAML alias
+    shares one; an overlay of one of them must not change the other); ``file`` marks
+    the copied mappings as read from that file, ``default`` those that name none."""
+    if isinstance(node, dict):
+        out = LineDict((k, _tree_copy(v, file, default)) for k, v in node.items())
+        out.line = getattr(node, "line", None)
+        out.key_lines = dict(getattr(node, "key_lines", {}))
+        out.file = file or getattr(node, "file", None) or default
+        kf = getattr(node, "key_files", None)
+        out.key_files = dict(kf) if kf else None
+        return out
+    if isinstance(node, list):
+        out = LineList(_tree_copy(v, file, default) for v in node)
+        out.line = getattr(node, "line", None)
+        out.item_lines = list(getattr(node, "item_lines", []))
+        return out
+    return node
+
+
+def _plain(node):
+    if isinstance(node, dict):
+        return {k: _plain(v) for k, v in node.items()}
+    if isinstance(node, list):
+        return [_plain(v) for v in node]
+    return node
+
+
+def _dump(data, header: list) -> str:
+    """YAML text of a parameter tree (values exact: floats by repr), one flow mapping per
+    entry, ``header`` as comment lines."""
+    head = "".join(f"# {h}\n" for h in header)
+    return head + yaml.dump(_plain(data), Dumper=_DUMPER, sort_keys=False,
+                            default_flow_style=None, width=1 << 30, allow_unicode=True)
+
+
+# libyaml's emitter where PyYAML has it (10x faster; the same safe representer)
+_DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+
+
+@functools.lru_cache(maxsize=8)
+def _parsed(text: str, label: str):
+    """The YAML tree of a parameter text, parsed once (a fit sets values on copies of it
+    hundreds of times)."""
+    return loads_yaml(text, label)
+
+
+def _entry_at(data, keys: tuple, label: str) -> dict:
+    node = data
+    for i, k in enumerate(keys):
+        if not isinstance(node, dict) or k not in node:
+            raise ConfigError(f"no entry {'.'.join(keys[:i + 1])}", label)
+        node = node[k]
+    if not isinstance(node, dict) or "value" not in node:
+        raise ConfigError(f"{'.'.join(keys)} is not a parameter entry {{value: ...}}", label)
+    return node
+
+
+def entries(params: PlantParams, keys: list) -> dict:
+    """{key path (tuple): its entry {value, unit, source, note}} of loaded parameters."""
+    label = params.path or "plant parameters"
+    data = _parsed(params.source_text, label)
+    return {tuple(k): dict(_entry_at(data, tuple(k), label)) for k in keys}
+
+
+def with_values(params: PlantParams, values: dict, source: str = "fitted",
+                notes: dict | None = None) -> PlantParams:
+    """``params`` with the entries at the key paths of ``values`` ({("traction", "curves",
+    "MED", "mu_max"): 0.05, ...}) set to those values, ``source`` and, where ``notes``
+    has one for the path, that note; read again by the one reader (ranges checked:
+    ConfigError naming the entry)."""
+    label = params.path or "plant parameters"
+    data = _tree_copy(_parsed(params.source_text, label))
+    for keys, value in values.items():
+        keys = tuple(keys)
+        entry = _entry_at(data, keys, label)
+        entry["value"] = float(value)
+        entry["source"] = source
+        if notes and keys in notes:
+            entry["note"] = notes[keys]
+    return _from_data(data, Path(label), _dump(data, [f"{label} with {len(values)} "
+                                                      f"entries set ({source})"]))
+
+
+def overlay_text(base: str, items: dict, note: str = "", header: list | None = None) -> str:
+    """An overlay file (module docstring): ``base`` its base ("default" or a path),
+    ``items`` {key path: entry {value, unit, source, note}}; ``header``: comment lines."""
+    doc: dict = {OVERLAY: {"base": base, "note": note} if note else {"base": base}}
+    for keys, entry in items.items():
+        node = doc
+        for k in keys[:-1]:
+            node = node.setdefault(k, {})
+        node[keys[-1]] = dict(entry)
+    return _dump(doc, header or [])
