@@ -38,7 +38,7 @@ from pathlib import Path
 
 from controllers.estimate import Estimator
 from plant.kinematics import Kinematics
-from plant.model import Plant
+from plant.model import Actuation, Plant, PlantError
 from rig.devices import Endpoint
 from rig.errors import UserError
 from rig.replay.logfile import Frame, ReplayLog, fmt_t as _t
@@ -47,7 +47,7 @@ from rig.replay.stats import Compare, Decimator
 from rig.sim.devices import SimConfig
 from rig.sim.node import SimNode
 
-__all__ = ["replay_plant", "CHANNELS", "initial_state"]
+__all__ = ["replay_plant", "CHANNELS", "initial_state", "command_cycles", "PlantDrive"]
 
 # report name -> (/rig/sensors field, the signal whose frame makes it new)
 CHANNELS = (("r_g", "r_g", "theta_mp"), ("nu", "nu", "omega_s"),
@@ -107,18 +107,18 @@ def initial_state(log: ReplayLog) -> tuple[float, float, str]:
     return _num(r_g, "r_g"), _num(m.get("omega_p") or 0.0, "omega_p"), "first /rig/sensors"
 
 
-def _renewed_by(rig_ep, can_cfg, stats: dict) -> tuple:
-    """((rx frame name, ((sensors field, Compare.add, is slip), ...)), ...): a measurement
-    is compared on the cycles the rig accepted a frame carrying it (a 100 Hz torque frame
-    is held for 10 cycles in between, the held value up to 9 ms old; a rejected frame
-    renews nothing)."""
+def _renewed_by(rig_ep, can_cfg) -> tuple:
+    """((rx frame name, ((CHANNELS index, is slip), ...)), ...): a measurement is compared
+    on the cycles the rig accepted a frame carrying it (a 100 Hz torque frame is held for
+    10 cycles in between, the held value up to 9 ms old; a rejected frame renews
+    nothing)."""
     db = can_cfg.db
     out: dict = {}
     frames = [db.frame(n) for n in rig_ep.rx_frames]
-    for name, key, signal in CHANNELS:
+    for i, (name, key, signal) in enumerate(CHANNELS):
         for f in frames:
             if signal in f.keys:
-                out.setdefault(f.name, []).append((key, stats[name].add, key == "nu"))
+                out.setdefault(f.name, []).append((i, key == "nu"))
                 break
     return tuple((name, tuple(v)) for name, v in out.items())
 
@@ -127,6 +127,153 @@ def _num(x, key: str) -> float:
     if x is None or not math.isfinite(float(x)):
         raise UserError(f"initial {key} in the log is not a number: cannot start the plant")
     return float(x)
+
+
+class _Torques:
+    """Stands in for the plant inside the simulator node: keeps the torques its devices
+    apply at each step (T_mp, T_ms, T_d, T_l references as plant.model.Actuation), which
+    depend on the frames, the enable edges and the watchdogs only, not on the model."""
+
+    def __init__(self):
+        self.steps: list = []
+
+    def step(self, a) -> None:
+        self.steps.append(a)
+
+    def take(self) -> list:
+        out, self.steps = self.steps, []
+        return out
+
+
+def command_cycles(log: ReplayLog, params, r_g0: float, notes: list):
+    """The log's cycles as the simulated devices saw them, one per /rig/sensors message:
+    yields (t [s], the logged /rig/sensors message, the CHANNELS indices this cycle's
+    accepted frames renewed, the Actuations of the steps before this cycle's
+    measurement). The devices are the simulator node's own (module docstring: the DBC
+    decoding, the enable edges, the hold of a torque between frames, the watchdogs);
+    a damaged log ends the cycles with a line in ``notes``; the log's problems go to
+    ``log.problems`` when the cycles end."""
+    rc, dt = log.rig, log.dt
+    feed = _Feed()
+    quiet = SimConfig(device_watchdog_s=rc.sim.device_watchdog_s, noise={}, seed=rc.sim.seed)
+    try:
+        dev = SimNode(rc.can, quiet, params, feed, dt=dt, r_g0=r_g0)
+    except ValueError as exc:
+        raise UserError(f"cannot start the plant at r_g = {r_g0:g}: {exc}") from None
+    torques = _Torques()
+    dev.plant = torques
+    rig_ep = Endpoint.rig(rc.can, dt)        # the rig's side: which frames it accepted
+    rx_time = rig_ep.rx_time
+    renewed_by = _renewed_by(rig_ep, rc.can)
+    nu_omega_min = rc.limits.nu_omega_min
+    rx: list = []
+    reader = log.reader()
+    problems = reader.problems
+    seen = 0
+    tx: list = []
+    add_frame = tx.append
+    fromhex = bytes.fromhex
+    dt_ns = round(dt * 1e9)
+    t0 = None
+    t = None
+    try:
+        for topic, t_ns, m in reader.messages(TOPICS):
+            if topic == "/can/rx":
+                rx.append(Frame(m["timestamp"], m["arbitration_id"], m["is_extended_id"],
+                                m["is_fd"], m["dlc"], fromhex(m["data"])))
+                continue
+            if topic == "/can/tx":
+                add_frame(Frame(m["timestamp"], m["arbitration_id"], m["is_extended_id"],
+                                m["is_fd"], m["dlc"], fromhex(m["data"])))
+                continue
+            # /rig/sensors: the cycle's measurements, logged after its commands went out
+            if len(problems) != seen:
+                seen = len(problems)
+                notes.append(f"the log is damaged before t = {_t(t)} s ({problems[-1]}): the "
+                             "commands after it are incomplete, the replay ends there")
+                break
+            if t0 is None:
+                t0 = t_ns
+            target = (t_ns - t0 + dt_ns // 2) // dt_ns
+            frames, tx = tx, []
+            add_frame = tx.append
+            while dev.k < target:                # cycles the rig missed: no new frames
+                dev.receive(dev.t)
+                dev.advance()
+            t = (t_ns - t0) / 1e9
+            rig_ep.ingest(rx, t)
+            rx.clear()
+            renewed = []
+            for frame, rows in renewed_by:       # the channels a frame of this cycle renewed
+                if rx_time[frame] != t:
+                    continue
+                for i, slip in rows:
+                    if slip and not abs(m.get("omega_p") or 0.0) >= nu_omega_min:
+                        continue                 # slip is not defined near standstill
+                    renewed.append(i)
+            yield t, m, renewed, torques.take()
+            feed.frames = frames
+            dev.receive(dev.t)
+            dev.advance()
+    finally:
+        log.take_problems(reader)
+
+
+class PlantDrive:
+    """The model as a replay drives it: plant.model.Plant with ``params``, at rest in
+    equilibrium at r_g0 and omega_p0 (module docstring: Start), stepped with the devices'
+    torques, its true sensor values (noise off) through the rig's Estimator with the log's
+    parameters ``est_params`` (r_g, nu, T_s_est as the rig computed them from its
+    sensors). A model that fails (plant.model.PlantError) stops where it failed: its
+    last state is what is compared from there, ``failed`` says why."""
+
+    def __init__(self, params, est_params, dt: float, r_g0: float, omega_p0: float,
+                 follow: tuple | None = None, band: tuple = (0.0, 0.0, 0.0, 0.0)):
+        try:
+            self.plant = Plant(params, dt=dt, r_g=r_g0, omega_p=omega_p0)
+        except ValueError as exc:
+            raise UserError(f"cannot start the plant at r_g = {r_g0:g}, omega_p = "
+                            f"{omega_p0:g} rad/s: {exc}") from None
+        self.est = Estimator(Kinematics(est_params), est_params)
+        self.failed: str | None = None
+        self.follow = follow
+        self.band = band
+        self._servo = (0.0, 0.0, 0.0, 0.0)
+
+    def advance(self, steps, ref=None) -> None:
+        """One plant step per Actuation of ``steps``. With ``follow`` = (K_p, K_d of M_p,
+        K_p, K_d of M_s) [N m/rad, N m s/rad] and ``ref`` = the logged (theta_mp, omega_mp,
+        theta_ms, omega_ms) of the cycle the steps start from, each servo torque gets
+        K_p e_theta + K_d e_omega on top of the logged one, e the model's lag behind the
+        logged motion beyond ``band`` (the sensors' resolution: within it the model
+        follows already, and a correction would only add the sensors' rounding): the
+        servos follow the logged motion, the added torque is the model's error."""
+        if self.failed is not None:
+            return
+        if ref is not None and self.follow is not None:
+            k1, d1, k2, d2 = self.follow
+            b = self.band
+            e = [r - m for r, m in zip(ref, self._servo)]
+            e = [x - q if x > q else (x + q if x < -q else 0.0) for x, q in zip(e, b)]
+            u1 = k1 * e[0] + d1 * e[1]
+            u2 = k2 * e[2] + d2 * e[3]
+            if u1 or u2:
+                steps = [Actuation(a.T_mp + u1, a.T_ms + u2, a.T_d, a.T_l) for a in steps]
+        step = self.plant.step
+        try:
+            for a in steps:
+                step(a)
+        except PlantError as exc:
+            self.failed = str(exc)
+
+    def sensors(self) -> dict:
+        """The plant's /rig/sensors-like values now, with the estimates r_g, nu, T_s_est."""
+        sen = self.plant.sensors
+        if self.follow is not None:
+            self._servo = (sen["theta_mp"], sen["omega_mp"], sen["theta_ms"], sen["omega_ms"])
+        e = self.est.update(sen)
+        sen["r_g"], sen["nu"], sen["T_s_est"] = e.r_g, e.nu, e.T_s
+        return sen
 
 
 def replay_plant(log: ReplayLog | str, params=None, params_label: str | None = None,
@@ -138,98 +285,44 @@ def replay_plant(log: ReplayLog | str, params=None, params_label: str | None = N
         log = ReplayLog(log)
     log.require(("/can/tx", "/rig/sensors"), "drive the plant with the logged commands")
     progress = progress or NoProgress()
-    rc, dt = log.rig, log.dt
     p = params if params is not None else log.params
     r_g0, omega_p0, start_from = initial_state(log)
-    feed = _Feed()
-    quiet = SimConfig(device_watchdog_s=rc.sim.device_watchdog_s, noise={}, seed=rc.sim.seed)
-    try:
-        sim = SimNode(rc.can, quiet, p, feed, dt=dt, r_g0=r_g0)
-        if omega_p0:
-            sim.plant = Plant(p, dt=dt, r_g=r_g0, omega_p=omega_p0)
-    except ValueError as exc:
-        raise UserError(f"cannot start the plant at r_g = {r_g0:g}, omega_p = "
-                        f"{omega_p0:g} rad/s: {exc}") from None
-    est = Estimator(Kinematics(log.params), log.params)
-    stats = {name: Compare() for name, _, _ in CHANNELS}
-    rig_ep = Endpoint.rig(rc.can, dt)        # the rig's side: which frames it accepted
-    rx_time = rig_ep.rx_time
-    renewed_by = _renewed_by(rig_ep, rc.can, stats)
-    nu_omega_min = rc.limits.nu_omega_min
-    rx: list = []
-    keep = Decimator(max_points) if plot else None
     notes = list(log.notes)
-
-    reader = log.reader()
-    problems = reader.problems
-    seen = 0
-    tx: list = []
-    add_frame = tx.append
-    fromhex = bytes.fromhex
-    dt_ns = round(dt * 1e9)
-    t0 = None
-    t = None
+    cycles_in = command_cycles(log, p, r_g0, notes)
+    drive = PlantDrive(p, log.params, log.dt, r_g0, omega_p0)
+    stats = [Compare() for _ in CHANNELS]
+    compared = tuple((key, s.add) for (_, key, _), s in zip(CHANNELS, stats))
+    keep = Decimator(max_points) if plot else None
     cycles = 0
     isfinite = math.isfinite
     wall0 = time.perf_counter()
-    for topic, t_ns, m in reader.messages(TOPICS):
-        if topic == "/can/rx":
-            rx.append(Frame(m["timestamp"], m["arbitration_id"], m["is_extended_id"],
-                            m["is_fd"], m["dlc"], fromhex(m["data"])))
-            continue
-        if topic == "/can/tx":
-            add_frame(Frame(m["timestamp"], m["arbitration_id"], m["is_extended_id"],
-                            m["is_fd"], m["dlc"], fromhex(m["data"])))
-            continue
-        # /rig/sensors: the cycle's measurements, logged after its commands went out
-        if len(problems) != seen:
-            seen = len(problems)
-            notes.append(f"the log is damaged before t = {_t(t)} s ({problems[-1]}): the "
-                         "commands after it are incomplete, the replay ends there")
-            break
-        if t0 is None:
-            t0 = t_ns
-        target = (t_ns - t0 + dt_ns // 2) // dt_ns
-        frames, tx = tx, []
-        add_frame = tx.append
-        while sim.k < target:                # cycles the rig missed: no new frames
-            sim.receive(sim.t)
-            sim.advance()
-        t = (t_ns - t0) / 1e9
-        sen = sim.plant.sensors
-        e = est.update(sen)
-        sen["r_g"], sen["nu"], sen["T_s_est"] = e.r_g, e.nu, e.T_s
-        rig_ep.ingest(rx, t)
-        rx.clear()
-        for frame, rows in renewed_by:       # the channels a frame of this cycle renewed
-            if rx_time[frame] != t:
-                continue
-            for key, add, slip in rows:
-                if slip and not abs(m.get("omega_p") or 0.0) >= nu_omega_min:
-                    continue                 # slip is not defined near standstill
-                y = m.get(key)
-                x = sen[key]
-                if y is not None and isfinite(x):
-                    add(x, y, t)
+    for t, m, renewed, steps in cycles_in:
+        drive.advance(steps)
+        sen = drive.sensors()
+        for i in renewed:
+            key, add = compared[i]
+            y = m.get(key)
+            x = sen[key]
+            if y is not None and isfinite(x):
+                add(x, y, t)
         if keep is not None:
             keep.add((t, tuple(m.get(k) for k in _PLOT_KEYS), tuple(sen[k] for k in _PLOT_KEYS)))
         cycles += 1
         if not cycles & 255:
             progress.update(t)
-        feed.frames = frames
-        sim.receive(sim.t)
-        sim.advance()
     wall = time.perf_counter() - wall0
     progress.close()
-    log.take_problems(reader)
     if cycles == 0:
         notes.append("no /rig/sensors message: nothing compared")
+    if drive.failed is not None:
+        notes.append(f"the model failed ({drive.failed}): its last state is compared from "
+                     "there on")
     report = {
-        "channels": {name: s.result() for name, s in stats.items()},
+        "channels": {name: s.result() for (name, _, _), s in zip(CHANNELS, stats)},
         "cycles": cycles,
         "start": {"r_g": r_g0, "omega_p": omega_p0, "from": start_from},
         "params": "log" if params is None else (params_label or "given"),
-        "log_seconds": cycles * dt,
+        "log_seconds": cycles * log.dt,
         "wall_seconds": wall,
         "problems": list(log.problems),
         "notes": notes,
