@@ -41,6 +41,7 @@ COMMAND_MODULES = [
     "rig.commands.plant",
     "rig.commands.replay",
     "rig.commands.export",
+    "rig.commands.identify",
 ]
 
 

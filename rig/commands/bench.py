@@ -26,6 +26,7 @@ BENCHES: dict[str, str] = {
     "loop": "rig.bench:loop",
     "replay": "rig.replay.bench:run",
     "controllers": "controllers.bench:run",
+    "identify": "rig.identify.bench:run",
 }
 
 

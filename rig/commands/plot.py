@@ -63,9 +63,10 @@ def save_png(plt, fig, out, dpi: int = 110) -> None:
         plt.close(fig)
 
 
-def figure8(series: dict, out: Path, title: str = "", sim: dict | None = None) -> None:
+def figure8(series: dict, out: Path, title: str = "", sim=None) -> None:
     """Figure 8 of the paper. ``sim``: simulated /rig/sensors-like columns (a plant
-    replay), drawn dashed on every panel beside the measured ones."""
+    replay), drawn dashed on every panel beside the measured ones; or a list of
+    (label, columns, line style) to draw several simulations (before and after a fit)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -106,13 +107,14 @@ def figure8(series: dict, out: Path, title: str = "", sim: dict | None = None) -
     line(ax[5], sen, "omega_p", "omega_p")
     line(ax[5], sen, "omega_s", "omega_s")
     ax[5].set_ylabel("speed [rad/s]")
-    if sim is not None:
+    sims = [("simulated", sim, "--")] if isinstance(sim, dict) else list(sim or ())
+    for label, cols, style in sims:
         for a, keys in ((ax[0], ("r_g",)), (ax[2], ("T_mp_act",)), (ax[3], ("T_ms_act",)),
                         (ax[4], ("T_in", "T_s_est")), (ax[5], ("omega_p", "omega_s"))):
             for k in keys:
-                line(a, sim, k, f"{k} simulated", "--")
-        if "nu" in sim:
-            ax[1].plot(sim["log_t"], sim["nu"] * 100, "--", lw=1, label="nu simulated")
+                line(a, cols, k, f"{k} {label}", style)
+        if "nu" in cols:
+            ax[1].plot(cols["log_t"], cols["nu"] * 100, style, lw=1, label=f"nu {label}")
     for i, a in enumerate(ax):
         a.grid(True, alpha=0.3)
         a.set_title(f"({'abcdef'[i]})", loc="left", fontsize=9)
