@@ -33,12 +33,18 @@ nothing, a new run starts from its end (``RESTARTS``). At the optimum the covari
 the sandwich (J^T J)^-1 J^T S J (J^T J)^-1 with S from the residuals themselves: per block
 of rows (one signal of one log) their variance times (1 + rho)/(1 - rho), rho their lag-1
 autocorrelation (correlated model error counts as fewer independent samples; for white
-sensor noise the factor is 1). A parameter is not identifiable from these data when its
+sensor noise the factor is 1), plus what the residual's roughness does to the optimum:
+the model's stick-slip makes the residual jump at the 0.1-1 % scale from one evaluation
+point to the next, so the optimum the fit's Gauss-Newton step predicts from x - h e_i
+differs from the one it predicts from x by d_i where a smooth residual gives none; with
+jumps independent between the points, sum d_i d_i^T / (2 n) is the covariance they give
+the optimum (n more evaluations). A parameter is not identifiable from these data when its
 standard error exceeds its value (se of ln f above 1) or it correlates above 0.95 with
 another; the worst such parameter is then put back to its prior (of a correlated pair the
 one with the larger standard error) and the others are fitted again, until every
-parameter left is identifiable (one at a time: the others' trouble may be its doing). A parameter the residual does not depend on at all (a traction curve at a
-ratio the data never reach) is set aside before the fit.
+parameter left is identifiable (one at a time: the others' trouble may be its doing). A
+parameter the residual does not depend on at all (a traction curve at a ratio the data
+never reach) is set aside before the fit.
 """
 from __future__ import annotations
 
@@ -230,18 +236,20 @@ def values_of(specs: list[Spec], x, params) -> dict:
 # -- the fit ------------------------------------------------------------------------------
 
 def covariance(J: np.ndarray, r: np.ndarray, blocks: list) -> tuple[np.ndarray, np.ndarray]:
-    """(cov of x, mask of the parameters in J's null space) by the sandwich of the module
-    docstring; ``blocks``: slices of the rows, one per signal of one log."""
+    """(cov of x, mask of the parameters without information) by the sandwich of the
+    module docstring (the roughness term apart); ``blocks``: slices of the rows, one per
+    signal of one log."""
     n = J.shape[1]
-    U, S, Vt = np.linalg.svd(J, full_matrices=False)
-    if not S.size or S[0] == 0.0:
+    M = J.T @ J
+    w, V = np.linalg.eigh(0.5 * (M + M.T))
+    if not w.size or w[-1] <= 0.0:
         return np.full((n, n), np.inf), np.ones(n, dtype=bool)
-    keep = S > 1e-9 * S[0]
+    keep = w > 1e-18 * w[-1]
     null = np.zeros(n, dtype=bool)
     for k in np.flatnonzero(~keep):
-        null |= np.abs(Vt[k]) > 0.1
-    inv_S = np.where(keep, 1.0 / np.where(keep, S, 1.0), 0.0)
-    bread = (Vt.T * inv_S ** 2) @ Vt                 # (J^T J)^+
+        null |= np.abs(V[:, k]) > 0.1
+    inv_w = np.where(keep, 1.0 / np.where(keep, w, 1.0), 0.0)
+    bread = (V * inv_w) @ V.T                        # M^+
     meat = np.zeros((n, n))
     m = len(r)
     dof = max(m - n, 1) / m
@@ -292,9 +300,6 @@ class FitResult:
     @property
     def fitted(self) -> np.ndarray:
         return np.array([s == "fitted" for s in self.status], dtype=bool)
-
-    def value(self, i: int) -> float:
-        return self.specs[i].prior * math.exp(float(self.x[i]))
 
     def strongest(self, i: int) -> tuple[str | None, float]:
         """(name, correlation) of the fitted parameter most correlated with parameter i."""
@@ -389,6 +394,7 @@ def fit(specs: list, evaluate, blocks: list, *, h: float = 0.02, max_nfev: int =
         r = run([x])[0]
         J = jac(z)
         cov, null = covariance(J, r, blocks)
+        cov = cov + _roughness(x, idx, r, J, run, h, lo, hi)
         se = np.sqrt(np.maximum(np.diag(cov), 0.0))
         c = _corr(cov)
         se_x[idx] = se
@@ -429,6 +435,25 @@ def fit(specs: list, evaluate, blocks: list, *, h: float = 0.02, max_nfev: int =
                      cost0=float(r0 @ r0), cost=float(r @ r), r0=r0, r=r,
                      iterations=iterations, evaluations=count["evaluations"],
                      rounds=done_rounds, at_bound=at_bound)
+
+
+def _roughness(x, idx, r, J, run, h, lo, hi) -> np.ndarray:
+    """The covariance the residual's roughness gives the optimum x (module docstring): the
+    Gauss-Newton optimum predicted from x - h e_i (x + 2 h e_i at a lower bound) against
+    the one predicted from x, by the fit's own step (on the forward-difference J): for a
+    smooth residual they agree; jumps independent between the points give sum d d^T / 2n."""
+    n = len(idx)
+    if not n:
+        return np.zeros((0, 0))
+    pts = []
+    for i in idx:
+        p = x.copy()
+        p[i] = x[i] - h if x[i] - h >= lo[i] else min(x[i] + 2 * h, hi[i])
+        pts.append(p)
+    pinv = np.linalg.pinv(J)
+    base = pinv @ r
+    d = np.array([(pinv @ rb - base) - (p[idx] - x[idx]) for p, rb in zip(pts, run(pts))])
+    return d.T @ d / (2.0 * n)
 
 
 def _pct(se: float) -> str:

@@ -4,6 +4,7 @@ synthetic residual (a parameter nothing depends on, a correlated pair)."""
 from __future__ import annotations
 
 import math
+import zlib
 
 import numpy as np
 import pytest
@@ -117,3 +118,36 @@ def test_the_fit_sets_aside_what_the_data_cannot_show(params):
     assert abs(res.x[0] - truth[0]) <= 3 * res.se_x[0]
     assert abs(res.corr[0, 1]) < CORR_MAX and res.rounds == 2
     assert res.evaluations == sum(calls) and max(calls) > 1     # points handed over together
+
+
+def test_a_rough_residual_widens_the_standard_errors(params):
+    # a linear residual plus jumps that change from one evaluation point to the next (the
+    # model's stick-slip): the optimum moves with the jumps, and the standard error the
+    # fit reports covers how far; without jumps it is the noise's alone
+    specs = resolve("LOW.mu_max,MED.mu_max", params)
+    n = 2000
+    rng = np.random.default_rng(6)
+    A = rng.normal(size=(n, 2)) / math.sqrt(n)
+    y = A @ np.log([0.6, 1.3]) + 1e-4 * rng.normal(size=n) / math.sqrt(n)
+
+    def residual(jump):
+        def evaluate(points):
+            out = []
+            for p in points:
+                g = np.random.default_rng(zlib.crc32(p.round(12).tobytes()))
+                out.append(A @ p - y + jump * g.normal(size=n) / math.sqrt(n))
+            return out
+        return evaluate
+
+    smooth = fit(specs, residual(0.0), [slice(0, n)])
+    assert smooth.se_x[0] == pytest.approx(1e-4 / math.sqrt(n), rel=0.3)   # the noise alone
+    ends, ses = [], []
+    for k in range(6):
+        y = A @ np.log([0.6, 1.3]) + 1e-4 * np.random.default_rng(k).normal(size=n) / math.sqrt(n)
+        res = fit(specs, residual(0.002), [slice(0, n)])
+        ends.append(res.x[0])
+        ses.append(res.se_x[0])
+    errors = np.abs(np.array(ends) - math.log(0.6))
+    assert errors.max() > 20 * smooth.se_x[0]          # the jumps move the optimum ...
+    assert (errors <= 2 * np.array(ses)).all()          # ... and the errors say so
+

@@ -11,11 +11,12 @@ a N m), R_p the primary running radius at the estimated ratio r_g (eq. 11 by
 plant.kinematics), F_s the secondary clamping force the rig estimates from its servo
 torque (F_s_est = clamp gain x T_ms_act: the friction-free statics; after a rise of T_ms
 the real force is lower by the spindles' friction, paper 5.2, and mu here lower by as
-much: about 7 % on the simulated rig),
-nu the rig's slip estimate. Each steady segment (rig.identify.recording.steady_mask) is
-cut into blocks of BLOCK_S; a block gives one point of its means. Blocks with less than
-MIN_TORQUE of input torque are left out (no traction is used there, the quotient is
-sensor noise).
+much), nu the rig's slip estimate (with the ratio estimate's error, about 0.05 %-points):
+on the simulated rig the points lie 7-14 % below the true curve. Each steady segment
+(rig.identify.recording.steady_mask) is cut into blocks of BLOCK_S; a block gives one
+point of its means (the traction used at the slip measured: a point of this rig's curve,
+wherever the load puts it). Blocks with less than MIN_TORQUE of input torque are left out
+(no traction is used there, the quotient is sensor noise).
 """
 from __future__ import annotations
 

@@ -10,6 +10,13 @@ the model contains the amplifiers (plant/actuators.py), whose input is the refer
 and their feedback is what is validated here. Noise is off (configs/rig.yaml sim.noise
 is what the simulated rig added to ITS measurements).
 
+Two parts, so that a fit (rig identify) drives the model many times from one reading:
+``command_cycles`` runs the log through the devices (the torques they apply depend on
+the frames only, not on the model) and ``PlantDrive`` steps the plant with them and
+reads its sensors through the Estimator; replay_plant joins the two cycle by cycle.
+``PlantDrive(follow=...)`` can make the servos follow a logged motion (rig identify's
+way of keeping an open-loop model on the log's path); replay_plant never does.
+
 Start: plant.model.Plant at rest in equilibrium at the logged ratio and primary speed:
 the first /plant/truth (r_g, omega_p) of a simulated-rig log, else the first
 /rig/sensors (r_g estimated from theta_mp, omega_p) of a real one.
