@@ -147,3 +147,22 @@ def test_the_prior_may_be_an_overlay(nominal, tmp_path, capsys):
     assert p.traction.curves[1].mu_max == pytest.approx(row["value"])
     assert p.traction.curves[0] == load_params(default_path()).traction.curves[0]
     assert np.isfinite(rep["cost"]["after"]) and rep["cost"]["after"] <= rep["cost"]["before"]
+
+
+@pytest.mark.slow
+def test_one_scale_on_steady_windows(tmp_path_factory, tmp_path, capsys):
+    # the paper's question put directly: one factor on every curve, fitted on the steady
+    # segments between 2 s and 12 s only
+    log = identify_log(tmp_path_factory, "traction_half", traction_scaled(0.5))
+    out = tmp_path / "fitted.yaml"
+    code, rep = _identify(capsys, log, "--fit", "traction-scale", "--steady", "--from", "2",
+                          "--to", "12", "-o", out)
+    assert code == 0 and rep["window"] == {"from": 2.0, "to": 12.0, "steady": True}
+    row = _rows(rep)["traction.scale"]
+    assert row["prior"] == 1.0 and row["value"] == pytest.approx(0.5, rel=0.02)
+    every = load_params(out).traction.curves
+    for c, c0 in zip(every, load_params().traction.curves):   # all six entries scaled
+        assert c.mu_max / c0.mu_max == pytest.approx(row["value"])
+        assert c.mu_inf / c0.mu_inf == pytest.approx(row["value"])
+    full = rep["channels"]["nu"]["before"]["samples"]
+    assert 0 < full < 0.5 * 13597              # the steady windows only

@@ -216,10 +216,12 @@ def _parameter_rows(res, prior, fitted: list) -> list[dict]:
     scales the entry), the value's standard error, the strongest correlation of the
     parameter's own factor, its status."""
     values = values_of([res.specs[i] for i in fitted], res.x[fitted], prior) if fitted else {}
+    before = entries(prior, list(values))
     rows = []
     for i, s in enumerate(res.specs):
         ok = res.status[i] == "fitted"
-        value = values.get(s.key, s.prior)
+        # the spec's prior times its entry's whole factor (traction.scale: a factor itself)
+        value = s.prior * values[s.key] / before[s.key]["value"] if s.key in values else s.prior
         rel = _entry_se(res, s.key, fitted) if ok else float(res.se_x[i])
         other, c = res.strongest(i) if ok else (None, 0.0)
         rows.append({"name": s.name, "group": s.group, "entry": ".".join(s.key),
