@@ -13,7 +13,7 @@ provide ``XParams.from_section(sec)`` and use the same :func:`param`; :func:`loa
 calls them when their section is in the file.
 
 Overlays. A file with a top-level ``overlay:`` section holds only some entries; the rest
-come from the file its ``overlay.base`` names (``default``: configs/plant/empact.yaml; a
+come from the file its ``overlay.base`` names (``default``: :func:`default_path`; a
 relative path is relative to the overlay; the base may itself be an overlay)::
 
     overlay:
@@ -43,7 +43,8 @@ from typing import Any
 
 import yaml
 
-from plant.config import ConfigError, LineDict, LineList, Section, load_yaml, loads_yaml
+from plant.config import (ConfigError, LineDict, LineList, Section, config_path, load_yaml,
+                          loads_yaml, plain)
 
 __all__ = ["SOURCES", "param", "Geometry", "Actuation", "Driveline", "Inertia", "Stiffness",
            "Damping", "PlantParams", "load_params", "default_path", "with_values", "entries",
@@ -56,8 +57,9 @@ _OVERLAY_DEPTH = 8           # overlays on overlays: more is a cycle
 
 
 def default_path() -> Path:
-    """<repo>/configs/plant/empact.yaml, found relative to this package."""
-    return Path(__file__).resolve().parents[1] / "configs" / "plant" / "empact.yaml"
+    """The default plant parameters: plant/empact.yaml of the configuration directory
+    (plant.config.config_dir)."""
+    return config_path("plant", "empact.yaml")
 
 
 def param(sec: Section, key: str, unit: str, *, min: float | None = None,
@@ -438,19 +440,11 @@ def _tree_copy(node, file: str | None = None, default: str | None = None):
     return node
 
 
-def _plain(node):
-    if isinstance(node, dict):
-        return {k: _plain(v) for k, v in node.items()}
-    if isinstance(node, list):
-        return [_plain(v) for v in node]
-    return node
-
-
 def _dump(data, header: list) -> str:
     """YAML text of a parameter tree (values exact: floats by repr), one flow mapping per
     entry, ``header`` as comment lines."""
     head = "".join(f"# {h}\n" for h in header)
-    return head + yaml.dump(_plain(data), Dumper=_DUMPER, sort_keys=False,
+    return head + yaml.dump(plain(data), Dumper=_DUMPER, sort_keys=False,
                             default_flow_style=None, width=1 << 30, allow_unicode=True)
 
 

@@ -9,8 +9,8 @@ import json
 import pytest
 
 from rig.cli import main
-from test_identify_support import log_copy
-from test_replay_support import sim_log
+from support.identify import log_copy
+from support.replay import sim_log
 
 
 @pytest.fixture(scope="module")

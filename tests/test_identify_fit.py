@@ -1,5 +1,5 @@
 """rig identify on logs of the simulated rig made with perturbed parameters (the overlays
-written by tests/test_identify_support.py, /plant/truth removed as from a real rig):
+written by tests/support/identify.py, /plant/truth removed as from a real rig):
 the halved traction and the raised spindle friction are found again, a parameter the run
 never exercised is reported and left alone, a log of the shipped plant moves nothing
 beyond its standard error, and the overlay is what `rig replay` and `rig run` read."""
@@ -16,7 +16,7 @@ from rig.cli import main
 from rig.identify.recording import read_recording, select
 from rig.identify.residual import Problem, simulate
 from rig.replay.plant import replay_plant
-from test_identify_support import identify_log, spindles_load_scaled, traction_scaled
+from support.identify import identify_log, spindles_load_scaled, traction_scaled
 
 
 def _identify(capsys, *args) -> tuple[int, dict]:

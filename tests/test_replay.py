@@ -11,15 +11,15 @@ import threading
 import time
 import tracemalloc
 
-import can
 import pytest
 
 from rig.can.bus import parse_bus_spec
+from rig.can.lockstep_bus import LockstepBus
 from rig.cli import main
 from rig.log import read_log
 from rig.replay import ReplayLog, replay_bus, replay_controllers, replay_plant
 from rig.replay.stats import Compare, Decimator, Diff
-from test_replay_support import corrupted_copy, sim_log, truncated_copy
+from support.replay import corrupted_copy, sim_log, truncated_copy
 
 
 @pytest.fixture(scope="module")
@@ -32,9 +32,8 @@ def own(log):
     return replay_controllers(log)
 
 
-def _running_cycles(path) -> int:
-    return sum(1 for _, _, m in read_log(path, topics=["/rig/commands"])
-               if m["state"] == "RUNNING")
+def _cycles(path) -> int:
+    return sum(1 for _ in read_log(path, topics=["/rig/commands"]))
 
 
 # -- controllers ---------------------------------------------------------------------------
@@ -42,7 +41,8 @@ def _running_cycles(path) -> int:
 def test_controllers_reproduce_the_log_bit_for_bit(log, own):
     assert own["identical"] is True
     assert own["setpoints"] == "sequence" and own["gains"] == "log"
-    assert own["cycles_compared"] == _running_cycles(log) > 1000
+    # every cycle, in every state (IDLE, ARMED, RUNNING, the safe stop): the whole run
+    assert own["cycles_compared"] == own["cycles"] == _cycles(log) > 1000
     for name in ("T_mp", "T_ms", "T_d", "T_l"):
         c = own["channels"][name]
         assert c["max_abs"] == 0.0 and c["rms"] == 0.0 and c["mismatches"] == 0
@@ -233,7 +233,7 @@ def test_plant_cli_json(log, capsys):
 
 def test_frames_go_back_on_a_bus_in_order_and_on_time(log):
     spec = parse_bus_spec("sim")
-    rx = can.Bus(interface="virtual", channel=spec.channel)
+    rx = LockstepBus(channel=spec.channel)         # a plain python-can bus on that channel
     got: list = []
     done = threading.Event()
 

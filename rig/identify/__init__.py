@@ -6,5 +6,6 @@
     traction   the model-free traction estimate from steady windows (mu against slip)
     run        the whole identification: read, fit (plant/identify.py), report, overlay
     plots      Figure 8 before and after, and the traction points over the curves
-    bench      `rig bench --json identify`
+
+`rig bench --json identify` is bench/identify.py.
 """

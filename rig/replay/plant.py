@@ -39,6 +39,7 @@ regularised estimate is sensor noise over a vanishing speed.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from pathlib import Path
@@ -46,12 +47,11 @@ from pathlib import Path
 from controllers.estimate import Estimator
 from plant.kinematics import Kinematics
 from plant.model import Actuation, Plant, PlantError
-from rig.devices import Endpoint
+from rig.can.endpoint import Endpoint
 from rig.errors import UserError
 from rig.replay.logfile import Frame, ReplayLog, fmt_t as _t
 from rig.replay.progress import NoProgress
 from rig.replay.stats import Compare, Decimator
-from rig.sim.devices import SimConfig
 from rig.sim.node import SimNode
 
 __all__ = ["replay_plant", "CHANNELS", "initial_state", "command_cycles", "PlantDrive"]
@@ -79,7 +79,7 @@ class _Feed:
         return out
 
     def send_all(self, msgs):
-        return 0
+        return []
 
     def events(self):
         return []
@@ -162,7 +162,7 @@ def command_cycles(log: ReplayLog, params, r_g0: float, notes: list):
     ``log.problems`` when the cycles end."""
     rc, dt = log.rig, log.dt
     feed = _Feed()
-    quiet = SimConfig(device_watchdog_s=rc.sim.device_watchdog_s, noise={}, seed=rc.sim.seed)
+    quiet = dataclasses.replace(rc.sim, noise={})     # the log's devices, without noise
     try:
         dev = SimNode(rc.can, quiet, params, feed, dt=dt, r_g0=r_g0)
     except ValueError as exc:
@@ -285,8 +285,8 @@ class PlantDrive:
 
 def replay_plant(log: ReplayLog | str, params=None, params_label: str | None = None,
                  plot: str | Path | None = None, progress=None, max_points: int = 4000) -> dict:
-    """Drive the model with the logged commands and compare; returns the report (README
-    "Replay and export"). ``params``: plant.params.PlantParams to try (default the log's);
+    """Drive the model with the logged commands and compare; returns the report
+    (docs/replay.md). ``params``: plant.params.PlantParams to try (default the log's);
     ``plot``: a PNG path for Figure 8 (measurement solid, simulation dashed)."""
     if not isinstance(log, ReplayLog):
         log = ReplayLog(log)
