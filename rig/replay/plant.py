@@ -4,8 +4,9 @@ logged measurements are compared channel by channel (the paper's Figure 8 valida
 Input: the command frames the rig sent (/can/tx: SERVO_CMD, INV_CMD, RIG_HEARTBEAT, exact
 hex), received by the simulator node's device side (rig.sim.node.SimNode on a feed
 instead of a bus): the DBC decoding, the enable edges, the hold of a torque between
-frames (INV_CMD comes every 5 ms) and the device watchdogs are the simulator's own, so
-the plant gets the torques the devices applied. Not the amplifier feedback T_mp_act...:
+frames (INV_CMD comes every 5 ms), the device watchdogs and their lost-link reactions
+are the simulator's own, so the plant gets the torques the devices applied (a device
+that holds its position on a lost link does so on the logged motion). Not the amplifier feedback T_mp_act...:
 the model contains the amplifiers (plant/actuators.py), whose input is the reference,
 and their feedback is what is validated here. Noise is off (configs/rig.yaml sim.noise
 is what the simulated rig added to ITS measurements).
@@ -152,12 +153,37 @@ class _Torques:
         return out
 
 
+class _HeldMotion:
+    """The motion a device's own position loop (the lost-link reaction 'hold',
+    rig.sim.devices) sees: the logged motor angle and speed of the devices that hold, the
+    last finite value of each (a stall of the rig logs none), handed to the devices as
+    their sensor feedback. So the torque such a device applies is its loop on the logged
+    motion, a function of the log as the other devices' torques are, not of the model."""
+
+    def __init__(self, devices):
+        self.devices = devices
+        self.keys = tuple(k for d in devices.devices.values() if d.reaction == "hold"
+                          for k in (d.theta_key, d.omega_key))
+        self.values: dict = {}
+
+    def see(self, m: dict) -> None:
+        if not self.keys:
+            return
+        values = self.values
+        for k in self.keys:
+            v = m.get(k)
+            if v is not None and math.isfinite(v):
+                values[k] = v
+        self.devices.feedback(values)
+
+
 def command_cycles(log: ReplayLog, params, r_g0: float, notes: list):
     """The log's cycles as the simulated devices saw them, one per /rig/sensors message:
     yields (t [s], the logged /rig/sensors message, the CHANNELS indices this cycle's
     accepted frames renewed, the Actuations of the steps before this cycle's
     measurement). The devices are the simulator node's own (module docstring: the DBC
-    decoding, the enable edges, the hold of a torque between frames, the watchdogs);
+    decoding, the enable edges, the hold of a torque between frames, the watchdogs and
+    their lost-link reactions, a position hold on the logged motion: _HeldMotion);
     a damaged log ends the cycles with a line in ``notes``; the log's problems go to
     ``log.problems`` when the cycles end."""
     rc, dt = log.rig, log.dt
@@ -169,6 +195,7 @@ def command_cycles(log: ReplayLog, params, r_g0: float, notes: list):
         raise UserError(f"cannot start the plant at r_g = {r_g0:g}: {exc}") from None
     torques = _Torques()
     dev.plant = torques
+    held = _HeldMotion(dev.devices)
     rig_ep = Endpoint.rig(rc.can, dt)        # the rig's side: which frames it accepted
     rx_time = rig_ep.rx_time
     renewed_by = _renewed_by(rig_ep, rc.can)
@@ -219,6 +246,7 @@ def command_cycles(log: ReplayLog, params, r_g0: float, notes: list):
                         continue                 # slip is not defined near standstill
                     renewed.append(i)
             yield t, m, renewed, torques.take()
+            held.see(m)
             feed.frames = frames
             dev.receive(dev.t)
             dev.advance()

@@ -63,10 +63,12 @@ def truth_of(tmp_path_factory, name: str) -> Path:
 
 
 def log_copy(src: Path, dst: Path, drop_topics=(), drop_fields: dict | None = None,
-             attachments: dict | None = None) -> Path:
+             attachments: dict | None = None, drop_between: tuple | None = None) -> Path:
     """A copy of an MCAP log without ``drop_topics``, with the fields ``drop_fields``
     {topic: (field, ...)} removed from its messages and attachments replaced by
-    ``attachments`` {name: text}."""
+    ``attachments`` {name: text}; ``drop_between`` (a, b) [s]: no message of any topic
+    logged from a to b after the first /rig/sensors (the rig stalled: it measured, sent
+    and logged nothing)."""
     from mcap.reader import make_reader
     from mcap.writer import Writer
 
@@ -74,11 +76,19 @@ def log_copy(src: Path, dst: Path, drop_topics=(), drop_fields: dict | None = No
     attachments = attachments or {}
     with open(src, "rb") as f_in, open(dst, "wb") as f_out:
         reader = make_reader(f_in)
+        gap = None
+        if drop_between is not None:
+            t0 = next(m.log_time for _, _, m in reader.iter_messages(topics=["/rig/sensors"]))
+            gap = tuple(t0 + round(s * 1e9) for s in drop_between)
+            f_in.seek(0)
+            reader = make_reader(f_in)
         w = Writer(f_out)
         w.start(profile=reader.get_header().profile, library=reader.get_header().library)
         schemas, channels = {}, {}
         for schema, channel, msg in reader.iter_messages(log_time_order=False):
             if channel.topic in drop_topics:
+                continue
+            if gap is not None and gap[0] <= msg.log_time < gap[1]:
                 continue
             if schema.id not in schemas:
                 schemas[schema.id] = w.register_schema(schema.name, schema.encoding,
