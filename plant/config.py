@@ -31,8 +31,9 @@ from typing import Any, Iterator
 
 import yaml
 
-__all__ = ["ConfigError", "Section", "load_yaml", "loads_yaml", "config_dir", "config_path",
-           "packaged_config_dir", "close_match", "did_you_mean", "unknown", "CONFIG_DIR_ENV"]
+__all__ = ["ConfigError", "Section", "load_yaml", "loads_yaml", "plain", "config_dir",
+           "config_path", "packaged_config_dir", "close_match", "did_you_mean", "unknown",
+           "CONFIG_DIR_ENV"]
 
 CONFIG_DIR_ENV = "RIG_CONFIG_DIR"
 
@@ -77,14 +78,28 @@ class ConfigError(Exception):
 
 
 class LineDict(dict):
-    """A mapping that remembers the line (1-based) of each key and of itself."""
+    """A mapping that remembers the line (1-based) of each key and of itself; ``file``
+    and ``key_files`` name the file a mapping or one of its keys came from where that is
+    not the file being read (a parameter overlay merged into its base, plant/params.py)."""
     line: int = 0
     key_lines: dict
+    file: str | None = None
+    key_files: dict | None = None
 
 
 class LineList(list):
     line: int = 0
     item_lines: list
+
+
+def plain(node):
+    """A loaded tree (LineDict, LineList) as plain dicts and lists, for a YAML dumper
+    (yaml.safe_dump refuses the subclasses)."""
+    if isinstance(node, dict):
+        return {k: plain(v) for k, v in node.items()}
+    if isinstance(node, list):
+        return [plain(v) for v in node]
+    return node
 
 
 class _Loader(yaml.SafeLoader):
@@ -182,7 +197,7 @@ class Section:
         if not isinstance(data, dict):
             raise ConfigError(f"expected a mapping, got {_kind(data)}", file, line, path or None)
         self.data = data
-        self.file = file
+        self.file = getattr(data, "file", None) or file
         self.path = path
         self.line = getattr(data, "line", line)
         self._used: set = set()
@@ -208,7 +223,8 @@ class Section:
     def error(self, key: str | None, message: str) -> ConfigError:
         if key is None:
             return ConfigError(message, self.file, self.line, self.path or None)
-        return ConfigError(message, self.file, self.line_of(key), self.key_path(key))
+        file = (getattr(self.data, "key_files", None) or {}).get(key, self.file)
+        return ConfigError(message, file, self.line_of(key), self.key_path(key))
 
     def has(self, key: str) -> bool:
         return key in self.data

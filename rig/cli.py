@@ -25,7 +25,8 @@ from rig.errors import ConfigError, UserError, describe
 EXIT_STATUS = ("exit status: 0 success; 1 the run or the comparison failed (rig run: aborted, "
                "fault, e-stop, incomplete log; rig sim: incomplete log or report; rig replay "
                "--controllers: not identical; rig replay --bus: frames refused; rig faults "
-               "--suite: a fault not handled; rig analyze: a window flagged); 2 refused (bad argument, file, sequence, log, "
+               "--suite: a fault not handled; rig analyze: a window flagged; rig identify: "
+               "no parameter identifiable); 2 refused (bad argument, file, sequence, log, "
                "bus: one line); 3 internal error (a bug: one line, RIG_TRACEBACK=1 prints the "
                "traceback); 130 Ctrl-C outside a rig's run (rig run before its loop "
                "starts, replay, export, ...)")
@@ -48,6 +49,7 @@ COMMAND_MODULES = [
     "rig.commands.map",
     "rig.commands.analyze",
     "rig.commands.report",
+    "rig.commands.identify",
 ]
 
 

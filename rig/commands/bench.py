@@ -30,6 +30,7 @@ BENCHES: dict[str, str] = {
     "replay": "bench.replay:run",
     "plot": "bench.plot:run",
     "controllers": "bench.controllers:run",
+    "identify": "bench.identify:run",
 }
 
 
