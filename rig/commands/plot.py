@@ -111,6 +111,104 @@ def save_png(plt, fig, out, dpi: int = 110) -> None:
         plt.close(fig)
 
 
+def thin(t, y, max_points: int = MAX_POINTS):
+    """(t, y) with at most about ``max_points`` points: the minimum and the maximum of
+    each of max_points / 2 equal buckets, in time order (no peak is lost)."""
+    import numpy as np
+    n = len(y)
+    if n <= max_points:
+        return t, y
+    k = math.ceil(n / (max_points // 2))
+    m = (n // k) * k
+    yy = np.asarray(y[:m]).reshape(-1, k)
+    base = np.arange(0, m, k)
+    valid = ~np.isnan(yy).all(axis=1)
+    lo = np.where(valid, np.nanargmin(np.where(np.isnan(yy), np.inf, yy), axis=1), 0) + base
+    hi = np.where(valid, np.nanargmax(np.where(np.isnan(yy), -np.inf, yy), axis=1), 0) + base
+    idx = np.sort(np.concatenate((lo, hi, np.arange(m, n))))
+    return np.asarray(t)[idx], np.asarray(y)[idx]
+
+
+def label(symbol: str, source: str, what: str = "") -> str:
+    """A legend entry: the symbol, where it comes from (measured, simulated, command)
+    and, where it is not the measured quantity itself, what it is."""
+    return f"{symbol} {source}" + (f" ({what})" if what else "")
+
+
+# Figure 8: (panel, /rig/sensors key, symbol, what the measurement is)
+_MEASURED = ((0, "r_g", "r_g", "estimate"), (1, "nu", "nu", "estimate"),
+             (2, "T_mp_act", "T_mp", ""), (3, "T_ms_act", "T_ms", ""),
+             (4, "T_in", "T_in", ""), (4, "T_s_est", "T_s", "from T_ds"),
+             (5, "omega_p", "omega_p", ""), (5, "omega_s", "omega_s", ""))
+_COMMANDS = ((2, "T_mp", "T_mp"), (3, "T_ms", "T_ms"))
+# /plant/truth: (panel, key, symbol, what it is when it is not the measured quantity)
+_TRUTH = ((0, "r_g", "r_g", ""), (1, "nu", "nu", ""), (4, "T_p", "T_p", "belt"),
+          (4, "T_s", "T_s", "belt"))
+_YLABEL = ("r_g [-]", "nu [%]", "T_mp [N m]", "T_ms [N m]", "torque [N m]", "speed [rad/s]")
+_STEP = re.compile(r"^step (\d+)/\d+ '.*' started$")
+_STATE = re.compile(r"^\w+ -> (\w+):")
+
+
+def event_marks(events: dict | None) -> list[tuple[float, str, str]]:
+    """(log time [s], short label, kind) of the /rig/events worth a line: kind step,
+    state, fault, inject or warning."""
+    if not events or "log_t" not in events:
+        return []
+    out = []
+    for t, level, text in zip(events["log_t"], events.get("level", ()), events.get("text", ())):
+        text = text or ""
+        m = _STEP.match(text)
+        if level == "sequence" and m:
+            out.append((float(t), m.group(1), "step"))
+        elif level == "sequence" and " aborted in " in text:
+            out.append((float(t), "ABORT", "fault"))
+        elif level == "fault":
+            short = "E-STOP" if "e-stop" in text else "FAULT"
+            out.append((float(t), short, "fault"))
+        elif level == "inject":
+            out.append((float(t), text.split(" at ")[0], "inject"))
+        elif level == "warning":
+            out.append((float(t), "warning", "warning"))
+        elif level == "info" and _STATE.match(text) and _STATE.match(text).group(1) in (
+                "STOPPING", "SAFE"):
+            out.append((float(t), _STATE.match(text).group(1), "state"))
+    return out
+
+
+_MARK_STYLE = {"step": dict(color="0.6", lw=0.5, ls=":"), "state": dict(color="tab:blue", lw=0.8),
+               "fault": dict(color="tab:red", lw=1.2), "inject": dict(color="tab:purple", lw=1.0),
+               "warning": dict(color="tab:orange", lw=0.8)}
+
+
+def mark_events(axes, marks, top_axes) -> None:
+    """The events as vertical lines on every panel; their labels above ``top_axes``
+    (a step number that would run into the one before it joins it, "9,10"; the rotated
+    labels of state changes and faults likewise, "STOPPING,SAFE": none is written over
+    another)."""
+    if not marks or not len(axes):
+        return
+    x0, x1 = top_axes[0].get_xlim()
+    char = 0.009 * (x1 - x0)        # about one character of the labels' font, in seconds
+    for a in axes:
+        for t, _, kind in marks:
+            a.axvline(t, zorder=0, **_MARK_STYLE[kind])
+    merged: list = []               # [t, text, kind]
+    for t, text, kind in marks:
+        rows = [m for m in merged if (m[2] == "step") == (kind == "step")]
+        if rows and t - rows[-1][0] < ((len(rows[-1][1]) + 1.5) * char if kind == "step"
+                                       else 2.5 * char):
+            rows[-1][1] += "," + text
+        else:
+            merged.append([t, text, kind])
+    for a in top_axes:
+        for t, text, kind in merged:
+            a.annotate(text, (t, 1.0), xycoords=("data", "axes fraction"),
+                       xytext=(1, 2 if kind == "step" else 9), textcoords="offset points",
+                       fontsize=5.5,
+                       rotation=90 if kind != "step" else 0, va="bottom",
+                       color=_MARK_STYLE[kind]["color"], annotation_clip=True)
+
+
 def figure8(series: dict, out: Path, title: str = "", sim=None,
             nu_omega_min: float = NU_OMEGA_MIN) -> None:
     """Figure 8 of the paper. ``sim``: simulated /rig/sensors-like columns (a plant
