@@ -52,6 +52,7 @@ def run(args) -> int:
     from rig.procedures.map import generate, load_map
     from rig.rigconfig import load_rig_config
     from rig.sequence import parse_sequence
+    from rig.outputs import refuse_existing_record
     from rig.session import default_log_path, refuse_existing_log
 
     rc = load_rig_config(args.config)
@@ -63,16 +64,19 @@ def run(args) -> int:
     # the generated text is checked as the run will load it, before anything is written
     parse_sequence(text, str(seq_path), rc.limits, params, gains=gains)
     for note in spec.notes:
-        print(f"rig map: {note}", file=sys.stderr)
+        print(f"rig map: note: {note}", file=sys.stderr)
     if args.print_only:
+        runs = [o for o, v in (("--log", args.log), ("--fast", args.fast),
+                               ("--bus", args.bus != "sim"), ("--quiet", args.quiet),
+                               ("--json", args.json)) if v]
+        if runs:
+            raise UserError(f"{runs[0]} is for the run: with --print nothing runs")
         sys.stdout.write(text)
         return 0
     if args.fast and args.bus != "sim":
         raise UserError("--fast is for the simulated rig (--bus sim) only")
     refuse_existing_log(str(log))
-    if seq_path.exists():
-        raise UserError(f"{seq_path}: the file exists (an earlier map's sequence is not "
-                        "overwritten): give another --log")
+    refuse_existing_record(seq_path, "the sequence beside --log")
     try:
         seq_path.parent.mkdir(parents=True, exist_ok=True)
         seq_path.write_text(text, encoding="utf-8")

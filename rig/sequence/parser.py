@@ -10,13 +10,12 @@ The file format is described in docs/sequences.md.
 """
 from __future__ import annotations
 
-import difflib
 import math
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from plant.config import ConfigError, Section, loads_yaml
+from plant.config import ConfigError, Section, close_match, config_path, did_you_mean, loads_yaml
 from rig.sequence.bounds import Bounds
 from rig.sequence.conditions import arrived, compile_condition
 from rig.sequence.model import KINDS, AbortRule, Sequence, Step
@@ -38,7 +37,7 @@ def shift_timeout(expected: float) -> float:
 
 _TOP = ("name", "description", "initial", "abort", "steps")
 # parameters each kind takes besides setpoints (for the "belongs inside" hint)
-_PARAMS = {"set": (), "ramp": ("rate", "duration"), "hold": ("duration",),
+_PARAMS = {"set": (), "ramp": ("rate", "duration", "round"), "hold": ("duration",),
            "wait": ("until", "timeout", "on_timeout"),
            "shift": ("r_g", "rate", "tolerance", "timeout", "on_timeout"),
            "steady": ("until", "for", "timeout", "on_timeout"),
@@ -65,10 +64,29 @@ def load_sequence(path: str | Path, limits, params=None, text: str | None = None
         try:
             text = Path(path).read_text(encoding="utf-8")
         except FileNotFoundError:
-            raise ConfigError("file not found", path) from None
+            raise ConfigError("file not found" + _nearest_sequence(Path(path)), path) from None
         except (OSError, UnicodeDecodeError) as exc:
             raise ConfigError(f"cannot read: {exc}", path) from None
     return parse_sequence(text, path, limits, params, gains)
+
+
+def _nearest_sequence(path: Path) -> str:
+    """" (did you mean 'FILE'?)" for the sequence file closest to a missing one's name:
+    beside it, else among the configuration's sequences (``rig run smoke.yaml``)."""
+    files: dict[str, Path] = {}
+    for folder in (path.parent, config_path("sequences")):
+        if folder.is_dir():
+            for f in sorted(folder.glob("*.yaml")):
+                files.setdefault(f.stem, f)
+    near = close_match(path.stem, list(files))
+    if near is None:
+        return ""
+    found = files[near]
+    try:
+        found = found.resolve().relative_to(Path.cwd())
+    except ValueError:
+        pass
+    return f" (did you mean '{found}'?)"
 
 
 def parse_sequence(text: str, file: str, limits, params=None, gains=None) -> Sequence:
@@ -111,9 +129,7 @@ def _number_hint(message: str) -> str:
     return f" (YAML reads {text} as text: write it with a dot, e.g. {float(text)!r})"
 
 
-def _hint(word: str, known) -> str:
-    close = difflib.get_close_matches(str(word), list(known), n=1)
-    return f" (did you mean '{close[0]}'?)" if close else ""
+_hint = did_you_mean
 
 
 class _Spec:
@@ -124,6 +140,7 @@ class _Spec:
         self.targets: dict[str, tuple[Any, int]] = {}   # setpoint -> (value, line)
         self.rate: float | None = None
         self.duration: float | None = None
+        self.rounded = 0.0                   # ramp: its corners rounded over [s]
         self.until = None
         self.timeout: float | None = None
         self.on_timeout = "abort"
@@ -257,7 +274,8 @@ class _Reader:
                 known = list(SETPOINTS) + list(params)
                 raise self.err(sec.line_of(key), label,
                                f"unknown setpoint '{key}' in {what}{_hint(key, known)}; "
-                               f"setpoints: {', '.join(SETPOINTS)}")
+                               f"setpoints: {', '.join(SETPOINTS)}"
+                               + (f"; {what} also takes {', '.join(params)}" if params else ""))
             row = SETPOINTS[key]
             with _within(label):
                 if row.numeric:
@@ -276,7 +294,7 @@ class _Reader:
     def read_ramp(self, spec: _Spec, body: Any, line: int) -> None:
         sec = self.body(spec, body, line, "{SETPOINT: TARGET, rate: PER_S} or "
                                           "{SETPOINT: TARGET, ..., duration: S}")
-        spec.targets = self.setpoint_map(sec, spec.label, "ramp", ("rate", "duration"))
+        spec.targets = self.setpoint_map(sec, spec.label, "ramp", _PARAMS["ramp"])
         if not spec.targets:
             raise self.err(line, spec.label, "ramp needs a setpoint and its target")
         for key, (_, kline) in spec.targets.items():
@@ -298,6 +316,7 @@ class _Reader:
                                    "use 'duration' to ramp several together")
                 row = SETPOINTS[next(iter(spec.targets))]
                 spec.rate = sec.number("rate", unit=row.rate_unit, positive=True)
+            spec.rounded = sec.number("round", unit="s", min=0, max=MAX_TIME, default=0.0)
             sec.done()
 
     def read_hold(self, spec: _Spec, body: Any, line: int) -> None:
@@ -320,6 +339,7 @@ class _Reader:
 
     def read_wait(self, spec: _Spec, body: Any, line: int) -> None:
         sec = self.body(spec, body, line, "{until: CONDITION, timeout: S, on_timeout: abort|continue}")
+        self.only(spec, sec, _PARAMS["wait"])         # a misspelt key first, by its name
         if not sec.has("until"):
             raise self.err(line, spec.label, "wait needs 'until: CONDITION'")
         spec.until = compile_condition(sec.raw("until"), self.file, sec.line_of("until"), spec.label)
@@ -329,6 +349,7 @@ class _Reader:
 
     def read_shift(self, spec: _Spec, body: Any, line: int) -> None:
         sec = self.body(spec, body, line, "{r_g: TARGET, rate: M_PER_S}")
+        self.only(spec, sec, _PARAMS["shift"])
         if not sec.has("r_g"):
             raise self.err(line, spec.label, "shift needs 'r_g: TARGET'")
         with _within(spec.label):
@@ -468,6 +489,7 @@ class _Reader:
 
     def read_repeat(self, spec: _Spec, body: Any, line: int) -> None:
         sec = self.body(spec, body, line, "{count: N, steps: [...]}")
+        self.only(spec, sec, _PARAMS["repeat"], ("count", "steps"))
         with _within(spec.label):
             spec.count = sec.integer("count", min=1, max=MAX_STEPS)
             items = sec.items("steps")
@@ -526,11 +548,13 @@ class _Reader:
         elif kind == "ramp":
             if spec.duration is not None:
                 kw["duration"] = spec.duration
-            else:
+            else:          # at its rate between the rounded corners, which add their time
                 (key, target), = targets.items()
-                kw["duration"] = abs(float(target) - float(start[key])) / spec.rate
+                linear = abs(float(target) - float(start[key])) / spec.rate
+                kw["duration"] = linear + spec.rounded if linear > 0 else 0.0
                 self.check_time(spec, kw["duration"], f"ramp of {key} at rate {spec.rate:g}",
                                 lines[key])
+            kw["rounded"] = min(spec.rounded, 0.5 * kw["duration"])   # at most half
             self.check_rate(spec, start, targets, lines, kw["duration"])
         elif spec.kind == "hold":
             kw["duration"] = spec.duration
@@ -563,8 +587,9 @@ class _Reader:
         """No ramp faster than the controllers follow its setpoint (bounds.rate_problem)."""
         for key, target in targets.items():
             delta = abs(float(target) - float(start[key]))
+            linear = duration - min(spec.rounded, 0.5 * duration)    # at the peak rate
             rate = spec.rate if spec.rate is not None else (
-                delta / duration if duration > 0 else float("inf"))
+                delta / linear if linear > 0 else float("inf"))
             problem = self.bounds.rate_problem(key, float(start[key]), float(target), rate)
             if problem:
                 raise self.err(lines[key], spec.label, problem)
