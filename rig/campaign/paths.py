@@ -31,13 +31,13 @@ value by the file's own reader (its units, ranges and cross-checks) before any r
 from __future__ import annotations
 
 import copy
-import difflib
 import re
 from dataclasses import dataclass
 from typing import Any
 
 import yaml
 
+from plant.config import did_you_mean
 from rig.sequence.model import KINDS
 from rig.sequence.setpoints import SETPOINTS
 
@@ -75,8 +75,8 @@ class Target:
 
 
 def _hint(word: str, known) -> str:
-    close = difflib.get_close_matches(word, list(known), n=1, cutoff=0.6)
-    return f" (did you mean '{close[0]}'?)" if close else ""
+    """" (did you mean 'X'?)" (plant.config.did_you_mean, every hint of the project)."""
+    return did_you_mean(word, list(known))
 
 
 def _is_param(node: Any) -> bool:

@@ -267,8 +267,8 @@ def _resolve_in(name: str, names: frozenset, fail, text: str) -> tuple[str, str]
     """('signal', name) for a name of ``names``; any other name is an error."""
     if name in names:
         return "signal", name
-    close = difflib.get_close_matches(name, sorted(names), n=1)
-    hint = f"did you mean '{close[0]}'?" if close else f"known: {', '.join(sorted(names))}"
+    close = close_match(name, sorted(names))
+    hint = f"did you mean '{close}'?" if close else f"known: {', '.join(sorted(names))}"
     raise fail(f"unknown name '{name}' in '{text}' ({hint})")
 
 
