@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from controllers.gains import load_gains
-from plant.config import Section
+from plant.config import ConfigError, Section
 from plant.params import load_params
 from rig.safety.limits import Limits
 from rig.sequence import SequenceRunner, parse_sequence
@@ -54,6 +54,38 @@ def test_ramp_by_duration_of_two_setpoints_after_a_hold():
     assert sp[1.0]["omega_p"] == 0.0 and sp[1.0]["T_ms"] == 0.3
     assert sp[3.0]["omega_p"] == pytest.approx(60.0) and sp[3.0]["T_ms"] == pytest.approx(0.38)
     assert sp[6.0]["omega_p"] == 150.0 and sp[6.0]["T_ms"] == 0.5
+
+
+def test_a_rounded_ramp_fades_its_rate_in_and_out_and_takes_round_longer():
+    """`round: S` (rig.sequence.model.ramp_fraction): the ramp lasts its linear time plus
+    S, its rate rises from 0 to the written rate and falls back to 0 at the end (the
+    slope is continuous, its peak the rate), the path is the linear one's. The control:
+    without `round` the rate is the written one up to the last cycle."""
+    import numpy as np
+    from rig.sequence import load_sequence
+    seq = parse_sequence("name: t\ninitial: {T_ms: 0.3}\nsteps:\n"
+                         "  - {name: down, ramp: {omega_p: 100, rate: 50, round: 0.5}}\n"
+                         "  - {hold: 0.5}\n", "x.yaml", LIMITS, PARAMS, gains=GAINS)
+    assert seq.steps[0].duration == pytest.approx(2.5) and seq.total == pytest.approx(3.0)
+    assert "corners rounded over 0.5 s" in seq.steps[0].describe()
+
+    def slopes(rounded: str):
+        run = runner("  - {ramp: {omega_p: 100, rate: 50" + rounded + "}}\n  - {hold: 0.5}\n")
+        sp, _, _ = run_until(run, 3.0)
+        t = np.array(sorted(sp))
+        w = np.array([sp[k]["omega_p"] for k in t])
+        return t, w, np.diff(w) / DT
+    t, w, a = slopes(", round: 0.5")
+    assert w[0] == 0.0 and w[-1] == 100.0 and np.all(np.diff(w) >= 0)
+    assert a.max() == pytest.approx(50.0, rel=1e-3)                  # the written rate
+    assert a[0] < 0.1 and a[2499] < 0.1 and a[2500:].max() == 0.0   # fades in and out
+    assert np.abs(np.diff(a)).max() < 0.5                             # no step in the rate
+    assert w[np.searchsorted(t, 1.25)] == pytest.approx(50.0, abs=1e-6)  # symmetric
+    _, _, a_lin = slopes("")
+    assert a_lin[1999] == pytest.approx(50.0) and a_lin[2000:].max() == 0.0
+    with pytest.raises(ConfigError, match=r"round: must be >= 0"):
+        load_sequence("x.yaml", LIMITS, PARAMS, gains=GAINS,
+                      text="name: t\nsteps:\n  - {ramp: {omega_p: 10, rate: 5, round: -1}}\n")
 
 
 def test_set_is_immediate_and_all_setpoints_are_always_given():
@@ -177,24 +209,32 @@ def test_abort_rule_on_a_setpoint():
 
 
 def test_status_progress_and_total():
+    """One total for the whole run, the nominal one (a wait ends at once as planned):
+    the bar's fraction is the position in that schedule, a wait that takes longer holds
+    it, and the total never moves."""
     run = runner("  - {name: a, hold: 2}\n  - {name: w, wait: {until: 'omega_p > 1', timeout: 10}}\n"
                  "  - {name: b, hold: 3}\n")
-    assert run.seq.total == 15
+    assert (run.seq.total, run.seq.longest, run.seq.schedule) == (5, 15, (0, 2, 2))
     _, _, st = run.update(0.0, {})
-    assert (st.index, st.count, st.name, st.total, st.progress) == (0, 3, "a", 15, 0)
+    assert (st.index, st.count, st.name, st.total, st.progress) == (0, 3, "a", 5, 0)
+    _, _, st = run.update(1.0, {})
+    assert st.progress == pytest.approx(0.2)
     _, _, st = run.update(3.0, {})
-    assert (st.name, st.step_elapsed, st.total) == ("w", 1.0, 15)
-    _, _, st = run.update(4.0, {"omega_p": 2.0})       # the wait ends early: total shrinks
-    assert (st.name, st.total) == ("b", 7.0)
+    assert (st.name, st.step_elapsed, st.total, st.progress) == ("w", 1.0, 5, 0.4)
+    _, _, st = run.update(4.0, {"omega_p": 2.0})       # the wait ends 2 s late
+    assert (st.name, st.total, st.progress) == ("b", 5, 0.4)
+    _, _, st = run.update(5.5, {})
+    assert (st.total, st.progress) == (5, 0.7)
     _, ev, st = run.update(7.0, {})
-    assert st.completed and st.index == 3 and st.progress == 1.0 and st.total == 7.0
+    assert st.completed and st.index == 3 and st.progress == 1.0 and st.total == 5
+    assert st.elapsed == 7.0
     assert ev[-1] == "sequence 't' completed in 7.000 s"
 
 
 def test_first_update_announces_the_sequence_and_time_may_start_anywhere():
     run = runner("  - {name: a, ramp: {T_load: 10, duration: 1}}\n")
     sp, ev, st = run.update(100.0, {})
-    assert ev == ["sequence 't' started: 1 steps, about 1.0 s", "step 1/1 'a' started"]
+    assert ev == ["sequence 't' started: 1 steps, nominal 1.0 s, at most 1.0 s", "step 1/1 'a' started"]
     sp, _, _ = run.update(100.5, {})
     assert sp["T_load"] == pytest.approx(5.0)
     sp, _, st = run.update(100.25, {})                  # time never runs backwards

@@ -16,12 +16,11 @@ into the markdown table of docs/faults.md.
 """
 from __future__ import annotations
 
-import difflib
 import json
 import math
 import sys
 
-from plant.config import Section
+from plant.config import Section, unknown
 
 
 def register(sub) -> None:
@@ -57,17 +56,21 @@ def register(sub) -> None:
 
 def run(args) -> int:
     from rig.errors import UserError
+    needs_suite = [o for o, v in (("--only", args.only), ("--at", args.at is not None),
+                                  ("--sequence", args.sequence), ("--jobs", args.jobs is not None),
+                                  ("--logs", args.logs), ("--sweep", args.sweep),
+                                  ("--points", args.points is not None),
+                                  ("--every", args.every is not None), ("--plot", args.plot)) if v]
+    if args.table and (args.suite or needs_suite or args.config):
+        raise UserError(f"--table prints a saved suite's table: it takes no "
+                        f"{'--suite' if args.suite else (needs_suite or ['--config'])[0]}")
+    if needs_suite and not args.suite:
+        raise UserError(f"{needs_suite[0]} needs --suite (without it rig faults lists the "
+                        "catalogue)")
     if args.table:
         return _table(args.table)
     if args.suite:
         return _suite(args)
-    given = [o for o, v in (("--only", args.only), ("--at", args.at), ("--sequence",
-             args.sequence), ("--jobs", args.jobs), ("--logs", args.logs), ("--sweep",
-             args.sweep), ("--points", args.points), ("--every", args.every),
-             ("--plot", args.plot)) if v is not None]
-    if given:
-        raise UserError(f"{given[0]} needs --suite (rig faults --suite {given[0]} ...); "
-                        "without it, rig faults lists the catalogue")
     return _list(args)
 
 
@@ -90,19 +93,20 @@ def _table(path: str) -> int:
 
 def _suite(args) -> int:
     from rig.errors import UserError
+    from rig.faults.catalogue import Injection
+    from rig.faults.injector import check_reachable
     from rig.faults.suite import INJECT_AT_S, SEQUENCE, default_jobs, run_suite
+    from rig.runfiles import load_run_files
 
     at = INJECT_AT_S if args.at is None else args.at
     if not math.isfinite(at) or at < 0:
         raise UserError("--at must be a finite number of seconds >= 0")
     names = None
+    known = [f.name for f in _faults(args.config)]
     if args.only:
-        known = [f.name for f in _faults(args.config)]
         for n in args.only:
             if n not in known:
-                near = difflib.get_close_matches(n, known, n=1)
-                raise UserError(f"--only {n}: unknown fault" + (f"; did you mean {near[0]}?" if near
-                                else " (list: rig faults)"))
+                raise UserError(f"--only {n}: {unknown('fault', n, known)}")
         names = list(args.only)
     jobs = default_jobs() if args.jobs is None else args.jobs
     if jobs < 1:
@@ -112,6 +116,16 @@ def _suite(args) -> int:
     for opt, v in (("--points", args.points), ("--every", args.every), ("--plot", args.plot)):
         if v is not None:
             raise UserError(f"{opt} needs --sweep SEQUENCE")
+    files = load_run_files(args.sequence or SEQUENCE, config=args.config)
+    for line in check_reachable([Injection("", at)], files.seq, files.rc.safe_stop.timeout_s,
+                                option="--at", label=lambda inj: f"{inj.t:g}"):
+        print(f"rig faults: warning: {line}", file=sys.stderr)
+    if args.logs:                           # each run's log is a record (rig/outputs.py)
+        from pathlib import Path
+
+        from rig.outputs import refuse_existing_record
+        for name in names or [f.name for f in _faults(args.config)]:
+            refuse_existing_record(Path(args.logs) / f"{name}.mcap", "--logs")
     records = run_suite(names, jobs=jobs, at=at, sequence=args.sequence or SEQUENCE,
                         log_dir=args.logs, config=args.config)
     bad = [r for r in records if r["problems"]]
@@ -148,20 +162,31 @@ def _sweep(args, names, jobs) -> int:
                         "--sequence do not apply")
     if args.points is not None and args.every is not None:
         raise UserError("--points and --every: give one of them")
-    if args.plot:
-        try:                                 # refused now, not after the sweep
-            open(args.plot, "a").close()
-        except OSError as exc:
-            raise UserError(f"--plot {args.plot}: cannot write: {exc.strerror or exc}") from None
+    if args.plot:                            # refused now, not after the sweep
+        from pathlib import Path
+
+        from rig.outputs import refuse_existing
+        refuse_existing(args.plot, "--plot")
+        if not Path(args.plot).resolve().parent.is_dir():
+            raise UserError(f"--plot {args.plot}: no such folder")
     points = 20 if args.points is None and args.every is None else args.points
     times = sweep_points(args.sweep, points=points, every=args.every, config=args.config)
+    if args.logs:                           # each run's log is a record (rig/outputs.py)
+        from pathlib import Path
+
+        from rig.outputs import refuse_existing_record
+        for name in names or [f.name for f in _faults(args.config)]:
+            for t in times:
+                refuse_existing_record(Path(args.logs) / f"{name}@{t:g}" / f"{name}.mcap",
+                                       "--logs")
     print(f"rig faults --sweep: {len(names or _faults(args.config))} faults x {len(times)} "
           f"points of {args.sweep}", file=sys.stderr)
     records = run_sweep(args.sweep, times, names, jobs=jobs, log_dir=args.logs,
                         config=args.config)
     if args.plot:
         sweep_plot(records, args.plot)
-        print(f"rig faults --sweep: wrote {args.plot}", file=sys.stderr)
+        from rig.outputs import wrote
+        print(wrote("faults", args.plot, "max |nu| against the injection time"), file=sys.stderr)
     summary = sweep_summary(records)
     if args.json:
         print(json.dumps(records, indent=1))

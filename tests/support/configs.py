@@ -17,25 +17,16 @@ from pathlib import Path
 
 import yaml
 
-from plant.config import load_yaml
+from plant.config import load_yaml, plain
 from plant.params import default_path, load_params
 from rig.can.config import default_config_path
 from rig.rigconfig import load_rig_config
 
 
-def _plain(x):
-    """The loader's LineDict/LineList as plain dicts and lists (for yaml.safe_dump)."""
-    if isinstance(x, dict):
-        return {k: _plain(v) for k, v in x.items()}
-    if isinstance(x, list):
-        return [_plain(v) for v in x]
-    return x
-
-
 def params_without(out_dir: Path, friction: tuple = (), source: Path | None = None) -> Path:
     """A parameter file without the friction elements named (KeyError for an unknown name)."""
     source = Path(source) if source is not None else default_path()
-    doc = _plain(load_yaml(source))
+    doc = plain(load_yaml(source))
     elements = doc["friction"]["elements"]
     for name in friction:
         del elements[name]
@@ -50,7 +41,7 @@ def params_without(out_dir: Path, friction: tuple = (), source: Path | None = No
 
 def rig_config_with(out_dir: Path, name: str = "rig.yaml", **sections) -> Path:
     """configs/rig.yaml with the keys of ``sections`` ({section: {key: value}}) replaced."""
-    doc = _plain(load_yaml(default_config_path()))
+    doc = plain(load_yaml(default_config_path()))
     doc["bus"]["dbc"] = str(Path(default_config_path()).parent / doc["bus"]["dbc"])
     for section, keys in sections.items():
         doc[section].update(keys)
