@@ -72,7 +72,7 @@ safe_stop:                  # rig/safety: ramp torques out, keep clamping, then 
                             # overshoots the clamping force)
   slip_T_ms: 0.45           # N m, the slip profile's clamping: F_s with the servo's overshoot
                             # under limits.F_s.hard (docs/faults.md)
-  slip_ramp_Nm_per_s: 8000  # N m/s, the slip profile's drive and load torque ramp (faster
+  slip_ramp_Nm_per_s: 4000  # N m/s, the slip profile's drive and load torque ramp (faster
                             # rings the driveline at high load: docs/faults.md)
   sensor_T_ms: 0.45         # N m, the clamping held when the slip estimate is not trusted
 

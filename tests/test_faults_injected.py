@@ -17,6 +17,7 @@ devices applied the commands (gross slip: nu must exceed 5 % and be stopped). 't
 faults: the run completes, the fault is noticed (a warning) within its bound.
 """
 import json
+import re
 import subprocess
 import sys
 from functools import lru_cache
@@ -146,7 +147,8 @@ class Judged:
     def stop_start(self):
         """(time, reason) of the first safe stop after the injection."""
         ev = self.run.first_event("info", "safe stop (", after=self.t_inj)
-        return ev[0], ev[2][len("safe stop ("):].split("): ramping", 1)[0]
+        m = re.match(r"safe stop \((.*)\): (?:\w+ profile: )?ramping", ev[2])
+        return ev[0], m.group(1)
 
 
 def _plausibility_onset(path: Path, after: float):

@@ -98,7 +98,7 @@ class SafeStopConfig:
     release_Nm_per_s: float = 2.0
     unclamped_ramp_Nm_per_s: float = 4000.0
     slip_T_ms: float = 0.45
-    slip_ramp_Nm_per_s: float = 8000.0
+    slip_ramp_Nm_per_s: float = 4000.0
     sensor_T_ms: float = 0.45
     clamp_rise_Nm_per_s: float = 10.0
 
