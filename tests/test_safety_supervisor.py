@@ -141,7 +141,14 @@ def test_slip_over_hard_limit_faults_only_when_turning():
     s.run(50)
     assert s.sup.state == State.RUNNING
     s.omega = 50.0
+    # one noisy sample is no slip: nu over its hard limit for watchdogs.slip_hold_ms (3 ms)
+    # while turning is the fault, not a cycle sooner
+    hold_s = s.sup.wcfg.slip_hold_ms / 1000.0
     d, _ = s.step()
+    t_over = s.log[-1][0]
+    assert d.state == State.RUNNING
+    d, _ = s.until(lambda d, c: d.state != State.RUNNING)
+    assert s.log[-1][0] - t_over == pytest.approx(hold_s, abs=1e-9)
     assert d.state == State.FAULT and "nu = 0.2 over its hard limit 0.05" in transitions(s)[-1]
 
 
@@ -194,7 +201,14 @@ def test_hold_uses_hold_T_ms_when_the_last_command_was_lower():
     s.ctrl["T_ms"] = 0.1
     s.to_running()
     s.step(stop=True)
-    assert s.cmd["T_ms"] == pytest.approx(0.3)      # safe_stop.hold_T_ms
+    # toward safe_stop.hold_T_ms (0.3 N m) from the last 0.1 at clamp_rise_Nm_per_s (no
+    # step: it would overshoot F_s), then held there
+    rise = s.sup.scfg.clamp_rise_Nm_per_s * DT
+    assert s.cmd["T_ms"] == pytest.approx(0.1 + rise)
+    prof = [c["T_ms"] for _, _, c, _ in s.log[-1:]] + [s.step()[1]["T_ms"] for _ in range(40)]
+    assert all(b - a == pytest.approx(rise) or b == pytest.approx(0.3) for a, b in
+               zip(prof, prof[1:]))
+    assert prof[-1] == pytest.approx(0.3) and max(prof) == pytest.approx(0.3)
 
 
 def test_torque_returning_during_release_holds_clamping_again():
@@ -204,9 +218,17 @@ def test_torque_returning_during_release_holds_clamping_again():
     s.until(lambda d, c: d.phase == "release")
     s.run(20)
     s.over["T_in"] = 20.0
+    _, released = s.step()
+    # the release pauses (T_ms never falls while a shaft carries torque); torque that
+    # persists for safe_stop.debounce_s is torque again: back to the hold, rising to 0.4
+    debounce_n = round(s.sup.scfg.debounce_s / DT)
+    for _ in range(debounce_n - 1):
+        d, cmd = s.step()
+        assert d.phase == "release" and cmd["T_ms"] == pytest.approx(released["T_ms"])
     d, cmd = s.step()
+    assert d.phase == "hold" and "torque returned" in s.texts()[-1]
+    d, cmd = s.run(round((0.4 - cmd["T_ms"]) / (s.sup.scfg.clamp_rise_Nm_per_s * DT)) + 2)
     assert d.phase == "hold" and cmd["T_ms"] == pytest.approx(0.4)
-    assert "torque returned" in s.texts()[-1]
     del s.over["T_in"]
     d, _ = s.until(lambda d, c: d.finished)
     assert d.state == State.SAFE

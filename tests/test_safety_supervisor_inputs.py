@@ -61,6 +61,10 @@ def test_non_finite_shaft_torque_at_the_stop_start_holds_at_least_hold_T_ms():
     s.to_running()
     s.over["T_in"] = NAN
     d, cmd = s.step(stop=True)
+    # the hold is HOLD_T_MS, reached from 0.1 at safe_stop.clamp_rise_Nm_per_s
+    assert d.state == State.STOPPING and s.sup.stop.T_ms_hold == pytest.approx(HOLD_T_MS)
+    assert cmd["T_ms"] > 0.1
+    d, cmd = s.run(round((HOLD_T_MS - 0.1) / (s.sup.scfg.clamp_rise_Nm_per_s * 1e-3)) + 2)
     assert d.state == State.STOPPING and cmd["T_ms"] == pytest.approx(HOLD_T_MS)
 
 
