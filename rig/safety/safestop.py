@@ -26,7 +26,7 @@ profile is rig.safety.supervisor.profile_for, docs/faults.md shows it):
   slip    the belt is slipping: the clamping is raised to slip_T_ms at clamp_rise_Nm_per_s
           (more clamping is what slip control does; a step of T_ms would overshoot F_s
           past its limit), and T_d, T_l go out at slip_ramp_Nm_per_s, as fast as the
-          driveline takes a torque step
+          driveline takes without ringing into a second slip (docs/faults.md)
   sensor  the slip estimate cannot be trusted (a shaft speed stale or implausible): the
           clamping is held high, at least sensor_T_ms, since slip could go unseen; the
           torques go out at the normal rate
